@@ -1,0 +1,65 @@
+//! Classical predictors, scored through the same [`Predictor`](crate::Predictor) interface as
+//! the networks.
+
+mod ctrv;
+mod cv;
+mod markov;
+
+pub use ctrv::ConstantTurnRate;
+pub use cv::ConstantVelocity;
+pub use markov::MarkovFilter;
+
+use nalgebra::Vector2;
+
+use infer_sim::AgentState;
+
+/// World velocity (m/s) from the displacement over the last `window_s` seconds of `states`
+/// (or over all of them when shorter). Zero for a single state.
+pub fn observed_velocity(states: &[AgentState], fps: f64, window_s: f64) -> Vector2<f64> {
+    let n = states.len();
+    let m = ((window_s * fps).round() as usize).clamp(1, n.max(2) - 1);
+    if n < 2 {
+        return Vector2::zeros();
+    }
+    (states[n - 1].position - states[n - 1 - m].position) * fps / m as f64
+}
+
+#[cfg(test)]
+pub(crate) mod testing {
+    use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance, Scene};
+    use nalgebra::Point2;
+
+    use crate::episodes::Episode;
+
+    /// A scene with a static ego at the origin facing +x and car 1 at `path(t)`, `frames` long.
+    pub fn scene_with_path(frames: usize, path: impl Fn(f64) -> (f64, f64)) -> (Scene, Episode) {
+        let scene = Scene {
+            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            frame_rate: 10.0,
+            handedness: Handedness::Right,
+            frames: (0..frames)
+                .map(|f| {
+                    let t = f as f64 / 10.0;
+                    let (x, y) = path(t);
+                    let (x2, y2) = path(t + 0.01);
+                    Frame {
+                        time: t,
+                        ego: Pose2::new(0.0, 0.0, 0.0),
+                        agents: vec![AgentState {
+                            id: AgentId(1),
+                            class: AgentClass::Car,
+                            position: Point2::new(x, y),
+                            heading: (y2 - y).atan2(x2 - x),
+                            length: 4.0,
+                            width: 2.0,
+                            speed: None,
+                        }],
+                    }
+                })
+                .collect(),
+            map: vec![],
+        };
+        let ep = Episode { scene: 0, sequence: "s".into(), voi: AgentId(1), first_frame: 0, observed: 20, future: frames - 20 };
+        (scene, ep)
+    }
+}

@@ -1,0 +1,236 @@
+//! Vehicles of interest, their observed/future windows, and cross-validation folds.
+//!
+//! An [`Episode`] is one scored trajectory: a Car/Van/Truck observed for 2 s from the first
+//! frame of a run of consecutive frames, then followed for up to 4 s. Windows are given in
+//! seconds and converted with each scene's frame rate, so other frame rates work unchanged.
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use infer_sim::{AgentId, GridSpec, Scene};
+
+use crate::error::{EvalError, Result};
+
+/// Which trajectories are scored.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeFilter {
+    /// Observed history, seconds (the paper: 2 s).
+    pub observed_s: f64,
+    /// Longest scored future, seconds (the paper: 4 s).
+    pub future_s: f64,
+    /// Shortest track kept, seconds including the observed part (the paper: 6 s = 60 frames;
+    /// the looser filter: 3 s = 30 frames).
+    pub min_total_s: f64,
+}
+
+impl EpisodeFilter {
+    /// The paper's filter: at least 60 frames at 10 Hz (2 s observed + 4 s future).
+    pub const PAPER: EpisodeFilter = EpisodeFilter { observed_s: 2.0, future_s: 4.0, min_total_s: 6.0 };
+    /// The looser filter: at least 30 frames at 10 Hz (2 s observed + 1 s future).
+    pub const LOOSE: EpisodeFilter = EpisodeFilter { observed_s: 2.0, future_s: 4.0, min_total_s: 3.0 };
+
+    fn frames(s: f64, fps: f64) -> usize {
+        (s * fps).round() as usize
+    }
+}
+
+/// One scored trajectory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    /// Index of its scene in the list given to [`select_episodes`].
+    pub scene: usize,
+    /// Name of the scene's sequence (for reports and sequence-wise folds).
+    pub sequence: String,
+    /// The vehicle of interest.
+    pub voi: AgentId,
+    /// First observed frame.
+    pub first_frame: usize,
+    /// Number of observed frames.
+    pub observed: usize,
+    /// Number of future frames scored (at most the filter's future).
+    pub future: usize,
+}
+
+impl Episode {
+    /// Index of the last observed frame.
+    pub fn last_observed(&self) -> usize {
+        self.first_frame + self.observed - 1
+    }
+
+    /// Frame index of future step `k` (0-based: step 0 is the frame after the last observed).
+    pub fn future_frame(&self, k: usize) -> usize {
+        self.first_frame + self.observed + k
+    }
+}
+
+/// Selects one episode per run of consecutive frames of each Car/Van/Truck track: the first
+/// `observed_s` observed, then up to `future_s` scored. Runs shorter than `min_total_s` are
+/// dropped, and so are runs in which the vehicle leaves the `visible` grid of any frame's ego
+/// view (its position could not be drawn or decoded there).
+pub fn select_episodes(scenes: &[Scene], filter: &EpisodeFilter, visible: &GridSpec) -> Vec<Episode> {
+    let mut out = Vec::new();
+    for (si, scene) in scenes.iter().enumerate() {
+        let fps = scene.frame_rate;
+        let observed = EpisodeFilter::frames(filter.observed_s, fps);
+        let future_max = EpisodeFilter::frames(filter.future_s, fps);
+        let min_total = EpisodeFilter::frames(filter.min_total_s, fps).max(observed + 1);
+        for track in scene.tracks().into_iter().filter(|t| t.class.is_vehicle()) {
+            for run in track.contiguous_runs() {
+                if run.len() < min_total {
+                    continue;
+                }
+                let future = (run.len() - observed).min(future_max);
+                let window = &run[..observed + future];
+                let inside = window.iter().all(|(f, s)| visible.cell_of(scene.frames[*f].ego.to_local(s.position)).is_some());
+                if inside {
+                    out.push(Episode {
+                        scene: si,
+                        sequence: scene.provenance.sequence.clone(),
+                        voi: track.id,
+                        first_frame: run[0].0,
+                        observed,
+                        future,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// How episodes are split into folds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SplitKind {
+    /// Shuffle trajectories, deal them round-robin (the paper's protocol).
+    Trajectories,
+    /// Keep each sequence in one fold: largest sequences first, each to the smallest fold.
+    Sequences,
+}
+
+/// Assigns each episode to one of `folds` folds, reproducibly from `seed`.
+pub fn assign_folds(episodes: &[Episode], folds: usize, kind: SplitKind, seed: u64) -> Result<Vec<usize>> {
+    if folds == 0 {
+        return Err(EvalError::Request("--folds must be at least 1".into()));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut fold = vec![0; episodes.len()];
+    match kind {
+        SplitKind::Trajectories => {
+            if episodes.len() < folds {
+                return Err(EvalError::Request(format!("{} trajectories cannot fill {folds} folds", episodes.len())));
+            }
+            let mut order: Vec<usize> = (0..episodes.len()).collect();
+            order.shuffle(&mut rng);
+            for (k, i) in order.into_iter().enumerate() {
+                fold[i] = k % folds;
+            }
+        }
+        SplitKind::Sequences => {
+            let mut seqs: Vec<(String, usize)> = Vec::new();
+            for e in episodes {
+                match seqs.iter_mut().find(|(s, _)| *s == e.sequence) {
+                    Some((_, n)) => *n += 1,
+                    None => seqs.push((e.sequence.clone(), 1)),
+                }
+            }
+            if seqs.len() < folds {
+                return Err(EvalError::Request(format!("{} sequences cannot fill {folds} folds", seqs.len())));
+            }
+            // Shuffle first so equal-sized sequences land in seed-dependent folds.
+            seqs.shuffle(&mut rng);
+            seqs.sort_by(|a, b| b.1.cmp(&a.1));
+            let mut load = vec![0usize; folds];
+            let mut of_seq = std::collections::HashMap::new();
+            for (s, n) in seqs {
+                let f = (0..folds).min_by_key(|f| (load[*f], *f)).unwrap();
+                load[f] += n;
+                of_seq.insert(s, f);
+            }
+            for (i, e) in episodes.iter().enumerate() {
+                fold[i] = of_seq[&e.sequence];
+            }
+        }
+    }
+    Ok(fold)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use infer_sim::{AgentClass, AgentState, Frame, Handedness, Pose2, Provenance};
+    use nalgebra::Point2;
+
+    /// A scene at `fps` with one car present in the given frames, 20 m ahead of a static ego.
+    fn scene(fps: f64, frames: usize, present: impl Fn(usize) -> bool, class: AgentClass) -> Scene {
+        Scene {
+            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            frame_rate: fps,
+            handedness: Handedness::Right,
+            frames: (0..frames)
+                .map(|f| Frame {
+                    time: f as f64 / fps,
+                    ego: Pose2::new(0.0, 0.0, 0.0),
+                    agents: present(f)
+                        .then(|| AgentState { id: AgentId(3), class, position: Point2::new(20.0, 0.0), heading: 0.0, length: 4.0, width: 2.0, speed: None })
+                        .into_iter()
+                        .collect(),
+                })
+                .collect(),
+            map: vec![],
+        }
+    }
+
+    #[test]
+    fn paper_filter_keeps_60_frame_runs_and_caps_the_future() {
+        let s = scene(10.0, 100, |_| true, AgentClass::Car);
+        let e = select_episodes(&[s], &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        assert_eq!(e.len(), 1);
+        assert_eq!((e[0].first_frame, e[0].observed, e[0].future), (0, 20, 40));
+        let short = scene(10.0, 59, |_| true, AgentClass::Car);
+        assert!(select_episodes(&[short.clone()], &EpisodeFilter::PAPER, &GridSpec::PAPER).is_empty());
+        let loose = select_episodes(&[short], &EpisodeFilter::LOOSE, &GridSpec::PAPER);
+        assert_eq!(loose[0].future, 39);
+    }
+
+    #[test]
+    fn gaps_split_tracks_and_pedestrians_are_not_vois() {
+        // Present 0..35 and 40..100: only the second run is long enough for the paper filter.
+        let s = scene(10.0, 100, |f| !(35..40).contains(&f), AgentClass::Car);
+        let e = select_episodes(&[s], &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        assert_eq!(e.len(), 1);
+        assert_eq!(e[0].first_frame, 40);
+        let p = scene(10.0, 100, |_| true, AgentClass::Pedestrian);
+        assert!(select_episodes(&[p], &EpisodeFilter::LOOSE, &GridSpec::PAPER).is_empty());
+    }
+
+    #[test]
+    fn windows_are_in_seconds_at_any_frame_rate() {
+        let s = scene(5.0, 40, |_| true, AgentClass::Van);
+        let e = select_episodes(&[s], &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        assert_eq!((e[0].observed, e[0].future), (10, 20));
+    }
+
+    #[test]
+    fn folds_are_balanced_and_reproducible() {
+        let eps: Vec<Episode> = (0..23)
+            .map(|i| Episode { scene: 0, sequence: format!("s{}", i % 7), voi: AgentId(i), first_frame: 0, observed: 20, future: 40 })
+            .collect();
+        let a = assign_folds(&eps, 5, SplitKind::Trajectories, 1).unwrap();
+        assert_eq!(a, assign_folds(&eps, 5, SplitKind::Trajectories, 1).unwrap());
+        assert_ne!(a, assign_folds(&eps, 5, SplitKind::Trajectories, 2).unwrap());
+        let counts: Vec<usize> = (0..5).map(|f| a.iter().filter(|x| **x == f).count()).collect();
+        assert!(counts.iter().all(|c| *c == 4 || *c == 5), "{counts:?}");
+        let b = assign_folds(&eps, 5, SplitKind::Sequences, 1).unwrap();
+        for (i, e) in eps.iter().enumerate() {
+            for (j, f) in eps.iter().enumerate() {
+                if e.sequence == f.sequence {
+                    assert_eq!(b[i], b[j]);
+                }
+            }
+        }
+        assert!(assign_folds(&eps[..3], 5, SplitKind::Trajectories, 1).is_err());
+    }
+}

@@ -1,0 +1,22 @@
+//! Real KITTI-derived scenes, vehicle-of-interest episodes, the [`Predictor`] interface, the
+//! ADE suite and the classical baselines of the `infer` harness.
+//!
+//! Everything here reads [`infer_sim::Scene`]s and renders through [`infer_sim::Rasterizer`],
+//! so real and synthetic data meet in the same types and code path.
+
+pub mod baselines;
+pub mod episodes;
+pub mod error;
+pub mod heatmap;
+pub mod kitti;
+pub mod metrics;
+pub mod predictor;
+pub mod report;
+pub mod suite;
+
+pub use episodes::{assign_folds, select_episodes, Episode, EpisodeFilter, SplitKind};
+pub use error::{EvalError, Result};
+pub use heatmap::Heatmap;
+pub use predictor::{Prediction, Predictor, Protocol, Query};
+pub use report::AdeReport;
+pub use suite::{evaluate, DataDescription, SuiteConfig};

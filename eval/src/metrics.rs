@@ -1,0 +1,154 @@
+//! Displacement metrics per track and horizon, and bootstrap intervals over tracks.
+//!
+//! Every metric is first computed per track, then averaged over tracks, so a track counts once
+//! whatever its length, and confidence intervals resample tracks.
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// Per-step errors of one track, metres.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackErrors {
+    /// Error of the top-1 position at each future step.
+    pub top1: Vec<f64>,
+    /// The paper's top-K: at each step, the smallest error among that step's K best positions
+    /// (chosen per step, independently of the other steps).
+    pub topk: Vec<f64>,
+    /// Errors of each ranked trajectory hypothesis (at most K), per step.
+    pub trajectories: Vec<Vec<f64>>,
+}
+
+/// One track's metrics at one horizon.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackHorizon {
+    /// Mean top-1 error over the first `n` steps (the paper's cumulative ADE).
+    pub ade: f64,
+    /// Top-1 error at step `n`.
+    pub fde: f64,
+    /// Share of the first `n` steps with top-1 error <= 1 m.
+    pub hit_1m: f64,
+    /// Share of the first `n` steps with top-1 error <= 2 m.
+    pub hit_2m: f64,
+    /// Mean per-step top-K error over the first `n` steps (the paper's top-K ADE).
+    pub ade_topk: f64,
+    /// Smallest mean error of one whole trajectory hypothesis (minADE_K).
+    pub min_ade: f64,
+    /// Smallest final error of one whole trajectory hypothesis (minFDE_K).
+    pub min_fde: f64,
+    /// 1 when even the best hypothesis ends more than 2 m off (miss rate at 2 m), else 0.
+    pub miss_2m: f64,
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// Metrics of one track over its first `n` future steps; `None` when it has fewer steps
+/// (a track shorter than a horizon is not scored at that horizon).
+pub fn track_horizon(e: &TrackErrors, n: usize) -> Option<TrackHorizon> {
+    if n == 0 || e.top1.len() < n {
+        return None;
+    }
+    let top1 = &e.top1[..n];
+    let share = |limit: f64| top1.iter().filter(|x| **x <= limit).count() as f64 / n as f64;
+    let min_ade = e.trajectories.iter().map(|t| mean(&t[..n])).fold(f64::INFINITY, f64::min);
+    let min_fde = e.trajectories.iter().map(|t| t[n - 1]).fold(f64::INFINITY, f64::min);
+    Some(TrackHorizon {
+        ade: mean(top1),
+        fde: top1[n - 1],
+        hit_1m: share(1.0),
+        hit_2m: share(2.0),
+        ade_topk: mean(&e.topk[..n]),
+        min_ade,
+        min_fde,
+        miss_2m: if min_fde > 2.0 { 1.0 } else { 0.0 },
+    })
+}
+
+/// A mean with its 95% bootstrap percentile interval.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Estimate {
+    /// Mean over tracks.
+    pub mean: f64,
+    /// 2.5th percentile of the bootstrap means.
+    pub ci_low: f64,
+    /// 97.5th percentile of the bootstrap means.
+    pub ci_high: f64,
+}
+
+/// Mean of `values` with a percentile bootstrap interval from `resamples` resamples drawn
+/// with `rng` (`resamples = 0` gives a zero-width interval).
+pub fn bootstrap_mean(values: &[f64], resamples: usize, rng: &mut ChaCha8Rng) -> Estimate {
+    let m = mean(values);
+    if resamples == 0 || values.len() < 2 {
+        return Estimate { mean: m, ci_low: m, ci_high: m };
+    }
+    let mut means: Vec<f64> = (0..resamples)
+        .map(|_| (0..values.len()).map(|_| values[rng.random_range(0..values.len())]).sum::<f64>() / values.len() as f64)
+        .collect();
+    means.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| means[((means.len() - 1) as f64 * p).round() as usize];
+    Estimate { mean: m, ci_low: q(0.025), ci_high: q(0.975) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn errs(top1: &[f64], topk: &[f64], trajs: &[&[f64]]) -> TrackErrors {
+        TrackErrors { top1: top1.to_vec(), topk: topk.to_vec(), trajectories: trajs.iter().map(|t| t.to_vec()).collect() }
+    }
+
+    #[test]
+    fn cumulative_ade_fde_and_hit_rates_by_hand() {
+        let e = errs(&[0.5, 1.0, 1.5, 3.0], &[0.5, 0.5, 1.0, 2.0], &[&[0.5, 1.0, 1.5, 3.0], &[1.0, 1.0, 1.0, 1.0]]);
+        let h2 = track_horizon(&e, 2).unwrap();
+        assert_eq!((h2.ade, h2.fde, h2.hit_1m, h2.hit_2m), (0.75, 1.0, 1.0, 1.0)); // 1.0 m counts as a hit
+        assert_eq!(h2.ade_topk, 0.5);
+        let h4 = track_horizon(&e, 4).unwrap();
+        assert_eq!(h4.ade, 1.5);
+        assert_eq!(h4.fde, 3.0);
+        assert_eq!(h4.hit_1m, 0.5);
+        assert_eq!(h4.hit_2m, 0.75);
+        assert_eq!(h4.ade_topk, 1.0);
+        // minADE over whole trajectories: min(1.5, 1.0); minFDE: min(3, 1); not a miss.
+        assert_eq!((h4.min_ade, h4.min_fde, h4.miss_2m), (1.0, 1.0, 0.0));
+    }
+
+    #[test]
+    fn trajectory_level_min_differs_from_per_step_min() {
+        // Hypothesis A is good early, B late: per-step min would mix them, minADE may not.
+        let e = errs(&[0.0, 4.0], &[0.0, 0.0], &[&[0.0, 4.0], &[4.0, 0.0]]);
+        let h = track_horizon(&e, 2).unwrap();
+        assert_eq!(h.ade_topk, 0.0);
+        assert_eq!(h.min_ade, 2.0);
+        assert_eq!(h.min_fde, 0.0);
+        // With only hypothesis A, its final error of 4 m is a miss.
+        let single = errs(&[0.0, 4.0], &[0.0, 4.0], &[&[0.0, 4.0]]);
+        assert_eq!(track_horizon(&single, 2).unwrap().miss_2m, 1.0);
+    }
+
+    #[test]
+    fn tracks_shorter_than_a_horizon_are_not_scored_there() {
+        let e = errs(&[1.0; 15], &[1.0; 15], &[&[1.0; 15]]);
+        assert!(track_horizon(&e, 10).is_some());
+        assert!(track_horizon(&e, 20).is_none());
+        assert!(track_horizon(&e, 0).is_none());
+    }
+
+    #[test]
+    fn bootstrap_interval_brackets_the_mean_and_is_seeded() {
+        let v: Vec<f64> = (0..50).map(|i| i as f64 / 10.0).collect();
+        let a = bootstrap_mean(&v, 500, &mut ChaCha8Rng::seed_from_u64(3));
+        let b = bootstrap_mean(&v, 500, &mut ChaCha8Rng::seed_from_u64(3));
+        assert_eq!(a, b);
+        assert!((a.mean - 2.45).abs() < 1e-12);
+        assert!(a.ci_low < a.mean && a.mean < a.ci_high);
+        // Standard error of the mean is about 1.44 / sqrt(50) = 0.2: the interval is about +-0.4.
+        assert!((a.ci_high - a.ci_low - 0.8).abs() < 0.25, "{a:?}");
+        let c = bootstrap_mean(&[2.0, 2.0, 2.0], 100, &mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!((c.ci_low, c.ci_high), (2.0, 2.0));
+    }
+}

@@ -1,0 +1,177 @@
+//! The one interface every predictor implements, and what it may see.
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use infer_sim::{AgentId, AgentState, Frame, Grid, GridSpec, Pose2, Rasterizer, Scene};
+
+use crate::episodes::Episode;
+use crate::error::{EvalError, Result};
+use crate::heatmap::Heatmap;
+
+/// What a predictor may know of the future, and where each future step is scored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Protocol {
+    /// As the official code: the future ego poses and the future static layers (road, lane,
+    /// obstacles) are given, and each future step is scored in its own frame's ego coordinates.
+    Paper,
+    /// Nothing of the future is given: every step is predicted and scored in the ego frame of
+    /// the last observed frame, with that frame's static layers.
+    Strict,
+}
+
+impl Protocol {
+    /// The sentence every report states.
+    pub fn future_information(self) -> &'static str {
+        match self {
+            Protocol::Paper => "paper: predictors see the future ego poses and future static layers (road, lane, obstacles); each future step is scored in its own frame's ego coordinates",
+            Protocol::Strict => "strict: predictors see nothing of the future; every step is scored in the ego frame of the last observed frame, with that frame's static layers",
+        }
+    }
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Paper => "paper",
+            Protocol::Strict => "strict",
+        }
+    }
+}
+
+/// The observed history of one vehicle of interest, and the future information its protocol
+/// allows. It exposes no future agent state, so a predictor cannot peek at the answer.
+pub struct Query<'a> {
+    scene: &'a Scene,
+    episode: &'a Episode,
+    protocol: Protocol,
+}
+
+impl<'a> Query<'a> {
+    /// The query for `episode` of `scene` under `protocol`.
+    pub fn new(scene: &'a Scene, episode: &'a Episode, protocol: Protocol) -> Self {
+        Self { scene, episode, protocol }
+    }
+
+    /// The protocol in force.
+    pub fn protocol(&self) -> Protocol {
+        self.protocol
+    }
+
+    /// Frames per second of the scene.
+    pub fn frame_rate(&self) -> f64 {
+        self.scene.frame_rate
+    }
+
+    /// The vehicle of interest.
+    pub fn voi(&self) -> AgentId {
+        self.episode.voi
+    }
+
+    /// Number of observed frames.
+    pub fn observed_len(&self) -> usize {
+        self.episode.observed
+    }
+
+    /// Number of future steps to predict.
+    pub fn future_len(&self) -> usize {
+        self.episode.future
+    }
+
+    /// Observed frame `i` (0 = first observed): ego pose and every agent, world coordinates.
+    pub fn observed_frame(&self, i: usize) -> &'a Frame {
+        assert!(i < self.episode.observed, "observed frame {i} out of {}", self.episode.observed);
+        &self.scene.frames[self.episode.first_frame + i]
+    }
+
+    /// The VoI's observed states, oldest first, world coordinates.
+    pub fn observed_states(&self) -> Vec<AgentState> {
+        (0..self.episode.observed)
+            .map(|i| *self.observed_frame(i).agent(self.episode.voi).expect("episodes cover runs where the VoI is present"))
+            .collect()
+    }
+
+    /// The ego pose of the last observed frame.
+    pub fn last_pose(&self) -> Pose2 {
+        self.observed_frame(self.episode.observed - 1).ego
+    }
+
+    /// The frame in which future step `k` is predicted and scored: that future frame's ego
+    /// pose under `paper`, the last observed ego pose under `strict`.
+    pub fn scoring_pose(&self, k: usize) -> Pose2 {
+        match self.protocol {
+            Protocol::Paper => self.scene.frames[self.episode.future_frame(k)].ego,
+            Protocol::Strict => self.last_pose(),
+        }
+    }
+
+    /// A world point in the scoring frame of step `k` (local `(forward, left)` metres).
+    pub fn to_scoring(&self, k: usize, world: Point2<f64>) -> Point2<f64> {
+        self.scoring_pose(k).to_local(world)
+    }
+
+    /// The full grid of observed frame `i` in its own ego view (target = the VoI).
+    pub fn observed_grid(&self, i: usize, rasterizer: &Rasterizer) -> Grid {
+        rasterizer.render(self.scene, self.episode.first_frame + i, Some(self.episode.voi))
+    }
+
+    /// The static layers available for future step `k`, drawn in its scoring frame: the future
+    /// frame's own layers under `paper`, the last observed frame's under `strict`.
+    pub fn future_static_grid(&self, k: usize, rasterizer: &Rasterizer) -> Grid {
+        let frame = match self.protocol {
+            Protocol::Paper => self.episode.future_frame(k),
+            Protocol::Strict => self.episode.last_observed(),
+        };
+        let mut g = Grid::zeros(rasterizer.spec);
+        rasterizer.draw_static(&mut g, self.scene, frame, &self.scoring_pose(k));
+        g
+    }
+
+    /// The last observed frame's static layers seen from any `view` (allowed under both
+    /// protocols: the map is known at prediction time).
+    pub fn observed_static_grid(&self, view: &Pose2, spec: GridSpec) -> Grid {
+        let r = Rasterizer::new(spec);
+        let mut g = Grid::zeros(spec);
+        r.draw_static(&mut g, self.scene, self.episode.last_observed(), view);
+        g
+    }
+}
+
+/// What a predictor returns for one query.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Prediction {
+    /// Ranked trajectory hypotheses (best first), each one position per future step in that
+    /// step's scoring frame (local `(forward, left)` metres, see [`Query::scoring_pose`]).
+    pub trajectories: Vec<Vec<Point2<f64>>>,
+    /// Optional likelihood map per future step. Under `paper` the suite decodes these like the
+    /// official code (bilinear upsampling to 0.25 m, argmax for top-1, the K largest cells
+    /// for top-K); trajectories are still used for the strict trajectory-level metrics.
+    pub heatmaps: Option<Vec<Heatmap>>,
+}
+
+impl Prediction {
+    /// Checks the shape against the query.
+    pub fn validate(&self, query: &Query, predictor: &str) -> Result<()> {
+        let n = query.future_len();
+        if self.trajectories.is_empty() {
+            return Err(EvalError::Request(format!("predictor {predictor} returned no trajectory")));
+        }
+        if let Some(t) = self.trajectories.iter().find(|t| t.len() != n) {
+            return Err(EvalError::Request(format!("predictor {predictor} returned a trajectory of {} steps, {n} expected", t.len())));
+        }
+        if let Some(h) = &self.heatmaps {
+            if h.len() != n {
+                return Err(EvalError::Request(format!("predictor {predictor} returned {} heatmaps, {n} expected", h.len())));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Anything that predicts future positions of a vehicle of interest.
+pub trait Predictor: Sync {
+    /// Short name for reports (`cv`, `markov`, `infer-skip`).
+    fn name(&self) -> String;
+    /// Predicts the future of one query.
+    fn predict(&self, query: &Query) -> Result<Prediction>;
+}

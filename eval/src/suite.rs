@@ -1,0 +1,237 @@
+//! The ADE suite: runs a predictor over episodes and scores it the same way for everyone.
+
+use nalgebra::Point2;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use infer_sim::{GridSpec, Scene};
+
+use crate::episodes::{Episode, EpisodeFilter, SplitKind};
+use crate::error::{EvalError, Result};
+use crate::heatmap::Heatmap;
+use crate::metrics::{bootstrap_mean, track_horizon, TrackErrors, TrackHorizon};
+use crate::predictor::{Prediction, Predictor, Protocol, Query};
+use crate::report::{AdeReport, FoldRow, HorizonRow};
+
+/// How a run of the suite is set up.
+#[derive(Clone, Debug)]
+pub struct SuiteConfig {
+    /// Future-information protocol.
+    pub protocol: Protocol,
+    /// K of the top-K metrics.
+    pub k: usize,
+    /// Horizons in seconds (converted with each scene's frame rate).
+    pub horizons_s: Vec<f64>,
+    /// Bootstrap resamples for the confidence intervals.
+    pub bootstrap: usize,
+    /// Seed of the bootstrap (folds have their own).
+    pub seed: u64,
+    /// The grid positions are quantised to under `paper`, as the official code takes the argmax
+    /// of a 512 x 512 map of 0.25 m cells for both prediction and ground truth.
+    pub scoring_grid: GridSpec,
+}
+
+impl SuiteConfig {
+    /// The defaults: top-5, horizons 1-4 s, 1000 resamples, the paper's scoring grid.
+    pub fn new(protocol: Protocol) -> Self {
+        Self { protocol, k: 5, horizons_s: vec![1.0, 2.0, 3.0, 4.0], bootstrap: 1000, seed: 0, scoring_grid: GridSpec::PAPER }
+    }
+}
+
+/// What the report says about the data scored.
+#[derive(Clone, Debug)]
+pub struct DataDescription {
+    /// Dataset label (`kitti`, a shard folder, ...).
+    pub dataset: String,
+    /// The episode filter used.
+    pub filter: EpisodeFilter,
+    /// Fold split kind.
+    pub split: SplitKind,
+    /// Number of folds.
+    pub folds: usize,
+    /// Seed of the fold assignment.
+    pub fold_seed: u64,
+}
+
+/// Scores `predictor` on `episodes` (with fold index `folds[i]` for episode `i`).
+///
+/// `progress` is called once per finished episode (episodes run in parallel).
+pub fn evaluate(
+    predictor: &dyn Predictor,
+    scenes: &[Scene],
+    episodes: &[Episode],
+    folds: &[usize],
+    data: &DataDescription,
+    cfg: &SuiteConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Result<AdeReport> {
+    if episodes.is_empty() {
+        return Err(EvalError::Request("no trajectories to score (check the data folder and the episode filter)".into()));
+    }
+    if cfg.k == 0 {
+        return Err(EvalError::Request("K must be at least 1".into()));
+    }
+    let name = predictor.name();
+    let errors: Vec<TrackErrors> = episodes
+        .par_iter()
+        .map(|ep| {
+            let scene = &scenes[ep.scene];
+            let query = Query::new(scene, ep, cfg.protocol);
+            let pred = predictor.predict(&query)?;
+            pred.validate(&query, &name)?;
+            let e = score(&query, scene, ep, &pred, cfg);
+            progress();
+            Ok(e)
+        })
+        .collect::<Result<_>>()?;
+    let fps = scenes[episodes[0].scene].frame_rate;
+    let steps: Vec<usize> = cfg.horizons_s.iter().map(|h| (h * fps).round() as usize).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut horizons = Vec::new();
+    for (h, n) in cfg.horizons_s.iter().zip(&steps) {
+        let rows: Vec<TrackHorizon> = errors.iter().filter_map(|e| track_horizon(e, *n)).collect();
+        if rows.is_empty() {
+            continue;
+        }
+        let mut est = |f: fn(&TrackHorizon) -> f64| bootstrap_mean(&rows.iter().map(f).collect::<Vec<_>>(), cfg.bootstrap, &mut rng);
+        horizons.push(HorizonRow {
+            horizon_s: *h,
+            n_tracks: rows.len(),
+            ade: est(|r| r.ade),
+            ade_topk: est(|r| r.ade_topk),
+            fde: est(|r| r.fde),
+            hit_1m: est(|r| r.hit_1m),
+            hit_2m: est(|r| r.hit_2m),
+            min_ade: est(|r| r.min_ade),
+            min_fde: est(|r| r.min_fde),
+            miss_2m: est(|r| r.miss_2m),
+        });
+    }
+    let fold_rows: Vec<FoldRow> = (0..data.folds)
+        .map(|f| {
+            let mine: Vec<&TrackErrors> = errors.iter().zip(folds).filter(|(_, g)| **g == f).map(|(e, _)| e).collect();
+            let per = |pick: fn(&TrackHorizon) -> f64| -> Vec<Option<f64>> {
+                steps
+                    .iter()
+                    .map(|n| {
+                        let v: Vec<f64> = mine.iter().filter_map(|e| track_horizon(e, *n)).map(|r| pick(&r)).collect();
+                        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+                    })
+                    .collect()
+            };
+            FoldRow { fold: f, n_tracks: mine.len(), ade: per(|r| r.ade), ade_topk: per(|r| r.ade_topk) }
+        })
+        .collect();
+    Ok(AdeReport::new(name, cfg, data, episodes.len(), fps, horizons, fold_rows))
+}
+
+/// Snaps a point to the centre of its scoring-grid cell (points off the grid stay as they are).
+fn snap(spec: &GridSpec, p: Point2<f64>) -> Point2<f64> {
+    spec.cell_of(p).map_or(p, |(r, c)| spec.cell_centre(r, c))
+}
+
+fn decode(h: &Heatmap, scoring_res: f64) -> Heatmap {
+    let factor = (h.spec.resolution / scoring_res).round().max(1.0) as usize;
+    h.upsampled(factor)
+}
+
+fn score(query: &Query, scene: &Scene, ep: &Episode, pred: &Prediction, cfg: &SuiteConfig) -> TrackErrors {
+    let paper = cfg.protocol == Protocol::Paper;
+    let q = |p: Point2<f64>| if paper { snap(&cfg.scoring_grid, p) } else { p };
+    let k = cfg.k;
+    let trajs = &pred.trajectories[..pred.trajectories.len().min(k)];
+    let mut e = TrackErrors { top1: vec![], topk: vec![], trajectories: vec![Vec::new(); trajs.len()] };
+    for step in 0..ep.future {
+        let truth = scene.frames[ep.future_frame(step)].agent(ep.voi).expect("episodes cover runs where the VoI is present").position;
+        let gt = q(query.to_scoring(step, truth));
+        let dist = |p: Point2<f64>| (q(p) - gt).norm();
+        match pred.heatmaps.as_ref().filter(|_| paper) {
+            Some(maps) => {
+                let up = decode(&maps[step], cfg.scoring_grid.resolution);
+                let best: Vec<f64> = up.top_k(k).into_iter().map(|i| dist(query.to_scoring(step, up.cell_world(i)))).collect();
+                e.top1.push(best[0]);
+                e.topk.push(best.iter().copied().fold(f64::INFINITY, f64::min));
+            }
+            None => {
+                let d: Vec<f64> = trajs.iter().map(|t| dist(t[step])).collect();
+                e.top1.push(d[0]);
+                e.topk.push(d.iter().copied().fold(f64::INFINITY, f64::min));
+            }
+        }
+        for (i, t) in trajs.iter().enumerate() {
+            e.trajectories[i].push(dist(t[step]));
+        }
+    }
+    e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::episodes::select_episodes;
+    use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance};
+
+    /// A car driving along +x at 10 m/s from x = 10 while the ego drives along +x at 5 m/s.
+    fn scene() -> Scene {
+        Scene {
+            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            frame_rate: 10.0,
+            handedness: Handedness::Right,
+            frames: (0..60)
+                .map(|f| Frame {
+                    time: f as f64 / 10.0,
+                    ego: Pose2::new(0.5 * f as f64, 0.0, 0.0),
+                    agents: vec![AgentState {
+                        id: AgentId(1),
+                        class: AgentClass::Car,
+                        position: Point2::new(10.0 + f as f64, 2.0),
+                        heading: 0.0,
+                        length: 4.0,
+                        width: 2.0,
+                        speed: Some(10.0),
+                    }],
+                })
+                .collect(),
+            map: vec![],
+        }
+    }
+
+    /// Predicts the truth shifted by a fixed world offset (knows the answer: tests only).
+    struct Offset(f64);
+    impl Predictor for Offset {
+        fn name(&self) -> String {
+            "offset".into()
+        }
+        fn predict(&self, q: &Query) -> Result<Prediction> {
+            let last = q.observed_states().last().unwrap().position;
+            let t = (0..q.future_len())
+                .map(|k| q.to_scoring(k, Point2::new(last.x + (k + 1) as f64 + self.0, last.y)))
+                .collect();
+            Ok(Prediction { trajectories: vec![t], heatmaps: None })
+        }
+    }
+
+    fn run(offset: f64, protocol: Protocol) -> AdeReport {
+        let s = scene();
+        let eps = select_episodes(std::slice::from_ref(&s), &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        let data = DataDescription { dataset: "t".into(), filter: EpisodeFilter::PAPER, split: SplitKind::Trajectories, folds: 1, fold_seed: 0 };
+        evaluate(&Offset(offset), &[s], &eps, &[0], &data, &SuiteConfig::new(protocol), &|| {}).unwrap()
+    }
+
+    #[test]
+    fn a_constant_offset_gives_that_error_at_every_horizon() {
+        for protocol in [Protocol::Paper, Protocol::Strict] {
+            let r = run(1.5, protocol);
+            assert_eq!(r.horizons.len(), 4);
+            for h in &r.horizons {
+                // Paper mode quantises to 0.25 m cells: 1.5 m is a whole number of cells.
+                assert!((h.ade.mean - 1.5).abs() < 1e-9, "{protocol:?} {h:?}");
+                assert_eq!(h.hit_2m.mean, 1.0);
+                assert_eq!(h.hit_1m.mean, 0.0);
+                assert_eq!(h.miss_2m.mean, 0.0);
+            }
+        }
+        assert!(run(0.0, Protocol::Strict).horizons.iter().all(|h| h.ade.mean == 0.0));
+    }
+}

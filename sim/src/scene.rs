@@ -1,0 +1,387 @@
+//! The one scene representation that synthetic and real data share.
+//!
+//! A [`Scene`] is a driving sequence over time in metric world coordinates: per-frame agent
+//! states and the ego pose, static map layers, the frame rate, the traffic handedness and where
+//! the data came from. Everything downstream (rasteriser, episodes, predictors, metrics)
+//! reads scenes, so a difference in results between datasets is a difference in data.
+
+use std::sync::Arc;
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{reflect_x_axis, wrap_angle, Affine2, Pose2};
+
+/// Identifier of an agent, unique within a scene.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct AgentId(pub u32);
+
+/// Object class of an agent, following KITTI's vocabulary.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum AgentClass {
+    /// Passenger car.
+    Car,
+    /// Van.
+    Van,
+    /// Truck or bus.
+    Truck,
+    /// Pedestrian (standing or sitting).
+    Pedestrian,
+    /// Cyclist.
+    Cyclist,
+    /// Tram.
+    Tram,
+    /// Anything else.
+    Misc,
+}
+
+impl AgentClass {
+    /// Car, Van and Truck: the classes drawn in the vehicle channel and eligible as VoI.
+    pub fn is_vehicle(self) -> bool {
+        matches!(self, AgentClass::Car | AgentClass::Van | AgentClass::Truck)
+    }
+
+    /// Parses KITTI's class names (`Person_sitting` and `Person (sitting)` are pedestrians).
+    pub fn from_kitti(name: &str) -> Option<Self> {
+        Some(match name {
+            "Car" => AgentClass::Car,
+            "Van" => AgentClass::Van,
+            "Truck" => AgentClass::Truck,
+            "Pedestrian" | "Person_sitting" | "Person (sitting)" | "Person" => AgentClass::Pedestrian,
+            "Cyclist" => AgentClass::Cyclist,
+            "Tram" => AgentClass::Tram,
+            "Misc" => AgentClass::Misc,
+            _ => return None,
+        })
+    }
+
+    /// Typical footprint `(length, width)` in metres, for sources that give no box size.
+    pub fn default_size(self) -> (f32, f32) {
+        match self {
+            AgentClass::Car => (4.3, 1.8),
+            AgentClass::Van => (5.0, 2.0),
+            AgentClass::Truck => (8.0, 2.5),
+            AgentClass::Pedestrian => (0.6, 0.6),
+            AgentClass::Cyclist => (1.8, 0.6),
+            AgentClass::Tram => (15.0, 2.6),
+            AgentClass::Misc => (2.0, 1.5),
+        }
+    }
+}
+
+/// The state of one agent in one frame, in world coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AgentState {
+    /// Which agent.
+    pub id: AgentId,
+    /// Object class.
+    pub class: AgentClass,
+    /// Centre of the footprint, metres.
+    pub position: Point2<f64>,
+    /// Heading of the footprint's length axis, radians counter-clockwise from `+x`.
+    pub heading: f64,
+    /// Footprint length along the heading, metres.
+    pub length: f32,
+    /// Footprint width, metres.
+    pub width: f32,
+    /// Speed in m/s when the source knows it.
+    pub speed: Option<f64>,
+}
+
+/// One time step: the ego pose and every agent present.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    /// Seconds since the first frame of the scene.
+    pub time: f64,
+    /// The ego (sensor) pose; grids are centred on it.
+    pub ego: Pose2,
+    /// Agents present in this frame (the ego vehicle is not among them).
+    pub agents: Vec<AgentState>,
+}
+
+impl Frame {
+    /// The state of agent `id` in this frame.
+    pub fn agent(&self, id: AgentId) -> Option<&AgentState> {
+        self.agents.iter().find(|a| a.id == id)
+    }
+}
+
+/// Which side of the road traffic keeps to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Handedness {
+    /// Right-hand traffic (KITTI, most of the world).
+    Right,
+    /// Left-hand traffic (UK, Japan, ...).
+    Left,
+}
+
+impl Handedness {
+    /// The other side.
+    pub fn flipped(self) -> Self {
+        match self {
+            Handedness::Right => Handedness::Left,
+            Handedness::Left => Handedness::Right,
+        }
+    }
+}
+
+/// Where a scene came from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// Dataset name (`kitti-tracking`, `kitti-raw`, a scenario name, ...).
+    pub dataset: String,
+    /// Sequence or drive name within the dataset.
+    pub sequence: String,
+    /// Seed of a synthetic scene.
+    pub seed: Option<u64>,
+    /// Transforms applied after loading, in order (for example `mirrored`).
+    pub transforms: Vec<String>,
+}
+
+/// A static semantic layer of the map, i.e. a grid channel that does not move with agents.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum StaticChannel {
+    /// Drivable road surface.
+    Road,
+    /// Lane markings.
+    Lane,
+    /// Obstacles: buildings, vegetation, sidewalks, kerbs, parked objects.
+    Obstacles,
+}
+
+/// A closed polygon in world coordinates (vertices in order, not repeated at the end).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Polygon {
+    /// Vertices, metres.
+    pub vertices: Vec<Point2<f64>>,
+}
+
+/// A polyline with a stroke width, optionally dashed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Polyline {
+    /// Points along the line, metres.
+    pub points: Vec<Point2<f64>>,
+    /// Stroke width in metres; strokes thinner than a grid cell are drawn one cell wide.
+    pub width: f64,
+    /// `(on, off)` lengths of a dash pattern in metres; `None` is a solid line.
+    pub dash: Option<(f64, f64)>,
+}
+
+/// A layer given as geometry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VectorLayer {
+    /// The channel this layer fills.
+    pub channel: StaticChannel,
+    /// Filled areas.
+    pub polygons: Vec<Polygon>,
+    /// Stroked lines.
+    pub polylines: Vec<Polyline>,
+}
+
+/// How a raster is sampled into the grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Interpolation {
+    /// Class of the nearest pixel: right for categorical maps at a finer or equal resolution.
+    Nearest,
+    /// Bilinear blend of the class indicators: soft edges, for grids finer than the map.
+    Bilinear,
+}
+
+/// A class-id image: one byte per pixel, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClassRaster {
+    /// Pixels per row.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `width * height` class ids.
+    pub data: Vec<u8>,
+}
+
+impl ClassRaster {
+    /// The class at integer pixel `(col, row)`, `None` outside the image.
+    pub fn get(&self, col: i64, row: i64) -> Option<u8> {
+        if col < 0 || row < 0 || col as usize >= self.width || row as usize >= self.height {
+            return None;
+        }
+        Some(self.data[row as usize * self.width + col as usize])
+    }
+}
+
+/// How world coordinates map onto a raster's pixel coordinates. Pixel centres sit at integer
+/// coordinates `(col, row)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Georef {
+    /// One map for the whole scene.
+    Fixed(Affine2),
+    /// One map per frame (a registration that follows drift).
+    PerFrame(Vec<Affine2>),
+}
+
+impl Georef {
+    /// The world -> pixel map for frame `frame` (the last one for frames past the end).
+    pub fn at(&self, frame: usize) -> &Affine2 {
+        match self {
+            Georef::Fixed(a) => a,
+            Georef::PerFrame(v) => &v[frame.min(v.len() - 1)],
+        }
+    }
+
+    fn map(&self, f: impl Fn(&Affine2) -> Affine2) -> Georef {
+        match self {
+            Georef::Fixed(a) => Georef::Fixed(f(a)),
+            Georef::PerFrame(v) => Georef::PerFrame(v.iter().map(f).collect()),
+        }
+    }
+}
+
+/// A layer given as a georeferenced class raster (such as KITTI's top-view semantic maps).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RasterLayer {
+    /// The class image, shared between a scene and its transformed copies.
+    pub classes: Arc<ClassRaster>,
+    /// Which class ids fill which channel.
+    pub class_channels: Vec<(u8, StaticChannel)>,
+    /// World -> pixel coordinates.
+    pub georef: Georef,
+    /// Sampling rule.
+    pub interpolation: Interpolation,
+}
+
+/// A static map layer.
+#[derive(Clone, Debug, PartialEq)]
+pub enum MapLayer {
+    /// Polygons and polylines.
+    Vector(VectorLayer),
+    /// A georeferenced class raster.
+    Raster(RasterLayer),
+}
+
+/// A driving scene over time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    /// Where it came from.
+    pub provenance: Provenance,
+    /// Frames per second.
+    pub frame_rate: f64,
+    /// Which side traffic keeps to.
+    pub handedness: Handedness,
+    /// The frames, in time order.
+    pub frames: Vec<Frame>,
+    /// Static layers.
+    pub map: Vec<MapLayer>,
+}
+
+/// One agent over time: its states in the frames where it is present.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track {
+    /// Which agent.
+    pub id: AgentId,
+    /// Its class (from its first state).
+    pub class: AgentClass,
+    /// `(frame index, state)` in increasing frame order.
+    pub states: Vec<(usize, AgentState)>,
+}
+
+impl Track {
+    /// Splits the track at missing frames into runs of consecutive frames.
+    pub fn contiguous_runs(&self) -> Vec<&[(usize, AgentState)]> {
+        let mut runs = Vec::new();
+        let mut start = 0;
+        for i in 1..=self.states.len() {
+            if i == self.states.len() || self.states[i].0 != self.states[i - 1].0 + 1 {
+                runs.push(&self.states[start..i]);
+                start = i;
+            }
+        }
+        runs.retain(|r| !r.is_empty());
+        runs
+    }
+}
+
+impl Scene {
+    /// Every agent's track, ordered by id.
+    pub fn tracks(&self) -> Vec<Track> {
+        let mut map: std::collections::BTreeMap<AgentId, Track> = Default::default();
+        for (fi, frame) in self.frames.iter().enumerate() {
+            for a in &frame.agents {
+                map.entry(a.id)
+                    .or_insert_with(|| Track { id: a.id, class: a.class, states: Vec::new() })
+                    .states
+                    .push((fi, *a));
+            }
+        }
+        map.into_values().collect()
+    }
+
+    /// Whether any map layer fills `channel`.
+    pub fn has_channel(&self, channel: StaticChannel) -> bool {
+        self.map.iter().any(|l| match l {
+            MapLayer::Vector(v) => v.channel == channel,
+            MapLayer::Raster(r) => r.class_channels.iter().any(|(_, c)| *c == channel),
+        })
+    }
+
+    /// Applies a world-frame affine map that preserves distances (a rigid motion, possibly
+    /// with reflection) to everything in the scene.
+    ///
+    /// Headings follow the map; raster georeferences are composed with its inverse.
+    pub fn transformed(&self, t: &Affine2, label: &str) -> Scene {
+        let inv = t.inverse().expect("a rigid transform is invertible");
+        let map_heading = |h: f64| {
+            let d = t.linear * nalgebra::Vector2::new(h.cos(), h.sin());
+            wrap_angle(d.y.atan2(d.x))
+        };
+        let frames = self
+            .frames
+            .iter()
+            .map(|f| Frame {
+                time: f.time,
+                ego: Pose2 { position: t.apply(f.ego.position), heading: map_heading(f.ego.heading) },
+                agents: f
+                    .agents
+                    .iter()
+                    .map(|a| AgentState { position: t.apply(a.position), heading: map_heading(a.heading), ..*a })
+                    .collect(),
+            })
+            .collect();
+        let map = self
+            .map
+            .iter()
+            .map(|layer| match layer {
+                MapLayer::Vector(v) => MapLayer::Vector(VectorLayer {
+                    channel: v.channel,
+                    polygons: v
+                        .polygons
+                        .iter()
+                        .map(|p| Polygon { vertices: p.vertices.iter().map(|q| t.apply(*q)).collect() })
+                        .collect(),
+                    polylines: v
+                        .polylines
+                        .iter()
+                        .map(|l| Polyline { points: l.points.iter().map(|q| t.apply(*q)).collect(), ..l.clone() })
+                        .collect(),
+                }),
+                MapLayer::Raster(r) => MapLayer::Raster(RasterLayer {
+                    georef: r.georef.map(|g| g.compose(&inv)),
+                    ..r.clone()
+                }),
+            })
+            .collect();
+        let mut provenance = self.provenance.clone();
+        provenance.transforms.push(label.to_string());
+        let handedness = if t.is_reflection() { self.handedness.flipped() } else { self.handedness };
+        Scene { provenance, frame_rate: self.frame_rate, handedness, frames, map }
+    }
+
+    /// The mirror image of the scene: a right-hand scene becomes a geometrically valid
+    /// left-hand one.
+    ///
+    /// A reflection of the whole world swaps left and right in every ego frame at once, so in
+    /// each frame's grid the result is the original mirrored across the ego's forward axis
+    /// (rows flipped), whatever line is reflected across; the world `x` axis is used.
+    pub fn mirrored(&self) -> Scene {
+        self.transformed(&reflect_x_axis(), "mirrored")
+    }
+}

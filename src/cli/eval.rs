@@ -1,0 +1,167 @@
+//! `infer eval`: the ADE suite from the command line.
+
+use std::path::PathBuf;
+
+use anyhow::bail;
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, MarkovFilter};
+use infer_eval::{assign_folds, evaluate, select_episodes, AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig};
+use infer_sim::{GridSpec, Scene};
+
+use super::{write_atomic, KittiArgs};
+
+#[derive(Args, Debug, Clone)]
+pub struct EvalArgs {
+    /// What to score on: `kitti` reads the KITTI layout from --kitti-root.
+    #[arg(long, value_name = "kitti", default_value = "kitti")]
+    pub data: String,
+    #[command(flatten)]
+    pub kitti: KittiArgs,
+    /// Which predictor.
+    #[arg(long, value_enum, default_value_t = PredictorName::Cv)]
+    pub predictor: PredictorName,
+    /// What the predictor may see of the future (see `infer eval --help`).
+    ///
+    /// `paper`: future ego poses and future static layers are given, each step is scored in
+    /// its own ego frame, positions are quantised to 0.25 m cells (the official code).
+    /// `strict`: nothing of the future; all steps in the last observed ego frame.
+    #[arg(long, value_enum, default_value_t = ProtocolArg::Paper)]
+    pub protocol: ProtocolArg,
+    /// Number of cross-validation folds (per-fold ADE and their mean are reported).
+    #[arg(long, default_value_t = 5)]
+    pub folds: usize,
+    /// Fold by trajectories (the paper) or keep sequences whole.
+    #[arg(long, value_enum, default_value_t = SplitArg::Trajectories)]
+    pub split: SplitArg,
+    /// Which trajectories are scored: `paper` needs >= 6 s (2 s observed + 4 s future),
+    /// `loose` >= 3 s (horizons a track does not reach are not scored for it).
+    #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
+    pub filter: FilterArg,
+    /// K of the top-K metrics (per-step top-K as the paper; minADE_K/minFDE_K over trajectories).
+    #[arg(long, short, default_value_t = 5)]
+    pub k: usize,
+    /// Seed of the fold assignment and the bootstrap.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Bootstrap resamples for the 95% intervals.
+    #[arg(long, default_value_t = 1000)]
+    pub bootstrap: usize,
+    /// Mirror every scene (right-hand KITTI becomes left-hand traffic).
+    #[arg(long)]
+    pub mirror: bool,
+    /// Also write the report as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Also write the report as Markdown here.
+    #[arg(long, value_name = "FILE")]
+    pub markdown: Option<PathBuf>,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PredictorName {
+    /// Constant velocity from the last 0.5 s.
+    Cv,
+    /// Constant turn rate and velocity.
+    Ctrv,
+    /// Grid Bayes filter with a constant-velocity motion model (the paper's Markov baseline).
+    Markov,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProtocolArg {
+    /// Future ego poses and static layers known; per-frame scoring (official code).
+    Paper,
+    /// Nothing of the future known; scoring in the last observed ego frame.
+    Strict,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SplitArg {
+    /// Shuffle trajectories into folds.
+    Trajectories,
+    /// Keep each sequence in one fold.
+    Sequences,
+}
+
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FilterArg {
+    /// >= 60 frames at 10 Hz.
+    Paper,
+    /// >= 30 frames at 10 Hz.
+    Loose,
+}
+
+impl PredictorName {
+    pub fn build(self) -> Box<dyn Predictor> {
+        match self {
+            PredictorName::Cv => Box::new(ConstantVelocity::default()),
+            PredictorName::Ctrv => Box::new(ConstantTurnRate::default()),
+            PredictorName::Markov => Box::new(MarkovFilter::default()),
+        }
+    }
+}
+
+impl From<ProtocolArg> for Protocol {
+    fn from(p: ProtocolArg) -> Self {
+        match p {
+            ProtocolArg::Paper => Protocol::Paper,
+            ProtocolArg::Strict => Protocol::Strict,
+        }
+    }
+}
+
+pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
+    let scenes = load_scenes(&args)?;
+    let report = score(&args, &scenes, args.predictor.build().as_ref())?;
+    print!("{}", report.to_table());
+    write_outputs(&args, &report)?;
+    Ok(0)
+}
+
+pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<Vec<Scene>> {
+    if args.data != "kitti" {
+        bail!("--data {}: this build reads the KITTI layout only (--data kitti, folder from --kitti-root)", args.data);
+    }
+    let mut scenes = args.kitti.load()?.scenes;
+    if args.mirror {
+        scenes = scenes.iter().map(Scene::mirrored).collect();
+    }
+    Ok(scenes)
+}
+
+/// Runs the suite for one predictor on already loaded scenes.
+pub fn score(args: &EvalArgs, scenes: &[Scene], predictor: &dyn Predictor) -> anyhow::Result<AdeReport> {
+    let filter = match args.filter {
+        FilterArg::Paper => EpisodeFilter::PAPER,
+        FilterArg::Loose => EpisodeFilter::LOOSE,
+    };
+    let split = match args.split {
+        SplitArg::Trajectories => SplitKind::Trajectories,
+        SplitArg::Sequences => SplitKind::Sequences,
+    };
+    let episodes = select_episodes(scenes, &filter, &GridSpec::PAPER);
+    let folds = assign_folds(&episodes, args.folds, split, args.seed)?;
+    let mut cfg = SuiteConfig::new(args.protocol.into());
+    cfg.k = args.k;
+    cfg.bootstrap = args.bootstrap;
+    cfg.seed = args.seed;
+    let dataset = if args.mirror { "kitti (mirrored: left-hand)".to_string() } else { "kitti".to_string() };
+    let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.seed };
+    let bar = ProgressBar::new(episodes.len() as u64).with_message(predictor.name());
+    bar.set_style(ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} tracks {per_sec} eta {eta}").expect("valid template").progress_chars("=> "));
+    let report = evaluate(predictor, scenes, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    Ok(report)
+}
+
+fn write_outputs(args: &EvalArgs, report: &AdeReport) -> anyhow::Result<()> {
+    if let Some(p) = &args.json {
+        write_atomic(p, &report.to_json())?;
+    }
+    if let Some(p) = &args.markdown {
+        write_atomic(p, &report.to_markdown())?;
+    }
+    Ok(())
+}

@@ -1,0 +1,79 @@
+//! Argument definitions and dispatch.
+
+mod bench;
+mod data;
+mod demo;
+mod eval;
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+/// Vehicle trajectory prediction on bird's-eye-view grids: real KITTI grids, baselines and
+/// one ADE suite (INFER, IROS 2019).
+///
+/// Grids are 5 channels (target, vehicles, road, lane, obstacles) in the ego frame of each
+/// time step: the ego sits at the middle of the left edge facing +column, its left towards
+/// row 0; 512 x 512 cells of 0.25 m unless a size is given.
+#[derive(Parser, Debug)]
+#[command(name = "infer", version, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Inspect the data: per-sequence summary, or PNG renderings of grids.
+    #[command(subcommand)]
+    Data(data::DataCommand),
+    /// Score a predictor with the ADE suite and print the table.
+    Eval(eval::EvalArgs),
+    /// Print speed figures (rasterised frames per second, ...).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+    /// Run the main job end to end on the KITTI folder: summary, renderings, and the
+    /// baseline tables under both protocols, written to one folder.
+    Demo(demo::DemoArgs),
+}
+
+/// Where the KITTI folder is.
+#[derive(clap::Args, Debug, Clone)]
+pub struct KittiArgs {
+    /// Folder with the KITTI layout (tracking/training/{label_02,poses,...}, raw/trajectories.json, raw/maps).
+    #[arg(long, value_name = "DIR", default_value = infer_eval::kitti::DEFAULT_ROOT)]
+    kitti_root: PathBuf,
+    /// Leave out the raw drives that have no tracking labels (ego = track_0).
+    #[arg(long)]
+    no_raw_drives: bool,
+}
+
+impl KittiArgs {
+    fn load(&self) -> anyhow::Result<infer_eval::kitti::KittiDataset> {
+        use anyhow::Context;
+        let mut opts = infer_eval::kitti::KittiOptions::new(&self.kitti_root);
+        opts.include_raw_only = !self.no_raw_drives;
+        infer_eval::kitti::load(&opts).with_context(|| format!("loading KITTI from {}", self.kitti_root.display()))
+    }
+}
+
+/// Runs a parsed command; returns the exit code.
+pub fn run(cli: Cli) -> anyhow::Result<i32> {
+    match cli.command {
+        Command::Data(c) => data::run(c),
+        Command::Eval(a) => eval::run(a),
+        Command::Bench(c) => bench::run(c),
+        Command::Demo(a) => demo::run(a),
+    }
+}
+
+/// Writes `text` to `path` through a temporary file and a rename, so no partial file is left.
+pub fn write_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
