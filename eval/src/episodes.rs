@@ -4,8 +4,8 @@
 //! frame of a run of consecutive frames, then followed for up to 4 s. Windows are given in
 //! seconds and converted with each scene's frame rate, so other frame rates work unchanged.
 
-use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -83,7 +83,8 @@ pub fn select_episodes(scenes: &[Scene], filter: &EpisodeFilter, visible: &GridS
                 }
                 let future = (run.len() - observed).min(future_max);
                 let window = &run[..observed + future];
-                let inside = window.iter().all(|(f, s)| visible.cell_of(scene.frames[*f].ego.to_local(s.position)).is_some());
+                let inside =
+                    window.iter().all(|(f, s)| visible.cell_of(scene.frames[*f].ego.to_local(s.position)).is_some());
                 if inside {
                     out.push(Episode {
                         scene: si,
@@ -141,7 +142,7 @@ pub fn assign_folds(episodes: &[Episode], folds: usize, kind: SplitKind, seed: u
             }
             // Shuffle first so equal-sized sequences land in seed-dependent folds.
             seqs.shuffle(&mut rng);
-            seqs.sort_by(|a, b| b.1.cmp(&a.1));
+            seqs.sort_by_key(|s| std::cmp::Reverse(s.1));
             let mut load = vec![0usize; folds];
             let mut of_seq = std::collections::HashMap::new();
             for (s, n) in seqs {
@@ -174,7 +175,15 @@ mod tests {
                     time: f as f64 / fps,
                     ego: Pose2::new(0.0, 0.0, 0.0),
                     agents: present(f)
-                        .then(|| AgentState { id: AgentId(3), class, position: Point2::new(20.0, 0.0), heading: 0.0, length: 4.0, width: 2.0, speed: None })
+                        .then(|| AgentState {
+                            id: AgentId(3),
+                            class,
+                            position: Point2::new(20.0, 0.0),
+                            heading: 0.0,
+                            length: 4.0,
+                            width: 2.0,
+                            speed: None,
+                        })
                         .into_iter()
                         .collect(),
                 })
@@ -190,7 +199,7 @@ mod tests {
         assert_eq!(e.len(), 1);
         assert_eq!((e[0].first_frame, e[0].observed, e[0].future), (0, 20, 40));
         let short = scene(10.0, 59, |_| true, AgentClass::Car);
-        assert!(select_episodes(&[short.clone()], &EpisodeFilter::PAPER, &GridSpec::PAPER).is_empty());
+        assert!(select_episodes(std::slice::from_ref(&short), &EpisodeFilter::PAPER, &GridSpec::PAPER).is_empty());
         let loose = select_episodes(&[short], &EpisodeFilter::LOOSE, &GridSpec::PAPER);
         assert_eq!(loose[0].future, 39);
     }
@@ -216,7 +225,14 @@ mod tests {
     #[test]
     fn folds_are_balanced_and_reproducible() {
         let eps: Vec<Episode> = (0..23)
-            .map(|i| Episode { scene: 0, sequence: format!("s{}", i % 7), voi: AgentId(i), first_frame: 0, observed: 20, future: 40 })
+            .map(|i| Episode {
+                scene: 0,
+                sequence: format!("s{}", i % 7),
+                voi: AgentId(i),
+                first_frame: 0,
+                observed: 20,
+                future: 40,
+            })
             .collect();
         let a = assign_folds(&eps, 5, SplitKind::Trajectories, 1).unwrap();
         assert_eq!(a, assign_folds(&eps, 5, SplitKind::Trajectories, 1).unwrap());

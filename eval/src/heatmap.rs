@@ -30,7 +30,8 @@ impl Heatmap {
             return self.clone();
         }
         let (rows, cols) = (self.spec.rows, self.spec.cols);
-        let spec = GridSpec { rows: rows * factor, cols: cols * factor, resolution: self.spec.resolution / factor as f64 };
+        let spec =
+            GridSpec { rows: rows * factor, cols: cols * factor, resolution: self.spec.resolution / factor as f64 };
         let f = factor as f64;
         // Source coordinate and blend weight for each output index along one axis.
         let axis = |n: usize, out: usize| -> Vec<(usize, usize, f32)> {
@@ -79,8 +80,25 @@ impl Heatmap {
         self.top_k(1)[0]
     }
 
+    /// World position of cell `index` refined below the cell size: a parabola through the
+    /// cell and its two neighbours along each axis puts the peak between cell centres (offset
+    /// clamped to half a cell; edges and flat neighbourhoods keep the centre).
+    pub fn refined_world(&self, index: usize) -> Point2<f64> {
+        let (rows, cols) = (self.spec.rows, self.spec.cols);
+        let (r, c) = (index / cols, index % cols);
+        let v = |r: usize, c: usize| self.data[r * cols + c] as f64;
+        let offset = |l: f64, m: f64, h: f64| {
+            let curv = l - 2.0 * m + h;
+            if curv < -1e-12 { (0.5 * (l - h) / curv).clamp(-0.5, 0.5) } else { 0.0 }
+        };
+        let du = if c > 0 && c + 1 < cols { offset(v(r, c - 1), v(r, c), v(r, c + 1)) } else { 0.0 };
+        let dv = if r > 0 && r + 1 < rows { offset(v(r - 1, c), v(r, c), v(r + 1, c)) } else { 0.0 };
+        self.view.to_world(self.spec.cell_coords_to_local(c as f64 + 0.5 + du, r as f64 + 0.5 + dv))
+    }
+
     /// Up to `k` local maxima, strongest first, each at least `radius` metres from every
-    /// stronger one kept (greedy non-maximum suppression). World positions.
+    /// stronger one kept (greedy non-maximum suppression). World positions, refined below the
+    /// cell size ([`Heatmap::refined_world`]).
     pub fn peaks(&self, k: usize, radius: f64) -> Vec<Point2<f64>> {
         let mut order: Vec<usize> = (0..self.data.len()).filter(|i| self.data[*i] > 0.0).collect();
         order.sort_by(|a, b| self.data[*b].total_cmp(&self.data[*a]).then(a.cmp(b)));
@@ -89,13 +107,13 @@ impl Heatmap {
             if kept.len() == k {
                 break;
             }
-            let p = self.cell_world(i);
+            let p = self.refined_world(i);
             if kept.iter().all(|q| (p - q).norm() >= radius) {
                 kept.push(p);
             }
         }
         if kept.is_empty() && k > 0 && !self.data.is_empty() {
-            kept.push(self.cell_world(self.argmax()));
+            kept.push(self.refined_world(self.argmax()));
         }
         kept
     }
@@ -128,7 +146,11 @@ mod tests {
     #[test]
     fn upsampling_matches_pytorch_half_pixel_bilinear() {
         // Row [0, 1] upsampled x2 with align_corners=False: [0, 0.25, 0.75, 1].
-        let h = Heatmap { spec: GridSpec { rows: 1, cols: 2, resolution: 0.5 }, view: Pose2::new(0.0, 0.0, 0.0), data: vec![0.0, 1.0] };
+        let h = Heatmap {
+            spec: GridSpec { rows: 1, cols: 2, resolution: 0.5 },
+            view: Pose2::new(0.0, 0.0, 0.0),
+            data: vec![0.0, 1.0],
+        };
         let u = h.upsampled(2);
         assert_eq!(u.spec, GridSpec { rows: 2, cols: 4, resolution: 0.25 });
         assert_eq!(&u.data[..4], &[0.0, 0.25, 0.75, 1.0]);
@@ -140,10 +162,29 @@ mod tests {
     }
 
     #[test]
+    fn refinement_finds_a_gaussian_between_cell_centres() {
+        // A Gaussian centred at column 4.8, row 2.3 (continuous cell coordinates).
+        let mut h = map(6, 10, &[]);
+        for r in 0..6 {
+            for c in 0..10 {
+                let (du, dv) = (c as f64 + 0.5 - 4.8, r as f64 + 0.5 - 2.3);
+                h.data[r * 10 + c] = (-(du * du + dv * dv) / 2.0).exp() as f32;
+            }
+        }
+        let truth = h.view.to_world(h.spec.cell_coords_to_local(4.8, 2.3));
+        let coarse = (h.cell_world(h.argmax()) - truth).norm();
+        let fine = (h.refined_world(h.argmax()) - truth).norm();
+        assert!(fine < 0.1 * h.spec.resolution && fine < coarse, "{fine} vs {coarse}");
+    }
+
+    #[test]
     fn peaks_suppress_neighbours() {
         let h = map(1, 10, &[(2, 1.0), (3, 0.9), (7, 0.5)]);
         let p = h.peaks(3, 1.0);
         assert_eq!(p.len(), 2); // cell 3 is 0.5 m from cell 2
-        assert!((p[0].x - 1.25).abs() < 1e-12 && (p[1].x - 3.75).abs() < 1e-12);
+        // Cell 2 (centre 1.25 m) leans towards its strong neighbour; cell 7 (3.75 m) is isolated.
+        let lean = 0.5 * 0.9 / (0.9 - 2.0) * -0.5; // parabola offset in cells, times 0.5 m
+        assert!((p[0].x - (1.25 + lean)).abs() < 1e-6, "{p:?}");
+        assert!((p[1].x - 3.75).abs() < 1e-12);
     }
 }

@@ -14,9 +14,9 @@ pub mod predictor;
 pub mod report;
 pub mod suite;
 
-pub use episodes::{assign_folds, select_episodes, Episode, EpisodeFilter, SplitKind};
+pub use episodes::{Episode, EpisodeFilter, SplitKind, assign_folds, select_episodes};
 pub use error::{EvalError, Result};
 pub use heatmap::Heatmap;
 pub use predictor::{Prediction, Predictor, Protocol, Query};
 pub use report::AdeReport;
-pub use suite::{evaluate, DataDescription, SuiteConfig};
+pub use suite::{DataDescription, SuiteConfig, evaluate};

@@ -85,7 +85,9 @@ pub fn bootstrap_mean(values: &[f64], resamples: usize, rng: &mut ChaCha8Rng) ->
         return Estimate { mean: m, ci_low: m, ci_high: m };
     }
     let mut means: Vec<f64> = (0..resamples)
-        .map(|_| (0..values.len()).map(|_| values[rng.random_range(0..values.len())]).sum::<f64>() / values.len() as f64)
+        .map(|_| {
+            (0..values.len()).map(|_| values[rng.random_range(0..values.len())]).sum::<f64>() / values.len() as f64
+        })
         .collect();
     means.sort_by(|a, b| a.total_cmp(b));
     let q = |p: f64| means[((means.len() - 1) as f64 * p).round() as usize];
@@ -98,7 +100,11 @@ mod tests {
     use rand::SeedableRng;
 
     fn errs(top1: &[f64], topk: &[f64], trajs: &[&[f64]]) -> TrackErrors {
-        TrackErrors { top1: top1.to_vec(), topk: topk.to_vec(), trajectories: trajs.iter().map(|t| t.to_vec()).collect() }
+        TrackErrors {
+            top1: top1.to_vec(),
+            topk: topk.to_vec(),
+            trajectories: trajs.iter().map(|t| t.to_vec()).collect(),
+        }
     }
 
     #[test]

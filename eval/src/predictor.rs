@@ -3,7 +3,7 @@
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
-use infer_sim::{AgentId, AgentState, Frame, Grid, GridSpec, Pose2, Rasterizer, Scene};
+use infer_sim::{AgentId, AgentState, Frame, Grid, Pose2, Rasterizer, Scene};
 
 use crate::episodes::Episode;
 use crate::error::{EvalError, Result};
@@ -25,8 +25,12 @@ impl Protocol {
     /// The sentence every report states.
     pub fn future_information(self) -> &'static str {
         match self {
-            Protocol::Paper => "paper: predictors see the future ego poses and future static layers (road, lane, obstacles); each future step is scored in its own frame's ego coordinates",
-            Protocol::Strict => "strict: predictors see nothing of the future; every step is scored in the ego frame of the last observed frame, with that frame's static layers",
+            Protocol::Paper => {
+                "paper: predictors see the future ego poses and future static layers (road, lane, obstacles); each future step is scored in its own frame's ego coordinates"
+            }
+            Protocol::Strict => {
+                "strict: predictors see nothing of the future; every step is scored in the ego frame of the last observed frame, with that frame's static layers"
+            }
         }
     }
 
@@ -87,7 +91,9 @@ impl<'a> Query<'a> {
     /// The VoI's observed states, oldest first, world coordinates.
     pub fn observed_states(&self) -> Vec<AgentState> {
         (0..self.episode.observed)
-            .map(|i| *self.observed_frame(i).agent(self.episode.voi).expect("episodes cover runs where the VoI is present"))
+            .map(|i| {
+                *self.observed_frame(i).agent(self.episode.voi).expect("episodes cover runs where the VoI is present")
+            })
             .collect()
     }
 
@@ -126,15 +132,6 @@ impl<'a> Query<'a> {
         rasterizer.draw_static(&mut g, self.scene, frame, &self.scoring_pose(k));
         g
     }
-
-    /// The last observed frame's static layers seen from any `view` (allowed under both
-    /// protocols: the map is known at prediction time).
-    pub fn observed_static_grid(&self, view: &Pose2, spec: GridSpec) -> Grid {
-        let r = Rasterizer::new(spec);
-        let mut g = Grid::zeros(spec);
-        r.draw_static(&mut g, self.scene, self.episode.last_observed(), view);
-        g
-    }
 }
 
 /// What a predictor returns for one query.
@@ -157,12 +154,16 @@ impl Prediction {
             return Err(EvalError::Request(format!("predictor {predictor} returned no trajectory")));
         }
         if let Some(t) = self.trajectories.iter().find(|t| t.len() != n) {
-            return Err(EvalError::Request(format!("predictor {predictor} returned a trajectory of {} steps, {n} expected", t.len())));
+            return Err(EvalError::Request(format!(
+                "predictor {predictor} returned a trajectory of {} steps, {n} expected",
+                t.len()
+            )));
         }
-        if let Some(h) = &self.heatmaps {
-            if h.len() != n {
-                return Err(EvalError::Request(format!("predictor {predictor} returned {} heatmaps, {n} expected", h.len())));
-            }
+        if let Some(h) = self.heatmaps.as_ref().filter(|h| h.len() != n) {
+            return Err(EvalError::Request(format!(
+                "predictor {predictor} returned {} heatmaps, {n} expected",
+                h.len()
+            )));
         }
         Ok(())
     }
@@ -174,4 +175,77 @@ pub trait Predictor: Sync {
     fn name(&self) -> String;
     /// Predicts the future of one query.
     fn predict(&self, query: &Query) -> Result<Prediction>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use infer_sim::{
+        AgentClass, AgentState, Channel, GridSpec, MapLayer, Polygon, Provenance, StaticChannel, VectorLayer,
+    };
+    use nalgebra::Point2;
+
+    /// Ego drives +x at 10 m/s and turns slowly; a square of road sits at x in [30, 40].
+    fn scene() -> Scene {
+        let road = VectorLayer {
+            channel: StaticChannel::Road,
+            polygons: vec![Polygon {
+                vertices: vec![
+                    Point2::new(30.0, -5.0),
+                    Point2::new(40.0, -5.0),
+                    Point2::new(40.0, 5.0),
+                    Point2::new(30.0, 5.0),
+                ],
+            }],
+            polylines: vec![],
+        };
+        Scene {
+            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            frame_rate: 10.0,
+            handedness: infer_sim::Handedness::Right,
+            frames: (0..30)
+                .map(|f| Frame {
+                    time: f as f64 / 10.0,
+                    ego: Pose2::new(f as f64, 0.0, 0.01 * f as f64),
+                    agents: vec![AgentState {
+                        id: AgentId(1),
+                        class: AgentClass::Car,
+                        position: Point2::new(50.0 + f as f64, 0.0),
+                        heading: 0.0,
+                        length: 4.0,
+                        width: 2.0,
+                        speed: None,
+                    }],
+                })
+                .collect(),
+            map: vec![MapLayer::Vector(road)],
+        }
+    }
+
+    #[test]
+    fn protocols_differ_only_in_what_the_future_reveals() {
+        let s = scene();
+        let ep = Episode { scene: 0, sequence: "s".into(), voi: AgentId(1), first_frame: 0, observed: 20, future: 10 };
+        let r = Rasterizer::new(GridSpec::square(64, 1.0));
+        let paper = Query::new(&s, &ep, Protocol::Paper);
+        let strict = Query::new(&s, &ep, Protocol::Strict);
+        assert_eq!(paper.scoring_pose(5), s.frames[25].ego);
+        assert_eq!(strict.scoring_pose(5), s.frames[19].ego);
+        assert_eq!(paper.observed_states().len(), 20);
+        // Static layers of a future step: drawn in the future ego frame under paper, in the
+        // last observed frame under strict.
+        let mut expect_paper = Grid::zeros(r.spec);
+        r.draw_static(&mut expect_paper, &s, 25, &s.frames[25].ego);
+        assert_eq!(paper.future_static_grid(5, &r), expect_paper);
+        let mut expect_strict = Grid::zeros(r.spec);
+        r.draw_static(&mut expect_strict, &s, 19, &s.frames[19].ego);
+        assert_eq!(strict.future_static_grid(5, &r), expect_strict);
+        assert_ne!(expect_paper, expect_strict);
+        // Neither grid shows any agent.
+        assert!(expect_paper.channel(Channel::Vehicles).iter().all(|v| *v == 0.0));
+        // Scoring coordinates follow the pose.
+        let w = Point2::new(60.0, 0.0);
+        assert_eq!(strict.to_scoring(9, w), s.frames[19].ego.to_local(w));
+        assert_eq!(paper.to_scoring(9, w), s.frames[29].ego.to_local(w));
+    }
 }

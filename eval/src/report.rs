@@ -144,23 +144,35 @@ impl AdeReport {
             metric("miss rate 2 m".into(), &|h| est(&h.miss_2m, true)),
         ];
         for f in &self.per_fold {
-            rows.push((format!("fold {} ADE top-1 (n={})", f.fold, f.n_tracks), f.ade.iter().take(self.horizons.len()).map(opt).collect()));
+            rows.push((
+                format!("fold {} ADE top-1 (n={})", f.fold, f.n_tracks),
+                f.ade.iter().take(self.horizons.len()).map(opt).collect(),
+            ));
         }
-        rows.push(("mean over folds, top-1".into(), self.fold_mean_ade.iter().take(self.horizons.len()).map(opt).collect()));
-        rows.push((format!("mean over folds, top-{k}"), self.fold_mean_ade_topk.iter().take(self.horizons.len()).map(opt).collect()));
+        rows.push((
+            "mean over folds, top-1".into(),
+            self.fold_mean_ade.iter().take(self.horizons.len()).map(opt).collect(),
+        ));
+        rows.push((
+            format!("mean over folds, top-{k}"),
+            self.fold_mean_ade_topk.iter().take(self.horizons.len()).map(opt).collect(),
+        ));
         rows
     }
 
     fn heading(&self) -> String {
         format!(
-            "{} on {} ({:.0} Hz, {} tracks of >= {:.0} s, {} {:?} folds, seed {}), protocol {}, K = {}, 95% bootstrap CI over tracks ({} resamples)",
+            "{} on {} ({:.0} Hz, {} tracks of >= {:.0} s, {} folds by {}, seed {}), protocol {}, K = {}, 95% bootstrap CI over tracks ({} resamples)",
             self.predictor,
             self.dataset,
             self.frame_rate,
             self.n_tracks,
             self.filter.min_total_s,
             self.folds,
-            self.split,
+            match self.split {
+                SplitKind::Trajectories => "trajectory",
+                SplitKind::Sequences => "sequence",
+            },
             self.fold_seed,
             self.protocol.name(),
             self.k,
@@ -192,7 +204,12 @@ impl AdeReport {
 
     /// A Markdown section.
     pub fn to_markdown(&self) -> String {
-        let mut out = format!("### {}\n\n{}.\n\nFuture information: {}.\n\n| metric |", self.predictor, self.heading(), self.future_information);
+        let mut out = format!(
+            "### {}\n\n{}.\n\nFuture information: {}.\n\n| metric |",
+            self.predictor,
+            self.heading(),
+            self.future_information
+        );
         for h in &self.horizons {
             out += &format!(" {} s |", h.horizon_s);
         }

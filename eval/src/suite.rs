@@ -10,7 +10,7 @@ use infer_sim::{GridSpec, Scene};
 use crate::episodes::{Episode, EpisodeFilter, SplitKind};
 use crate::error::{EvalError, Result};
 use crate::heatmap::Heatmap;
-use crate::metrics::{bootstrap_mean, track_horizon, TrackErrors, TrackHorizon};
+use crate::metrics::{TrackErrors, TrackHorizon, bootstrap_mean, track_horizon};
 use crate::predictor::{Prediction, Predictor, Protocol, Query};
 use crate::report::{AdeReport, FoldRow, HorizonRow};
 
@@ -35,7 +35,14 @@ pub struct SuiteConfig {
 impl SuiteConfig {
     /// The defaults: top-5, horizons 1-4 s, 1000 resamples, the paper's scoring grid.
     pub fn new(protocol: Protocol) -> Self {
-        Self { protocol, k: 5, horizons_s: vec![1.0, 2.0, 3.0, 4.0], bootstrap: 1000, seed: 0, scoring_grid: GridSpec::PAPER }
+        Self {
+            protocol,
+            k: 5,
+            horizons_s: vec![1.0, 2.0, 3.0, 4.0],
+            bootstrap: 1000,
+            seed: 0,
+            scoring_grid: GridSpec::PAPER,
+        }
     }
 }
 
@@ -67,7 +74,9 @@ pub fn evaluate(
     progress: &(dyn Fn() + Sync),
 ) -> Result<AdeReport> {
     if episodes.is_empty() {
-        return Err(EvalError::Request("no trajectories to score (check the data folder and the episode filter)".into()));
+        return Err(EvalError::Request(
+            "no trajectories to score (check the data folder and the episode filter)".into(),
+        ));
     }
     if cfg.k == 0 {
         return Err(EvalError::Request("K must be at least 1".into()));
@@ -94,7 +103,9 @@ pub fn evaluate(
         if rows.is_empty() {
             continue;
         }
-        let mut est = |f: fn(&TrackHorizon) -> f64| bootstrap_mean(&rows.iter().map(f).collect::<Vec<_>>(), cfg.bootstrap, &mut rng);
+        let mut est = |f: fn(&TrackHorizon) -> f64| {
+            bootstrap_mean(&rows.iter().map(f).collect::<Vec<_>>(), cfg.bootstrap, &mut rng)
+        };
         horizons.push(HorizonRow {
             horizon_s: *h,
             n_tracks: rows.len(),
@@ -143,13 +154,17 @@ fn score(query: &Query, scene: &Scene, ep: &Episode, pred: &Prediction, cfg: &Su
     let trajs = &pred.trajectories[..pred.trajectories.len().min(k)];
     let mut e = TrackErrors { top1: vec![], topk: vec![], trajectories: vec![Vec::new(); trajs.len()] };
     for step in 0..ep.future {
-        let truth = scene.frames[ep.future_frame(step)].agent(ep.voi).expect("episodes cover runs where the VoI is present").position;
+        let truth = scene.frames[ep.future_frame(step)]
+            .agent(ep.voi)
+            .expect("episodes cover runs where the VoI is present")
+            .position;
         let gt = q(query.to_scoring(step, truth));
         let dist = |p: Point2<f64>| (q(p) - gt).norm();
         match pred.heatmaps.as_ref().filter(|_| paper) {
             Some(maps) => {
                 let up = decode(&maps[step], cfg.scoring_grid.resolution);
-                let best: Vec<f64> = up.top_k(k).into_iter().map(|i| dist(query.to_scoring(step, up.cell_world(i)))).collect();
+                let best: Vec<f64> =
+                    up.top_k(k).into_iter().map(|i| dist(query.to_scoring(step, up.cell_world(i)))).collect();
                 e.top1.push(best[0]);
                 e.topk.push(best.iter().copied().fold(f64::INFINITY, f64::min));
             }
@@ -215,7 +230,13 @@ mod tests {
     fn run(offset: f64, protocol: Protocol) -> AdeReport {
         let s = scene();
         let eps = select_episodes(std::slice::from_ref(&s), &EpisodeFilter::PAPER, &GridSpec::PAPER);
-        let data = DataDescription { dataset: "t".into(), filter: EpisodeFilter::PAPER, split: SplitKind::Trajectories, folds: 1, fold_seed: 0 };
+        let data = DataDescription {
+            dataset: "t".into(),
+            filter: EpisodeFilter::PAPER,
+            split: SplitKind::Trajectories,
+            folds: 1,
+            fold_seed: 0,
+        };
         evaluate(&Offset(offset), &[s], &eps, &[0], &data, &SuiteConfig::new(protocol), &|| {}).unwrap()
     }
 

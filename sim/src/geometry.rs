@@ -105,10 +105,7 @@ impl Affine2 {
 
     /// `self ∘ other`: first `other`, then `self`.
     pub fn compose(&self, other: &Affine2) -> Affine2 {
-        Affine2 {
-            linear: self.linear * other.linear,
-            translation: self.linear * other.translation + self.translation,
-        }
+        Affine2 { linear: self.linear * other.linear, translation: self.linear * other.translation + self.translation }
     }
 
     /// The inverse map, or `None` when the linear part is singular.

@@ -91,7 +91,8 @@ pub enum Channel {
 
 impl Channel {
     /// All channels in storage order.
-    pub const ALL: [Channel; 5] = [Channel::Target, Channel::Vehicles, Channel::Road, Channel::Lane, Channel::Obstacles];
+    pub const ALL: [Channel; 5] =
+        [Channel::Target, Channel::Vehicles, Channel::Road, Channel::Lane, Channel::Obstacles];
 
     /// Lower-case name.
     pub fn name(self) -> &'static str {

@@ -28,10 +28,10 @@ pub mod raster;
 pub mod render;
 pub mod scene;
 
-pub use geometry::{wrap_angle, Affine2, Pose2};
+pub use geometry::{Affine2, Pose2, wrap_angle};
 pub use grid::{Channel, Grid, GridSpec};
 pub use raster::{RasterParameters, Rasterizer};
 pub use scene::{
-    AgentClass, AgentId, AgentState, ClassRaster, Frame, Georef, Handedness, Interpolation, MapLayer, Polygon, Polyline,
-    Provenance, RasterLayer, Scene, StaticChannel, Track, VectorLayer,
+    AgentClass, AgentId, AgentState, ClassRaster, Frame, Georef, Handedness, Interpolation, MapLayer, Polygon,
+    Polyline, Provenance, RasterLayer, Scene, StaticChannel, Track, VectorLayer,
 };

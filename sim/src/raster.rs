@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Affine2, Pose2};
 use crate::grid::{Channel, Grid, GridSpec};
-use crate::scene::{AgentId, AgentState, Interpolation, MapLayer, Polyline, RasterLayer, Scene, StaticChannel, VectorLayer};
+use crate::scene::{
+    AgentId, AgentState, Interpolation, MapLayer, Polyline, RasterLayer, Scene, StaticChannel, VectorLayer,
+};
 
 /// Knobs of the rasteriser.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -87,7 +89,14 @@ impl Rasterizer {
         for a in agents.iter().filter(|a| a.class.is_vehicle() && Some(a.id) != exclude) {
             let centre = view.to_local(a.position);
             let h = view.heading_to_local(a.heading);
-            fill_rectangle(out, &spec, centre, Vector2::new(h.cos(), h.sin()), a.length as f64 / 2.0, a.width as f64 / 2.0);
+            fill_rectangle(
+                out,
+                &spec,
+                centre,
+                Vector2::new(h.cos(), h.sin()),
+                a.length as f64 / 2.0,
+                a.width as f64 / 2.0,
+            );
         }
     }
 
@@ -125,7 +134,8 @@ impl Rasterizer {
         let spec = self.spec;
         let out = grid.channel_mut(static_channel(layer.channel));
         for poly in &layer.polygons {
-            let pts: Vec<(f64, f64)> = poly.vertices.iter().map(|p| spec.local_to_cell_coords(view.to_local(*p))).collect();
+            let pts: Vec<(f64, f64)> =
+                poly.vertices.iter().map(|p| spec.local_to_cell_coords(view.to_local(*p))).collect();
             fill_polygon(out, &spec, &pts);
         }
         for line in &layer.polylines {
@@ -155,7 +165,9 @@ impl Rasterizer {
                 let idx = r * spec.cols + c;
                 match layer.interpolation {
                     Interpolation::Nearest => {
-                        if let Some(ch) = raster.get(p.x.round() as i64, p.y.round() as i64).and_then(|k| lut[k as usize]) {
+                        if let Some(ch) =
+                            raster.get(p.x.round() as i64, p.y.round() as i64).and_then(|k| lut[k as usize])
+                        {
                             grid.data[ch * n + idx] = 1.0;
                         }
                     }
@@ -163,7 +175,12 @@ impl Rasterizer {
                         let (x0, y0) = (p.x.floor(), p.y.floor());
                         let (fx, fy) = (p.x - x0, p.y - y0);
                         let mut acc = [0.0f64; 5];
-                        for (dx, dy, w) in [(0, 0, (1.0 - fx) * (1.0 - fy)), (1, 0, fx * (1.0 - fy)), (0, 1, (1.0 - fx) * fy), (1, 1, fx * fy)] {
+                        for (dx, dy, w) in [
+                            (0, 0, (1.0 - fx) * (1.0 - fy)),
+                            (1, 0, fx * (1.0 - fy)),
+                            (0, 1, (1.0 - fx) * fy),
+                            (1, 1, fx * fy),
+                        ] {
                             if let Some(ch) = raster.get(x0 as i64 + dx, y0 as i64 + dy).and_then(|k| lut[k as usize]) {
                                 acc[ch] += w;
                             }
@@ -193,7 +210,14 @@ fn static_channel(c: StaticChannel) -> Channel {
 /// Sets to 1 every cell whose centre lies in the oriented rectangle (local metres: centre,
 /// unit axis, half-length, half-width). A rectangle smaller than a cell still marks the cell
 /// holding its centre, so small or distant objects never vanish.
-fn fill_rectangle(out: &mut [f32], spec: &GridSpec, centre: Point2<f64>, axis: Vector2<f64>, half_len: f64, half_wid: f64) {
+fn fill_rectangle(
+    out: &mut [f32],
+    spec: &GridSpec,
+    centre: Point2<f64>,
+    axis: Vector2<f64>,
+    half_len: f64,
+    half_wid: f64,
+) {
     let side = Vector2::new(-axis.y, axis.x);
     let ext_x = (axis.x * half_len).abs() + (side.x * half_wid).abs();
     let ext_y = (axis.y * half_len).abs() + (side.y * half_wid).abs();
@@ -299,7 +323,15 @@ mod tests {
     }
 
     fn car(id: u32, x: f64, y: f64, heading: f64, length: f32, width: f32) -> AgentState {
-        AgentState { id: AgentId(id), class: AgentClass::Car, position: Point2::new(x, y), heading, length, width, speed: None }
+        AgentState {
+            id: AgentId(id),
+            class: AgentClass::Car,
+            position: Point2::new(x, y),
+            heading,
+            length,
+            width,
+            speed: None,
+        }
     }
 
     fn on_cells(grid: &Grid, ch: Channel) -> Vec<(usize, usize)> {
@@ -338,7 +370,11 @@ mod tests {
 
     #[test]
     fn diagonal_box_marks_centre_and_corners_inside() {
-        let s = scene_with(vec![car(1, 20.0, 0.0, std::f64::consts::FRAC_PI_4, 4.0, 2.0)], vec![], Pose2::new(0.0, 0.0, 0.0));
+        let s = scene_with(
+            vec![car(1, 20.0, 0.0, std::f64::consts::FRAC_PI_4, 4.0, 2.0)],
+            vec![],
+            Pose2::new(0.0, 0.0, 0.0),
+        );
         let g = Rasterizer::new(spec()).render(&s, 0, None);
         let spec = spec();
         let at = |f: f64, l: f64| {
@@ -356,7 +392,11 @@ mod tests {
 
     #[test]
     fn target_is_a_gaussian_peaking_at_the_voi_and_vehicle_channel_excludes_it() {
-        let s = scene_with(vec![car(1, 10.25, 0.25, 0.0, 4.0, 2.0), car(2, 20.0, -5.0, 0.0, 4.0, 2.0)], vec![], Pose2::new(0.0, 0.0, 0.0));
+        let s = scene_with(
+            vec![car(1, 10.25, 0.25, 0.0, 4.0, 2.0), car(2, 20.0, -5.0, 0.0, 4.0, 2.0)],
+            vec![],
+            Pose2::new(0.0, 0.0, 0.0),
+        );
         let r = Rasterizer::new(spec());
         let g = r.render(&s, 0, Some(AgentId(1)));
         let t = g.channel(Channel::Target);
@@ -378,13 +418,24 @@ mod tests {
     fn polygon_and_dashed_polyline_fill_their_channels() {
         let road = VectorLayer {
             channel: StaticChannel::Road,
-            polygons: vec![Polygon { vertices: vec![Point2::new(0.0, -3.0), Point2::new(30.0, -3.0), Point2::new(30.0, 3.0), Point2::new(0.0, 3.0)] }],
+            polygons: vec![Polygon {
+                vertices: vec![
+                    Point2::new(0.0, -3.0),
+                    Point2::new(30.0, -3.0),
+                    Point2::new(30.0, 3.0),
+                    Point2::new(0.0, 3.0),
+                ],
+            }],
             polylines: vec![],
         };
         let lane = VectorLayer {
             channel: StaticChannel::Lane,
             polygons: vec![],
-            polylines: vec![Polyline { points: vec![Point2::new(0.0, 0.0), Point2::new(30.0, 0.0)], width: 0.15, dash: Some((3.0, 3.0)) }],
+            polylines: vec![Polyline {
+                points: vec![Point2::new(0.0, 0.0), Point2::new(30.0, 0.0)],
+                width: 0.15,
+                dash: Some((3.0, 3.0)),
+            }],
         };
         let s = scene_with(vec![], vec![MapLayer::Vector(road), MapLayer::Vector(lane)], Pose2::new(0.0, 0.0, 0.0));
         let g = Rasterizer::new(spec()).render(&s, 0, None);
@@ -407,13 +458,22 @@ mod tests {
         let mut data = vec![0u8; 100 * 100];
         for row in 0..100 {
             for col in 0..100 {
-                data[row * 100 + col] = if (40..60).contains(&col) { 1 } else if col >= 80 { 3 } else { 0 };
+                data[row * 100 + col] = if (40..60).contains(&col) {
+                    1
+                } else if col >= 80 {
+                    3
+                } else {
+                    0
+                };
             }
         }
         let layer = RasterLayer {
             classes: Arc::new(ClassRaster { width: 100, height: 100, data }),
             class_channels: vec![(1, StaticChannel::Road), (3, StaticChannel::Obstacles)],
-            georef: Georef::Fixed(Affine2 { linear: nalgebra::Matrix2::new(1.0, 0.0, 0.0, -1.0), translation: Vector2::zeros() }),
+            georef: Georef::Fixed(Affine2 {
+                linear: nalgebra::Matrix2::new(1.0, 0.0, 0.0, -1.0),
+                translation: Vector2::zeros(),
+            }),
             interpolation: Interpolation::Nearest,
         };
         // Ego at (30, -50) facing +x: the road is 10..30 m ahead, buildings from 50 m (off a 32 m grid).
@@ -429,7 +489,8 @@ mod tests {
         // is off the grid; from (75, -50) facing +x buildings start 5 m ahead.
         let s2 = Scene { frames: vec![Frame { time: 0.0, ego: Pose2::new(75.0, -50.0, 0.0), agents: vec![] }], ..s };
         let g2 = Rasterizer::new(spec()).render(&s2, 0, None);
-        let ob_cols: std::collections::BTreeSet<_> = on_cells(&g2, Channel::Obstacles).into_iter().map(|c| c.1).collect();
+        let ob_cols: std::collections::BTreeSet<_> =
+            on_cells(&g2, Channel::Obstacles).into_iter().map(|c| c.1).collect();
         // Centre 75.25 + 0.5 c rounds into [80, 100): c in 9..=48 (pixel 99 is the map's last).
         assert_eq!(*ob_cols.first().unwrap(), 9);
         assert_eq!(*ob_cols.last().unwrap(), 48);
@@ -441,7 +502,9 @@ mod tests {
     fn mirrored_scene_renders_as_row_flipped_grid() {
         let road = VectorLayer {
             channel: StaticChannel::Road,
-            polygons: vec![Polygon { vertices: vec![Point2::new(2.0, 1.0), Point2::new(25.0, 4.0), Point2::new(12.0, 9.0)] }],
+            polygons: vec![Polygon {
+                vertices: vec![Point2::new(2.0, 1.0), Point2::new(25.0, 4.0), Point2::new(12.0, 9.0)],
+            }],
             polylines: vec![],
         };
         let s = scene_with(

@@ -26,8 +26,8 @@ pub fn to_rgb(grid: &Grid) -> RgbImage {
             let a = v.clamp(0.0, 1.0);
             if a > 0.0 {
                 let px = img.get_pixel_mut((i % cols) as u32, (i / cols) as u32);
-                for k in 0..3 {
-                    px.0[k] = (px.0[k] as f32 * (1.0 - a) + colour[k] as f32 * a).round() as u8;
+                for (channel, target) in px.0.iter_mut().zip(colour) {
+                    *channel = (*channel as f32 * (1.0 - a) + target as f32 * a).round() as u8;
                 }
             }
         }

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::{reflect_x_axis, wrap_angle, Affine2, Pose2};
+use crate::geometry::{Affine2, Pose2, reflect_x_axis, wrap_angle};
 
 /// Identifier of an agent, unique within a scene.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -363,10 +363,9 @@ impl Scene {
                         .map(|l| Polyline { points: l.points.iter().map(|q| t.apply(*q)).collect(), ..l.clone() })
                         .collect(),
                 }),
-                MapLayer::Raster(r) => MapLayer::Raster(RasterLayer {
-                    georef: r.georef.map(|g| g.compose(&inv)),
-                    ..r.clone()
-                }),
+                MapLayer::Raster(r) => {
+                    MapLayer::Raster(RasterLayer { georef: r.georef.map(|g| g.compose(&inv)), ..r.clone() })
+                }
             })
             .collect();
         let mut provenance = self.provenance.clone();

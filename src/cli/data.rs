@@ -2,11 +2,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::{Context, bail};
 use clap::Subcommand;
 
 use infer_eval::kitti::KittiDataset;
-use infer_eval::{select_episodes, EpisodeFilter};
+use infer_eval::{EpisodeFilter, select_episodes};
 use infer_sim::{AgentId, GridSpec, Rasterizer, StaticChannel};
 
 use super::KittiArgs;
@@ -84,7 +84,10 @@ pub fn summary_table(data: &KittiDataset) -> String {
     );
     for (i, info) in data.info.iter().enumerate() {
         let (g, w) = match &info.registration {
-            Some(r) => (format!("{:.2} / {:.2}", r.global.median, r.global.p90), format!("{:.2} / {:.2}", r.windowed.median, r.windowed.p90)),
+            Some(r) => (
+                format!("{:.2} / {:.2}", r.global.median, r.global.p90),
+                format!("{:.2} / {:.2}", r.windowed.median, r.windowed.p90),
+            ),
             None => ("-".into(), "-".into()),
         };
         out += &format!(
@@ -137,7 +140,8 @@ fn render(
         let grid = raster.render(&scene, f, voi.map(AgentId));
         let suffix = if mirror { "_mirrored" } else { "" };
         let path = out.join(format!("{sequence}_{f:04}{suffix}.png"));
-        infer_sim::render::save_png(&infer_sim::render::to_rgb(&grid), &path).with_context(|| format!("writing {}", path.display()))?;
+        infer_sim::render::save_png(&infer_sim::render::to_rgb(&grid), &path)
+            .with_context(|| format!("writing {}", path.display()))?;
         written.push(path);
     }
     Ok(written)

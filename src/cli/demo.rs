@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser};
 
-use super::eval::{load_scenes, score, EvalArgs, PredictorName, ProtocolArg};
-use super::{write_atomic, KittiArgs};
+use super::eval::{EvalArgs, PredictorName, ProtocolArg, load_scenes, score};
+use super::{KittiArgs, write_atomic};
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
@@ -52,7 +52,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     let mut all = String::from("# Baselines on the KITTI folder\n\n");
     for protocol in [ProtocolArg::Paper, ProtocolArg::Strict] {
         for predictor in [PredictorName::Cv, PredictorName::Ctrv, PredictorName::Markov] {
-            let run = EvalArgs { predictor, protocol, bootstrap: args.bootstrap, kitti: args.kitti.clone(), ..base.clone() };
+            let run =
+                EvalArgs { predictor, protocol, bootstrap: args.bootstrap, kitti: args.kitti.clone(), ..base.clone() };
             let report = score(&run, &scenes, predictor.build().as_ref())?;
             print!("\n{}", report.to_table());
             let stem = format!("{}_{}", report.predictor, report.protocol.name());

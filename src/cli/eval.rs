@@ -7,10 +7,13 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, MarkovFilter};
-use infer_eval::{assign_folds, evaluate, select_episodes, AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig};
+use infer_eval::{
+    AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, assign_folds, evaluate,
+    select_episodes,
+};
 use infer_sim::{GridSpec, Scene};
 
-use super::{write_atomic, KittiArgs};
+use super::{KittiArgs, write_atomic};
 
 #[derive(Args, Debug, Clone)]
 pub struct EvalArgs {
@@ -150,7 +153,11 @@ pub fn score(args: &EvalArgs, scenes: &[Scene], predictor: &dyn Predictor) -> an
     let dataset = if args.mirror { "kitti (mirrored: left-hand)".to_string() } else { "kitti".to_string() };
     let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.seed };
     let bar = ProgressBar::new(episodes.len() as u64).with_message(predictor.name());
-    bar.set_style(ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} tracks {per_sec} eta {eta}").expect("valid template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} tracks {per_sec} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
     let report = evaluate(predictor, scenes, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
     bar.finish_and_clear();
     Ok(report)

@@ -82,7 +82,10 @@ mod tests {
     #[test]
     fn a_circular_path_is_followed() {
         // Radius 30 m at 9 m/s: 0.3 rad/s, counter-clockwise around (20, 40).
-        let (scene, ep) = scene_with_path(60, |t| (20.0 + 30.0 * (0.3 * t - 1.5708).cos(), 40.0 + 30.0 * (0.3 * t - 1.5708).sin()));
+        let (scene, ep) = scene_with_path(60, |t| {
+            let a = 0.3 * t - std::f64::consts::FRAC_PI_2;
+            (20.0 + 30.0 * a.cos(), 40.0 + 30.0 * a.sin())
+        });
         let q = Query::new(&scene, &ep, Protocol::Strict);
         let p = ConstantTurnRate::default().predict(&q).unwrap();
         let truth = scene.frames[59].agents[0].position;

@@ -3,7 +3,7 @@
 
 use nalgebra::{Point2, Vector2};
 
-use infer_sim::{Channel, GridSpec, Pose2};
+use infer_sim::{GridSpec, Pose2};
 
 use crate::error::Result;
 use crate::heatmap::Heatmap;
@@ -16,8 +16,10 @@ use super::observed_velocity;
 /// The grid is laid along the VoI's expected path (from its first observed position to its
 /// constant-velocity end point, with a margin), so it stays small at any speed. Each step
 /// shifts the belief by the velocity (bilinear, sub-cell) and blurs it with Gaussian process
-/// noise; observed steps multiply in a Gaussian measurement likelihood. With a road map, each
-/// predicted step down-weights off-road cells, which bends the belief along the road.
+/// noise; observed steps multiply in a Gaussian measurement likelihood. As in the paper, the
+/// filter uses no map (a road prior that down-weighted off-road cells each step was measured
+/// on the KITTI folder and made every horizon worse: road rasters from accumulated LiDAR have
+/// holes, and parked or turning vehicles sit on their edges).
 #[derive(Clone, Debug)]
 pub struct MarkovFilter {
     /// Cell size, metres.
@@ -26,8 +28,6 @@ pub struct MarkovFilter {
     pub process_noise: f64,
     /// Measurement noise of observed positions, metres.
     pub measurement_sigma: f64,
-    /// Weight of an off-road cell relative to a road cell in each predicted step (1 = no map).
-    pub off_road_weight: f32,
     /// Baseline of the velocity estimate, seconds.
     pub window_s: f64,
     /// Lateral half-width of the grid, metres.
@@ -45,8 +45,7 @@ impl Default for MarkovFilter {
         Self {
             resolution: 0.5,
             process_noise: 1.0,
-            measurement_sigma: 0.5,
-            off_road_weight: 0.2,
+            measurement_sigma: 0.25,
             window_s: 0.5,
             half_width: 16.0,
             margin: 8.0,
@@ -104,7 +103,9 @@ impl Belief {
         let (fu, fv) = (du.floor(), dv.floor());
         let (wu, wv) = ((du - fu) as f32, (dv - fv) as f32);
         let (iu, iv) = (fu as i64, fv as i64);
-        let get = |p: &[f32], r: i64, c: i64| if r < 0 || c < 0 || r >= rows as i64 || c >= cols as i64 { 0.0 } else { p[r as usize * cols + c as usize] };
+        let get = |p: &[f32], r: i64, c: i64| {
+            if r < 0 || c < 0 || r >= rows as i64 || c >= cols as i64 { 0.0 } else { p[r as usize * cols + c as usize] }
+        };
         for r in 0..rows as i64 {
             for c in 0..cols as i64 {
                 let (r0, c0) = (r - iv, c - iu);
@@ -125,7 +126,8 @@ impl Belief {
             return;
         }
         let radius = (3.0 * sigma).ceil() as i64;
-        let kernel: Vec<f32> = (-radius..=radius).map(|d| (-(d * d) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+        let kernel: Vec<f32> =
+            (-radius..=radius).map(|d| (-(d * d) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
         let ksum: f32 = kernel.iter().sum();
         let kernel: Vec<f32> = kernel.iter().map(|k| k / ksum).collect();
         let (rows, cols) = (self.spec.rows as i64, self.spec.cols as i64);
@@ -187,22 +189,11 @@ impl Predictor for MarkovFilter {
             likelihood = lk.p;
         }
 
-        // Future: motion updates only, shaped by the road where the map has one.
-        let road = q.observed_static_grid(&view, spec);
-        let road = road.channel(Channel::Road);
-        let prior: Option<Vec<f32>> =
-            road.iter().any(|r| *r > 0.0).then(|| road.iter().map(|r| self.off_road_weight + (1.0 - self.off_road_weight) * r).collect());
+        // Future: motion updates only.
         let mut heatmaps = Vec::with_capacity(q.future_len());
         let mut hyps: Vec<Vec<Point2<f64>>> = vec![Vec::new(); self.k];
         for k in 0..q.future_len() {
             b.predict(v * dt, step_sigma);
-            if let Some(prior) = &prior {
-                let before = b.p.clone();
-                b.p.iter_mut().zip(prior).for_each(|(x, w)| *x *= w);
-                if !b.normalise() {
-                    b.p = before;
-                }
-            }
             let h = Heatmap { spec, view, data: b.p.clone() };
             let peaks = h.peaks(self.k, self.nms_radius);
             for (j, t) in hyps.iter_mut().enumerate() {

@@ -59,7 +59,14 @@ pub(crate) mod testing {
                 .collect(),
             map: vec![],
         };
-        let ep = Episode { scene: 0, sequence: "s".into(), voi: AgentId(1), first_frame: 0, observed: 20, future: frames - 20 };
+        let ep = Episode {
+            scene: 0,
+            sequence: "s".into(),
+            voi: AgentId(1),
+            first_frame: 0,
+            observed: 20,
+            future: frames - 20,
+        };
         (scene, ep)
     }
 }

@@ -15,7 +15,10 @@ fn read(path: &Path) -> Result<String> {
 }
 
 fn num(path: &Path, line: usize, col: usize, s: &str) -> Result<f64> {
-    let v: f64 = s.trim().parse().map_err(|_| EvalError::parse(path, line, format!("column {}: '{s}' is not a number", col + 1)))?;
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| EvalError::parse(path, line, format!("column {}: '{s}' is not a number", col + 1)))?;
     if !v.is_finite() {
         return Err(EvalError::parse(path, line, format!("column {}: '{s}' is not finite", col + 1)));
     }
@@ -127,7 +130,11 @@ pub fn parse_detections(path: &Path) -> Result<Vec<DetectionRow>> {
         }
         let cols: Vec<&str> = line.split(',').collect();
         if cols.len() != 15 {
-            return Err(EvalError::parse(path, ln, format!("expected 15 comma-separated values, found {}", cols.len())));
+            return Err(EvalError::parse(
+                path,
+                ln,
+                format!("expected 15 comma-separated values, found {}", cols.len()),
+            ));
         }
         let frame = int(path, ln, 0, cols[0])?;
         if frame < 0 {
@@ -226,7 +233,10 @@ pub fn load_class_map(path: &Path) -> Result<infer_sim::ClassRaster> {
         other => EvalError::invalid(path, format!("not a readable PNG: {other}")),
     })?;
     let image::DynamicImage::ImageLuma8(gray) = img else {
-        return Err(EvalError::invalid(path, format!("expected an 8-bit single-channel class map, found {:?}", img.color())));
+        return Err(EvalError::invalid(
+            path,
+            format!("expected an 8-bit single-channel class map, found {:?}", img.color()),
+        ));
     };
     Ok(infer_sim::ClassRaster { width: gray.width() as usize, height: gray.height() as usize, data: gray.into_raw() })
 }
@@ -244,8 +254,12 @@ mod tests {
     #[test]
     fn labels_skip_dontcare_and_parse_boxes() {
         let d = tempfile::tempdir().unwrap();
-        let p = write(&d, "l.txt", "0 -1 DontCare -1 -1 -10 1 2 3 4 -1000 -1000 -1000 -10 -1 -1 -1\n\
-             3 5 Van 0 0 -1.79 296.7 161.7 455.2 292.3 2.0 1.82 4.43 -4.55 1.85 13.41 -2.11\n");
+        let p = write(
+            &d,
+            "l.txt",
+            "0 -1 DontCare -1 -1 -10 1 2 3 4 -1000 -1000 -1000 -10 -1 -1 -1\n\
+             3 5 Van 0 0 -1.79 296.7 161.7 455.2 292.3 2.0 1.82 4.43 -4.55 1.85 13.41 -2.11\n",
+        );
         let rows = parse_labels(&p).unwrap();
         assert_eq!(rows.len(), 1);
         assert_eq!((rows[0].frame, rows[0].track_id, rows[0].class.as_str()), (3, 5, "Van"));
@@ -265,7 +279,9 @@ mod tests {
         let p = write(&d, "det.txt", "0,2,1,2,3,4,0.9,1,1,1,1,1,1,1\n");
         assert!(parse_detections(&p).unwrap_err().to_string().contains("det.txt:1: expected 15"));
         let missing = d.path().join("nope.txt");
-        assert!(parse_poses(&missing).unwrap_err().to_string().starts_with(&format!("cannot read {}", missing.display())));
+        assert!(
+            parse_poses(&missing).unwrap_err().to_string().starts_with(&format!("cannot read {}", missing.display()))
+        );
     }
 
     #[test]

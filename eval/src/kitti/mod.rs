@@ -23,13 +23,13 @@ use nalgebra::{Matrix2, Point2, Vector2};
 use serde::Serialize;
 
 use infer_sim::{
-    AgentClass, AgentId, AgentState, Affine2, ClassRaster, Frame, Georef, Handedness, Interpolation, MapLayer, Pose2,
+    Affine2, AgentClass, AgentId, AgentState, ClassRaster, Frame, Georef, Handedness, Interpolation, MapLayer, Pose2,
     Provenance, RasterLayer, Scene, StaticChannel,
 };
 
 use crate::error::{EvalError, Result};
 use files::{LabelRow, RawDrives, RawTrack};
-use registration::{register, PointPair, RegistrationParameters, ResidualStats};
+use registration::{PointPair, RegistrationParameters, ResidualStats, register};
 
 /// Frame rate of every KITTI recording.
 pub const KITTI_FPS: f64 = 10.0;
@@ -54,7 +54,12 @@ pub struct KittiOptions {
 impl KittiOptions {
     /// Defaults for a given root.
     pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into(), registration: RegistrationParameters::default(), include_raw_only: true, max_pairing_residual: 3.0 }
+        Self {
+            root: root.into(),
+            registration: RegistrationParameters::default(),
+            include_raw_only: true,
+            max_pairing_residual: 3.0,
+        }
     }
 }
 
@@ -69,7 +74,7 @@ pub struct MapRegistration {
     pub windowed: ResidualStats,
     /// Scale of the global fit (raw metres per pose metre).
     pub scale: f64,
-    /// Whether the fit mirrors (the raw image axes are a reflection of the pose frame).
+    /// Whether the map's image axes are a mirror image of the pose frame (true on KITTI).
     pub reflected: bool,
     /// Pairs kept after outlier rejection / pairs matched.
     pub pairs: (usize, usize),
@@ -131,7 +136,8 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
         return Err(EvalError::invalid(&opts.root, "KITTI folder not found (set --kitti-root)"));
     }
     let sequences = list_sequences(&paths.labels)?;
-    let drives = if paths.trajectories.exists() { files::parse_raw_drives(&paths.trajectories)? } else { RawDrives::new() };
+    let drives =
+        if paths.trajectories.exists() { files::parse_raw_drives(&paths.trajectories)? } else { RawDrives::new() };
     let mut used_drives = std::collections::BTreeSet::new();
     let mut scenes = Vec::new();
     let mut info = Vec::new();
@@ -141,7 +147,10 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
         let poses = files::parse_poses(&pose_path)?;
         let needed = labels.iter().map(|r| r.frame + 1).max().unwrap_or(0);
         if poses.len() < needed {
-            return Err(EvalError::invalid(&pose_path, format!("{} poses, but label_02/{name}.txt has frames up to {}", poses.len(), needed - 1)));
+            return Err(EvalError::invalid(
+                &pose_path,
+                format!("{} poses, but label_02/{name}.txt has frames up to {}", poses.len(), needed - 1),
+            ));
         }
         let mut scene = tracking_scene(name, &labels, &poses);
         let det_path = paths.detections.join(format!("{name}.txt"));
@@ -152,13 +161,16 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
             if map_path.exists() {
                 let classes = Arc::new(files::load_class_map(&map_path)?);
                 let pixel = raw_world_to_pixel();
-                scene.map.push(map_layer(classes, Georef::PerFrame(reg.per_frame.iter().map(|t| pixel.compose(t)).collect())));
+                scene.map.push(map_layer(
+                    classes,
+                    Georef::PerFrame(reg.per_frame.iter().map(|t| pixel.compose(t)).collect()),
+                ));
                 registration = Some(MapRegistration {
                     drive: drive.clone(),
                     global: reg.global_residual,
                     windowed: reg.windowed_residual,
                     scale: reg.global.scale(),
-                    reflected: reg.global.is_reflection(),
+                    reflected: pixel.compose(&reg.global).is_reflection(),
                     pairs: reg.pairs_used,
                 });
             }
@@ -261,7 +273,12 @@ fn tracking_scene(name: &str, labels: &[LabelRow], poses: &[[f64; 12]]) -> Scene
         });
     }
     Scene {
-        provenance: Provenance { dataset: "kitti-tracking".into(), sequence: name.into(), seed: None, transforms: vec![] },
+        provenance: Provenance {
+            dataset: "kitti-tracking".into(),
+            sequence: name.into(),
+            seed: None,
+            transforms: vec![],
+        },
         frame_rate: KITTI_FPS,
         handedness: Handedness::Right,
         frames,
@@ -283,7 +300,12 @@ fn raw_world_to_pixel() -> Affine2 {
 fn map_layer(classes: Arc<ClassRaster>, georef: Georef) -> MapLayer {
     MapLayer::Raster(RasterLayer {
         classes,
-        class_channels: vec![(1, StaticChannel::Road), (2, StaticChannel::Obstacles), (3, StaticChannel::Obstacles), (4, StaticChannel::Obstacles)],
+        class_channels: vec![
+            (1, StaticChannel::Road),
+            (2, StaticChannel::Obstacles),
+            (3, StaticChannel::Obstacles),
+            (4, StaticChannel::Obstacles),
+        ],
         georef,
         interpolation: Interpolation::Nearest,
     })
@@ -305,7 +327,9 @@ fn pair_with_drive(
             continue;
         }
         let mut pairs: Vec<PointPair> = (0..n)
-            .filter_map(|f| raw_point(ego, f).map(|q| PointPair { frame: f, source: scene.frames[f].ego.position, target: q }))
+            .filter_map(|f| {
+                raw_point(ego, f).map(|q| PointPair { frame: f, source: scene.frames[f].ego.position, target: q })
+            })
             .collect();
         for r in labels {
             if let Some(q) = tracks.get(&format!("track_{}", r.track_id + 1)).and_then(|t| raw_point(t, r.frame)) {
@@ -372,7 +396,15 @@ fn raw_scene(drive: &str, tracks: &BTreeMap<String, RawTrack>, classes: Option<A
             } else {
                 None
             };
-            frames[f].agents.push(AgentState { id: AgentId(id), class, position: p[i], heading: h[i], length, width, speed });
+            frames[f].agents.push(AgentState {
+                id: AgentId(id),
+                class,
+                position: p[i],
+                heading: h[i],
+                length,
+                width,
+                speed,
+            });
         }
     }
     let map = classes.map(|c| vec![map_layer(c, Georef::Fixed(raw_world_to_pixel()))]).unwrap_or_default();

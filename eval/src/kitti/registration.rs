@@ -145,10 +145,8 @@ pub fn register(pairs: &[PointPair], frames: usize, params: &RegistrationParamet
         let hi = f + params.window_frames;
         let window: Vec<PointPair> = inliers.iter().copied().filter(|p| p.frame >= lo && p.frame <= hi).collect();
         // Triangular weights: the frame itself counts most, the window's edges least.
-        let weights: Vec<f64> = window
-            .iter()
-            .map(|p| 1.0 + params.window_frames as f64 - (p.frame as f64 - f as f64).abs())
-            .collect();
+        let weights: Vec<f64> =
+            window.iter().map(|p| 1.0 + params.window_frames as f64 - (p.frame as f64 - f as f64).abs()).collect();
         let spread = {
             let n = window.len().max(1) as f64;
             let c = window.iter().fold(Vector2::zeros(), |a, p| a + p.source.coords) / n;

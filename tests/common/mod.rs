@@ -1,0 +1,81 @@
+//! Shared fixtures: a tiny KITTI-layout folder generated on the fly, and the binary's path.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The real KITTI folder beside the checkout (present in CI and on developer machines).
+pub const KITTI: &str = "../shared/data/kitti";
+
+/// Runs the `infer` binary with `args`.
+pub fn infer(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_infer")).args(args).output().expect("the infer binary runs")
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Writes a minimal KITTI layout: one tracking sequence `0000` of `frames` frames in which the
+/// ego drives along camera +z at 5 m/s and car 0 drives ahead of it at 8 m/s, 3 m to its left;
+/// a raw drive recording the same run in mirrored, rotated, 3%-scaled coordinates; and its map:
+/// road within 6 m of the ego's path, buildings beyond 12 m.
+pub fn write_fixture(root: &Path, frames: usize) -> PathBuf {
+    let t = root.join("tracking/training");
+    for d in ["label_02", "poses", "det_02_pointrcnn"] {
+        std::fs::create_dir_all(t.join(d)).unwrap();
+    }
+    std::fs::create_dir_all(root.join("raw/maps")).unwrap();
+    let (mut labels, mut poses, mut dets) = (String::new(), String::new(), String::new());
+    let (mut ego_x, mut ego_y, mut car_x, mut car_y) = (vec![], vec![], vec![], vec![]);
+    // Raw frame: image coordinates (x right, y down) of the world (X, Z) rotated by 30 degrees,
+    // scaled by 0.97 and mirrored, offset into the map.
+    let (c, s, k) = (30f64.to_radians().cos(), 30f64.to_radians().sin(), 0.97);
+    let to_raw = |x: f64, z: f64| (100.0 + k * (c * x - s * z), 150.0 + k * -(s * x + c * z));
+    for f in 0..frames {
+        let tz = 5.0 * f as f64 / 10.0;
+        poses += &format!("1 0 0 0 0 1 0 0 0 0 1 {tz}\n");
+        let car_z = 12.0 + 8.0 * f as f64 / 10.0;
+        // Camera-frame position of the car: x = -3 (left), z relative to the ego.
+        labels += &format!("{f} 0 Car 0 0 0 0 0 10 10 1.5 1.8 4.2 -3.0 1.6 {:.4} -1.5708\n", car_z - tz);
+        labels += &format!("{f} -1 DontCare -1 -1 -10 0 0 1 1 -1000 -1000 -1000 -10 -1 -1 -1\n");
+        dets += &format!("{f},2,0,0,10,10,0.9,1.5,1.8,4.2,-3.0,1.6,{:.4},-1.5708,0\n", car_z - tz);
+        let (ex, ey) = to_raw(0.0, tz);
+        ego_x.push(ex);
+        ego_y.push(ey);
+        let (cx, cy) = to_raw(-3.0, car_z);
+        car_x.push(cx);
+        car_y.push(cy);
+    }
+    std::fs::write(t.join("label_02/0000.txt"), labels).unwrap();
+    std::fs::write(t.join("poses/0000.txt"), poses).unwrap();
+    std::fs::write(t.join("det_02_pointrcnn/0000.txt"), dets).unwrap();
+    let end = frames - 1;
+    let json = format!(
+        r#"{{"2011_09_26_drive_0099_sync": {{"track_0": {{"trajectory": [{ego_x:?}, {ego_y:?}], "cls": "Car", "start": 0, "end": {end}}},
+             "track_1": {{"trajectory": [{car_x:?}, {car_y:?}], "cls": "Car", "start": 0, "end": {end}}}}}}}"#
+    );
+    std::fs::write(root.join("raw/trajectories.json"), json).unwrap();
+    // Map: 0.5 m pixels; class by distance from the ego's straight path in raw coordinates.
+    let (w, h) = (400u32, 400u32);
+    let dir = (-s * k, -c * k); // raw direction of world +Z, per metre
+    let norm = (dir.0 * dir.0 + dir.1 * dir.1).sqrt();
+    let img = image::GrayImage::from_fn(w, h, |px, py| {
+        let (x, y) = (px as f64 / 2.0 - 100.0, py as f64 / 2.0 - 150.0);
+        let lateral = (x * dir.1 - y * dir.0).abs() / norm / k; // pose metres
+        image::Luma([if lateral <= 6.0 {
+            1
+        } else if lateral >= 12.0 {
+            3
+        } else {
+            0
+        }])
+    });
+    img.save(root.join("raw/maps/2011_09_26_drive_0099_sync_map.png")).unwrap();
+    root.to_path_buf()
+}

@@ -1,0 +1,81 @@
+//! `infer eval` end to end on the real KITTI folder.
+
+mod common;
+
+use common::*;
+
+fn eval_json(extra: &[&str]) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.json");
+    let mut args = vec!["eval", "--kitti-root", KITTI, "--bootstrap", "100", "--json", path.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let o = infer(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("ADE top-1 (m)"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn ade(r: &serde_json::Value) -> Vec<f64> {
+    r["horizons"].as_array().unwrap().iter().map(|h| h["ade"]["mean"].as_f64().unwrap()).collect()
+}
+
+#[test]
+fn baselines_score_every_horizon_and_state_their_protocol() {
+    let r = eval_json(&["--predictor", "cv", "--protocol", "paper"]);
+    assert_eq!(r["protocol"], "paper");
+    assert!(r["future_information"].as_str().unwrap().contains("future ego poses"));
+    assert_eq!(r["horizons"].as_array().unwrap().len(), 4);
+    let a = ade(&r);
+    // Cumulative ADE grows with the horizon.
+    assert!(a.windows(2).all(|w| w[0] < w[1]), "{a:?}");
+    assert!(r["n_tracks"].as_u64().unwrap() >= 60);
+    let h = &r["horizons"][3];
+    assert!(h["ade"]["ci_low"].as_f64().unwrap() < a[3] && a[3] < h["ade"]["ci_high"].as_f64().unwrap());
+    assert_eq!(r["per_fold"].as_array().unwrap().len(), 5);
+
+    let m = eval_json(&["--predictor", "markov", "--protocol", "strict", "--filter", "loose"]);
+    assert_eq!(m["protocol"], "strict");
+    // Looser filter: more tracks at 1 s than at 4 s.
+    let n: Vec<u64> = m["horizons"].as_array().unwrap().iter().map(|h| h["n_tracks"].as_u64().unwrap()).collect();
+    assert!(n[0] > n[3], "{n:?}");
+    // A grid filter's K peaks can only help: minADE_K <= its own top-1 trajectory's ADE.
+    for h in m["horizons"].as_array().unwrap() {
+        assert!(h["min_ade"]["mean"].as_f64().unwrap() <= h["ade"]["mean"].as_f64().unwrap() + 1e-9);
+    }
+}
+
+#[test]
+fn constant_velocity_scores_the_same_on_mirrored_kitti() {
+    // Mirroring is a reflection of every ego frame; a predictor that knows no handedness must
+    // score identically (the 0.25 m scoring grid is symmetric about the ego's axis).
+    for protocol in ["paper", "strict"] {
+        let a = ade(&eval_json(&["--predictor", "cv", "--protocol", protocol]));
+        let b = eval_json(&["--predictor", "cv", "--protocol", protocol, "--mirror"]);
+        assert!(b["dataset"].as_str().unwrap().contains("mirrored"));
+        for (x, y) in a.iter().zip(ade(&b)) {
+            assert!((x - y).abs() < 1e-9, "{protocol}: {a:?} vs mirrored");
+        }
+    }
+}
+
+#[test]
+fn sequence_folds_and_bad_requests() {
+    let r = eval_json(&["--predictor", "ctrv", "--split", "sequences", "--folds", "3"]);
+    assert_eq!(r["split"], "sequences");
+    assert_eq!(r["per_fold"].as_array().unwrap().len(), 3);
+    let o = infer(&["eval", "--kitti-root", KITTI, "--folds", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--folds must be at least 1"));
+    let o = infer(&["eval", "--data", "shards/", "--kitti-root", KITTI]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--data shards/"));
+}
+
+#[test]
+fn the_same_seed_gives_the_same_bytes() {
+    let a = eval_json(&["--predictor", "markov", "--seed", "7"]);
+    let b = eval_json(&["--predictor", "markov", "--seed", "7"]);
+    assert_eq!(a, b);
+    let c = eval_json(&["--predictor", "markov", "--seed", "8"]);
+    assert_ne!(a["per_fold"], c["per_fold"]);
+}
