@@ -1,0 +1,55 @@
+//! The error type of the model crate.
+
+use std::path::PathBuf;
+
+/// What can go wrong loading weights, checkpoints and configs, or training.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not a valid safetensors / burnpack / JSON file (truncated or corrupt).
+    #[error("{path}: corrupt or truncated {format} file: {message}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// Which format was expected.
+        format: &'static str,
+        /// The parser's message.
+        message: String,
+    },
+    /// A tensor the network needs is not in the file.
+    #[error("{path}: no tensor named '{name}' (a checkpoint of another architecture?)")]
+    Missing {
+        /// The file.
+        path: PathBuf,
+        /// The parameter name.
+        name: String,
+    },
+    /// A tensor has the wrong shape or type for this network.
+    #[error("{path}: tensor '{name}' is {found}, this network needs {expected}")]
+    Mismatch {
+        /// The file.
+        path: PathBuf,
+        /// The parameter name.
+        name: String,
+        /// What the network needs.
+        expected: String,
+        /// What the file holds.
+        found: String,
+    },
+    /// Anything else that makes a request impossible.
+    #[error("{0}")]
+    Request(String),
+    /// An error of the evaluation crate (data loading, episodes).
+    #[error(transparent)]
+    Eval(#[from] infer_eval::EvalError),
+}
+
+/// Result with [`ModelError`].
+pub type Result<T, E = ModelError> = std::result::Result<T, E>;

@@ -1,0 +1,336 @@
+//! The INFER networks (Srikanth et al., IROS 2019), layer for layer as the official code builds
+//! them: a 3-stage convolutional encoder (16, 32, 64 channels, 2x2 max-pools, so 1/8
+//! resolution), a ConvLSTM of 64 hidden channels at 1/8, a transposed-convolution decoder
+//! (32, 16, 8) and a 1x1 classifier giving one likelihood map (no softmax, no sigmoid).
+//!
+//! * [`Architecture::Infer`]: skip paths are 1x1 convolutions of the encoder's 1/2 and 1/4
+//!   features added after the first two decoder stages (ReLU on both terms).
+//! * [`Architecture::InferSkip`]: the skip paths are ConvLSTMs themselves (16 hidden at 1/2,
+//!   32 at 1/4). As in the official code, whose ReLU is in place, the skip cells carry
+//!   `relu(h)` into the next frame ([`InferNetConfig::official_skip_relu`]).
+//! * [`Architecture::EncoderDecoder`]: INFER without the ConvLSTM (1x1 skips, no memory).
+
+use burn::config::Config;
+use burn::module::{Module, Param};
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::tensor::activation::{relu, sigmoid, tanh};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Which of the paper's networks.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum Architecture {
+    /// One ConvLSTM between encoder and decoder, 1x1 convolution skips (`convLSTM` in the code).
+    Infer,
+    /// ConvLSTMs on the skip paths too (`skipLSTM` in the code): the paper's best model.
+    InferSkip,
+    /// The encoder-decoder without any LSTM.
+    EncoderDecoder,
+}
+
+impl Architecture {
+    /// Lower-case, dash-separated name (`infer-skip`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Architecture::Infer => "infer",
+            Architecture::InferSkip => "infer-skip",
+            Architecture::EncoderDecoder => "encoder-decoder",
+        }
+    }
+}
+
+/// A convolutional LSTM cell: one 3x3 convolution over `concat(x, h)` gives the gates
+/// `i, f, o, g` (in that order, as PyTorch's official cell); `c' = σ(f)·c + σ(i)·tanh(g)`,
+/// `h' = σ(o)·tanh(c')`.
+#[derive(Module, Debug)]
+pub struct ConvLstm {
+    /// The gate convolution, `[4 * hidden, input + hidden, 3, 3]`.
+    pub conv: Conv2d,
+    /// Hidden channels.
+    pub hidden: usize,
+}
+
+/// Hidden and cell state of one ConvLSTM, each `[batch, hidden, height, width]`.
+#[derive(Clone, Debug)]
+pub struct LstmState {
+    /// Hidden state.
+    pub h: Tensor<4>,
+    /// Cell state.
+    pub c: Tensor<4>,
+}
+
+impl LstmState {
+    /// Zero state.
+    pub fn zeros(batch: usize, hidden: usize, height: usize, width: usize, device: &Device) -> Self {
+        let z = Tensor::zeros([batch, hidden, height, width], device);
+        Self { h: z.clone(), c: z }
+    }
+
+    /// The state with its graph history cut (truncated backpropagation through time).
+    pub fn detached(&self) -> Self {
+        Self { h: self.h.clone().detach(), c: self.c.clone().detach() }
+    }
+
+    /// Keeps batch rows where `keep` is 1 and zeroes the others (`keep`: `[batch, 1, 1, 1]`).
+    pub fn masked(&self, keep: &Tensor<4>) -> Self {
+        Self { h: self.h.clone() * keep.clone(), c: self.c.clone() * keep.clone() }
+    }
+}
+
+impl ConvLstm {
+    /// One step.
+    ///
+    /// # Shapes
+    /// - `x`: `[batch, input, height, width]`
+    /// - state and output: `[batch, hidden, height, width]`
+    pub fn forward(&self, x: Tensor<4>, state: &LstmState) -> LstmState {
+        let gates = self.conv.forward(Tensor::cat(vec![x, state.h.clone()], 1));
+        let mut g = gates.chunk(4, 1).into_iter();
+        let (i, f, o, g) = (g.next().unwrap(), g.next().unwrap(), g.next().unwrap(), g.next().unwrap());
+        let c = sigmoid(f) * state.c.clone() + sigmoid(i) * tanh(g);
+        let h = sigmoid(o) * tanh(c.clone());
+        LstmState { h, c }
+    }
+}
+
+/// A skip path: a 1x1 convolution or a ConvLSTM.
+#[derive(Module, Debug)]
+pub enum Skip {
+    /// 1x1 convolution (INFER, encoder-decoder).
+    Conv(Conv2d),
+    /// ConvLSTM (INFER-Skip).
+    Lstm(ConvLstm),
+}
+
+/// Configuration of an INFER network; saved beside every checkpoint.
+#[derive(Config, Debug, PartialEq)]
+pub struct InferNetConfig {
+    /// Which network.
+    pub architecture: Architecture,
+    /// Input channels (5 for the full grid; fewer for channel ablations).
+    #[config(default = 5)]
+    pub in_channels: usize,
+    /// Carry `relu(h)` of the skip ConvLSTMs into the next frame, as the official INFER-Skip
+    /// does through its in-place ReLU (needed to reproduce official checkpoints).
+    #[config(default = true)]
+    pub official_skip_relu: bool,
+}
+
+/// An INFER network.
+#[derive(Module, Debug)]
+pub struct InferNet {
+    conv1: Conv2d,
+    conv2: Conv2d,
+    conv3: Conv2d,
+    pool: MaxPool2d,
+    lstm: Option<ConvLstm>,
+    skip1: Skip,
+    skip2: Skip,
+    deconv3: ConvTranspose2d,
+    deconv2: ConvTranspose2d,
+    deconv1: ConvTranspose2d,
+    classifier: Conv2d,
+    skip_relu: bool,
+}
+
+/// Recurrent state of an [`InferNet`] (empty parts for the parts a network does not have).
+#[derive(Clone, Debug)]
+pub struct NetState {
+    /// The 1/8-resolution ConvLSTM.
+    pub mid: Option<LstmState>,
+    /// The 1/2-resolution skip ConvLSTM (INFER-Skip).
+    pub skip1: Option<LstmState>,
+    /// The 1/4-resolution skip ConvLSTM (INFER-Skip).
+    pub skip2: Option<LstmState>,
+}
+
+impl NetState {
+    fn map(&self, f: impl Fn(&LstmState) -> LstmState) -> Self {
+        Self { mid: self.mid.as_ref().map(&f), skip1: self.skip1.as_ref().map(&f), skip2: self.skip2.as_ref().map(&f) }
+    }
+
+    /// The state with its graph history cut.
+    pub fn detached(&self) -> Self {
+        self.map(LstmState::detached)
+    }
+
+    /// Zeroes batch rows where `keep` is 0 (`[batch]` of 0/1).
+    pub fn masked(&self, keep: &Tensor<1>) -> Self {
+        let [b] = keep.dims();
+        let k = keep.clone().reshape([b, 1, 1, 1]);
+        self.map(|s| s.masked(&k))
+    }
+}
+
+/// Draws the official initialisation: weights normal with standard deviation
+/// `sqrt(2 / (kh * kw * out_channels))`, biases zero. Host-side and seeded, so the same seed
+/// gives the same weights on every backend.
+struct Init<'a> {
+    rng: ChaCha8Rng,
+    device: &'a Device,
+}
+
+impl Init<'_> {
+    fn normal(&mut self, shape: [usize; 4], out_channels: usize) -> Param<Tensor<4>> {
+        let std = (2.0 / (shape[2] * shape[3] * out_channels) as f64).sqrt();
+        let n = shape.iter().product::<usize>();
+        let values: Vec<f32> = (0..n)
+            .map(|_| {
+                // Box-Muller: exact and independent of any backend's generator.
+                let u1: f64 = self.rng.random::<f64>().max(f64::MIN_POSITIVE);
+                let u2: f64 = self.rng.random();
+                (std * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+            })
+            .collect();
+        Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), self.device))
+    }
+
+    fn zeros(&self, n: usize) -> Option<Param<Tensor<1>>> {
+        Some(Param::from_tensor(Tensor::zeros([n], self.device)))
+    }
+
+    fn conv(&mut self, cin: usize, cout: usize, k: usize) -> Conv2d {
+        let pad = k / 2;
+        let mut c = Conv2dConfig::new([cin, cout], [k, k])
+            .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+            .init(self.device);
+        c.weight = self.normal([cout, cin, k, k], cout);
+        c.bias = self.zeros(cout);
+        c
+    }
+
+    /// Kernel 3, stride 2, padding 1, output padding 1: doubles the resolution.
+    fn deconv(&mut self, cin: usize, cout: usize) -> ConvTranspose2d {
+        let mut d = ConvTranspose2dConfig::new([cin, cout], [3, 3])
+            .with_stride([2, 2])
+            .with_padding([1, 1])
+            .with_padding_out([1, 1])
+            .init(self.device);
+        d.weight = self.normal([cin, cout, 3, 3], cout);
+        d.bias = self.zeros(cout);
+        d
+    }
+
+    fn lstm(&mut self, input: usize, hidden: usize) -> ConvLstm {
+        ConvLstm { conv: self.conv(input + hidden, 4 * hidden, 3), hidden }
+    }
+}
+
+impl InferNetConfig {
+    /// A network with the official initialisation drawn from `seed` (see [`Init`]).
+    pub fn init(&self, seed: u64, device: &Device) -> InferNet {
+        let mut init = Init { rng: ChaCha8Rng::seed_from_u64(seed), device };
+        let lstm_skips = self.architecture == Architecture::InferSkip;
+        let conv1 = init.conv(self.in_channels, 16, 3);
+        let conv2 = init.conv(16, 32, 3);
+        let conv3 = init.conv(32, 64, 3);
+        let lstm = (self.architecture != Architecture::EncoderDecoder).then(|| init.lstm(64, 64));
+        let mut skip = |c: usize| if lstm_skips { Skip::Lstm(init.lstm(c, c)) } else { Skip::Conv(init.conv(c, c, 1)) };
+        let (skip1, skip2) = (skip(16), skip(32));
+        InferNet {
+            conv1,
+            conv2,
+            conv3,
+            pool: MaxPool2dConfig::new([2, 2]).init(),
+            lstm,
+            skip1,
+            skip2,
+            deconv3: init.deconv(64, 32),
+            deconv2: init.deconv(32, 16),
+            deconv1: init.deconv(16, 8),
+            classifier: init.conv(8, 1, 1),
+            skip_relu: self.official_skip_relu,
+        }
+    }
+}
+
+impl InferNet {
+    /// The zero state for a batch at input size `height x width` (divisible by 8).
+    pub fn zero_state(&self, batch: usize, height: usize, width: usize, device: &Device) -> NetState {
+        let lstm = |s: &Skip, c: usize, r: usize| match s {
+            Skip::Lstm(_) => Some(LstmState::zeros(batch, c, height / r, width / r, device)),
+            Skip::Conv(_) => None,
+        };
+        NetState {
+            mid: self.lstm.as_ref().map(|_| LstmState::zeros(batch, 64, height / 8, width / 8, device)),
+            skip1: lstm(&self.skip1, 16, 2),
+            skip2: lstm(&self.skip2, 32, 4),
+        }
+    }
+
+    /// One frame: the likelihood map and the next state.
+    ///
+    /// # Shapes
+    /// - `x`: `[batch, in_channels, height, width]`, height and width divisible by 8
+    /// - output: `[batch, 1, height, width]`
+    pub fn forward(&self, x: Tensor<4>, state: &NetState) -> (Tensor<4>, NetState) {
+        let a1 = self.pool.forward(relu(self.conv1.forward(x)));
+        let a2 = self.pool.forward(relu(self.conv2.forward(a1.clone())));
+        let a3 = self.pool.forward(relu(self.conv3.forward(a2.clone())));
+        let (mid, mid_state) = match (&self.lstm, &state.mid) {
+            (Some(cell), Some(s)) => {
+                let s = cell.forward(a3, s);
+                (s.h.clone(), Some(s))
+            }
+            _ => (a3, None),
+        };
+        let (s2, skip2_state) = self.skip(&self.skip2, a2, state.skip2.as_ref());
+        let (s1, skip1_state) = self.skip(&self.skip1, a1, state.skip1.as_ref());
+        let d = relu(self.deconv3.forward(mid)) + s2;
+        let d = relu(self.deconv2.forward(d)) + s1;
+        let d = relu(self.deconv1.forward(d));
+        (self.classifier.forward(d), NetState { mid: mid_state, skip1: skip1_state, skip2: skip2_state })
+    }
+
+    /// A skip path's contribution `relu(skip(x))` and its next state.
+    fn skip(&self, skip: &Skip, x: Tensor<4>, state: Option<&LstmState>) -> (Tensor<4>, Option<LstmState>) {
+        match (skip, state) {
+            (Skip::Conv(conv), _) => (relu(conv.forward(x)), None),
+            (Skip::Lstm(cell), Some(s)) => {
+                let next = cell.forward(x, s);
+                let out = relu(next.h.clone());
+                let carried = if self.skip_relu { LstmState { h: out.clone(), c: next.c } } else { next };
+                (out, Some(carried))
+            }
+            (Skip::Lstm(_), None) => panic!("an LSTM skip needs its state: build it with zero_state"),
+        }
+    }
+
+    /// Number of parameters.
+    pub fn parameters(&self) -> usize {
+        self.num_params()
+    }
+
+    /// Mutable access to every layer, for weight import.
+    pub(crate) fn parts_mut(&mut self) -> Parts<'_> {
+        Parts {
+            conv1: &mut self.conv1,
+            conv2: &mut self.conv2,
+            conv3: &mut self.conv3,
+            lstm: self.lstm.as_mut(),
+            skip1: &mut self.skip1,
+            skip2: &mut self.skip2,
+            deconv3: &mut self.deconv3,
+            deconv2: &mut self.deconv2,
+            deconv1: &mut self.deconv1,
+            classifier: &mut self.classifier,
+        }
+    }
+}
+
+/// Borrowed layers of an [`InferNet`].
+pub(crate) struct Parts<'a> {
+    pub conv1: &'a mut Conv2d,
+    pub conv2: &'a mut Conv2d,
+    pub conv3: &'a mut Conv2d,
+    pub lstm: Option<&'a mut ConvLstm>,
+    pub skip1: &'a mut Skip,
+    pub skip2: &'a mut Skip,
+    pub deconv3: &'a mut ConvTranspose2d,
+    pub deconv2: &'a mut ConvTranspose2d,
+    pub deconv1: &'a mut ConvTranspose2d,
+    pub classifier: &'a mut Conv2d,
+}
