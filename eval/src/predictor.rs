@@ -118,7 +118,24 @@ impl<'a> Query<'a> {
 
     /// The full grid of observed frame `i` in its own ego view (target = the VoI).
     pub fn observed_grid(&self, i: usize, rasterizer: &Rasterizer) -> Grid {
-        rasterizer.render(self.scene, self.episode.first_frame + i, Some(self.episode.voi))
+        self.observed_grid_from(i, &self.observed_frame(i).ego, rasterizer)
+    }
+
+    /// The full grid of observed frame `i` seen from any `view` (the last observed ego pose
+    /// under `strict`, say): observed information only.
+    pub fn observed_grid_from(&self, i: usize, view: &Pose2, rasterizer: &Rasterizer) -> Grid {
+        let mut g = Grid::zeros(rasterizer.spec);
+        rasterizer.render_from(&mut g, self.scene, self.episode.first_frame + i, Some(self.episode.voi), view);
+        g
+    }
+
+    /// The view an input grid of observed frame `i` is drawn in: its own ego pose under
+    /// `paper`, the last observed ego pose under `strict` (where everything shares one frame).
+    pub fn input_view(&self, i: usize) -> Pose2 {
+        match self.protocol {
+            Protocol::Paper => self.observed_frame(i).ego,
+            Protocol::Strict => self.last_pose(),
+        }
     }
 
     /// The static layers available for future step `k`, drawn in its scoring frame: the future

@@ -1,7 +1,21 @@
 //! The INFER networks in burn, their PyTorch-checkpoint import, training and decoding.
+//!
+//! Split as burn's examples: [`network`] (modules and their configs), [`data`] (episodes to
+//! inputs and targets), [`training`], [`inference`] (the network as a
+//! [`infer_eval::Predictor`]), plus [`checkpoint`] and [`import`].
 
+pub mod bench;
+pub mod checkpoint;
+pub mod config;
+pub mod data;
 pub mod error;
 pub mod import;
+pub mod inference;
 pub mod network;
+pub mod training;
 
+pub use config::ModelConfig;
+pub use error::{ModelError, Result};
+pub use inference::{Decoding, InferPredictor};
 pub use network::{Architecture, ConvLstm, InferNet, InferNetConfig, LstmState, NetState};
+pub use training::{AugmentConfig, Trainer, TrainingConfig, TrainingData};

@@ -299,6 +299,15 @@ impl InferNet {
         }
     }
 
+    /// The network with its encoder (the three input convolutions) frozen: fine-tuning then
+    /// updates only the recurrent cells, the skips and the decoder.
+    pub fn with_frozen_encoder(mut self) -> Self {
+        self.conv1 = self.conv1.no_grad();
+        self.conv2 = self.conv2.no_grad();
+        self.conv3 = self.conv3.no_grad();
+        self
+    }
+
     /// Number of parameters.
     pub fn parameters(&self) -> usize {
         self.num_params()

@@ -53,14 +53,18 @@ impl Rasterizer {
 
     /// As [`Rasterizer::render`], reusing `grid`'s allocation.
     pub fn render_into(&self, grid: &mut Grid, scene: &Scene, frame: usize, voi: Option<AgentId>) {
+        self.render_from(grid, scene, frame, voi, &scene.frames[frame].ego);
+    }
+
+    /// Frame `frame` seen from any `view` (for instance another frame's ego pose).
+    pub fn render_from(&self, grid: &mut Grid, scene: &Scene, frame: usize, voi: Option<AgentId>, view: &Pose2) {
         assert_eq!(grid.spec, self.spec, "grid shape differs from the rasteriser's");
         grid.clear();
         let f = &scene.frames[frame];
-        let view = f.ego;
-        self.draw_static(grid, scene, frame, &view);
-        self.draw_vehicles(grid, &f.agents, voi, &view);
+        self.draw_static(grid, scene, frame, view);
+        self.draw_vehicles(grid, &f.agents, voi, view);
         if let Some(state) = voi.and_then(|id| f.agent(id)) {
-            self.draw_gaussian(grid.channel_mut(Channel::Target), state.position, &view);
+            self.draw_gaussian(grid.channel_mut(Channel::Target), state.position, view);
         }
     }
 

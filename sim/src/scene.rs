@@ -374,6 +374,18 @@ impl Scene {
         Scene { provenance, frame_rate: self.frame_rate, handedness, frames, map }
     }
 
+    /// The scene seen from ego poses moved by `offset` in each ego's own frame (forward, left,
+    /// and a heading change): every grid rendered from it is the original grid shifted and
+    /// rotated, which is how view augmentation is done without touching the world.
+    pub fn with_ego_offset(&self, offset: &Pose2, label: &str) -> Scene {
+        let mut s = self.clone();
+        for f in &mut s.frames {
+            f.ego = Pose2 { position: f.ego.to_world(offset.position), heading: wrap_angle(f.ego.heading + offset.heading) };
+        }
+        s.provenance.transforms.push(label.to_string());
+        s
+    }
+
     /// The mirror image of the scene: a right-hand scene becomes a geometrically valid
     /// left-hand one.
     ///

@@ -54,7 +54,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
         for predictor in [PredictorName::Cv, PredictorName::Ctrv, PredictorName::Markov] {
             let run =
                 EvalArgs { predictor, protocol, bootstrap: args.bootstrap, kitti: args.kitti.clone(), ..base.clone() };
-            let report = score(&run, &scenes, predictor.build().as_ref())?;
+            let report = score(&run, &scenes, super::eval::build_predictor(&run)?.as_ref())?;
             print!("\n{}", report.to_table());
             let stem = format!("{}_{}", report.predictor, report.protocol.name());
             write_atomic(&args.out.join(format!("{stem}.json")), &report.to_json())?;

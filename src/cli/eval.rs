@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
+use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -13,6 +13,7 @@ use infer_eval::{
 };
 use infer_sim::{GridSpec, Scene};
 
+use super::device::DeviceArg;
 use super::{KittiArgs, write_atomic};
 
 #[derive(Args, Debug, Clone)]
@@ -54,6 +55,21 @@ pub struct EvalArgs {
     /// Mirror every scene (right-hand KITTI becomes left-hand traffic).
     #[arg(long)]
     pub mirror: bool,
+    /// Checkpoint folder of a trained network (`--predictor infer|infer-skip|encoder-decoder`).
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: Option<PathBuf>,
+    /// Score only the tracks of this fold (the test fold a checkpoint was trained without).
+    #[arg(long, value_name = "FOLD")]
+    pub only_fold: Option<usize>,
+    /// Networks: refine each argmax below the cell size (parabola through its neighbours).
+    #[arg(long)]
+    pub refine: bool,
+    /// Networks: trajectory hypotheses (the plain rollout plus one per further first-step peak).
+    #[arg(long, default_value_t = 5)]
+    pub rollouts: usize,
+    /// Networks: compute device.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Flex)]
+    pub device: DeviceArg,
     /// Also write the report as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -70,6 +86,12 @@ pub enum PredictorName {
     Ctrv,
     /// Grid Bayes filter with a constant-velocity motion model (the paper's Markov baseline).
     Markov,
+    /// INFER from --checkpoint.
+    Infer,
+    /// INFER-Skip from --checkpoint.
+    InferSkip,
+    /// The encoder-decoder without LSTM from --checkpoint.
+    EncoderDecoder,
 }
 
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -97,12 +119,48 @@ pub enum FilterArg {
 }
 
 impl PredictorName {
-    pub fn build(self) -> Box<dyn Predictor> {
-        match self {
+    /// A baseline (no checkpoint needed).
+    pub fn baseline(self) -> Option<Box<dyn Predictor>> {
+        Some(match self {
             PredictorName::Cv => Box::new(ConstantVelocity::default()),
             PredictorName::Ctrv => Box::new(ConstantTurnRate::default()),
             PredictorName::Markov => Box::new(MarkovFilter::default()),
-        }
+            _ => return None,
+        })
+    }
+}
+
+/// The predictor the arguments ask for: a baseline, or a network loaded from --checkpoint.
+pub fn build_predictor(args: &EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
+    if let Some(p) = args.predictor.baseline() {
+        anyhow::ensure!(args.checkpoint.is_none(), "--checkpoint is for networks, not the {:?} baseline", args.predictor);
+        return Ok(p);
+    }
+    let dir = args.checkpoint.as_ref().context("networks need --checkpoint DIR (a folder with config.json and model.bpk)")?;
+    let device = args.device.device()?;
+    let (cfg, net) = infer_model::checkpoint::load_net(dir, &device).with_context(|| format!("loading {}", dir.display()))?;
+    let arch = cfg.model.net.architecture;
+    let wanted = match args.predictor {
+        PredictorName::Infer => infer_model::Architecture::Infer,
+        PredictorName::InferSkip => infer_model::Architecture::InferSkip,
+        _ => infer_model::Architecture::EncoderDecoder,
+    };
+    anyhow::ensure!(arch == wanted, "{}: the checkpoint holds {}, not {}", dir.display(), arch.name(), wanted.name());
+    let decoding = infer_model::Decoding { refine: args.refine, rollouts: args.rollouts.max(1), ..Default::default() };
+    Ok(Box::new(infer_model::InferPredictor::new(net, cfg.model, decoding, device)))
+}
+
+pub fn filter_of(f: FilterArg) -> EpisodeFilter {
+    match f {
+        FilterArg::Paper => EpisodeFilter::PAPER,
+        FilterArg::Loose => EpisodeFilter::LOOSE,
+    }
+}
+
+pub fn split_of(s: SplitArg) -> SplitKind {
+    match s {
+        SplitArg::Trajectories => SplitKind::Trajectories,
+        SplitArg::Sequences => SplitKind::Sequences,
     }
 }
 
@@ -117,7 +175,8 @@ impl From<ProtocolArg> for Protocol {
 
 pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     let scenes = load_scenes(&args)?;
-    let report = score(&args, &scenes, args.predictor.build().as_ref())?;
+    let predictor = build_predictor(&args)?;
+    let report = score(&args, &scenes, predictor.as_ref())?;
     print!("{}", report.to_table());
     write_outputs(&args, &report)?;
     Ok(0)
@@ -136,21 +195,23 @@ pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<Vec<Scene>> {
 
 /// Runs the suite for one predictor on already loaded scenes.
 pub fn score(args: &EvalArgs, scenes: &[Scene], predictor: &dyn Predictor) -> anyhow::Result<AdeReport> {
-    let filter = match args.filter {
-        FilterArg::Paper => EpisodeFilter::PAPER,
-        FilterArg::Loose => EpisodeFilter::LOOSE,
-    };
-    let split = match args.split {
-        SplitArg::Trajectories => SplitKind::Trajectories,
-        SplitArg::Sequences => SplitKind::Sequences,
-    };
-    let episodes = select_episodes(scenes, &filter, &GridSpec::PAPER);
-    let folds = assign_folds(&episodes, args.folds, split, args.seed)?;
+    let (filter, split) = (filter_of(args.filter), split_of(args.split));
+    let mut episodes = select_episodes(scenes, &filter, &GridSpec::PAPER);
+    let mut folds = assign_folds(&episodes, args.folds, split, args.seed)?;
+    if let Some(only) = args.only_fold {
+        anyhow::ensure!(only < args.folds, "--only-fold {only} must be below --folds {}", args.folds);
+        let keep: Vec<bool> = folds.iter().map(|f| *f == only).collect();
+        episodes = episodes.into_iter().zip(&keep).filter(|(_, k)| **k).map(|(e, _)| e).collect();
+        folds.retain(|f| *f == only);
+    }
     let mut cfg = SuiteConfig::new(args.protocol.into());
     cfg.k = args.k;
     cfg.bootstrap = args.bootstrap;
     cfg.seed = args.seed;
-    let dataset = if args.mirror { "kitti (mirrored: left-hand)".to_string() } else { "kitti".to_string() };
+    let mut dataset = if args.mirror { "kitti (mirrored: left-hand)".to_string() } else { "kitti".to_string() };
+    if let Some(f) = args.only_fold {
+        dataset += &format!(", fold {f} only");
+    }
     let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.seed };
     let bar = ProgressBar::new(episodes.len() as u64).with_message(predictor.name());
     bar.set_style(

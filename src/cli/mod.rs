@@ -3,7 +3,9 @@
 mod bench;
 mod data;
 mod demo;
+mod device;
 mod eval;
+mod train;
 
 use std::path::PathBuf;
 
@@ -29,6 +31,8 @@ enum Command {
     Data(data::DataCommand),
     /// Score a predictor with the ADE suite and print the table.
     Eval(eval::EvalArgs),
+    /// Train an INFER network (the paper's curriculum, TBPTT, checkpoints, resume, fine-tune).
+    Train(train::TrainArgs),
     /// Print speed figures (rasterised frames per second, ...).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -62,6 +66,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
         Command::Data(c) => data::run(c),
         Command::Eval(a) => eval::run(a),
+        Command::Train(a) => train::run(a),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),
     }

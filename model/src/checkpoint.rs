@@ -1,0 +1,135 @@
+//! Checkpoints: a folder with `config.json` (the full training configuration), `model.bpk`
+//! (burn's burnpack record of the weights), and, for training checkpoints, `optim.bpk` (Adam's
+//! moments) and `progress.json` (where training stands). Folders are written under a
+//! temporary name and renamed into place, so an interrupted save never leaves a half
+//! checkpoint behind.
+
+use std::path::{Path, PathBuf};
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::store::RecordError;
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ModelError, Result};
+use crate::network::InferNet;
+use crate::training::TrainingConfig;
+
+/// One epoch's record in `progress.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochRecord {
+    /// Epoch index (0-based).
+    pub epoch: usize,
+    /// Mean training loss.
+    pub train_loss: f64,
+    /// Validation top-1 ADE per horizon (metres), empty without validation data.
+    pub val_ade: Vec<f64>,
+    /// Wall-clock seconds of the epoch.
+    pub seconds: f64,
+}
+
+/// Where a training run stands.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    /// The epoch to run next.
+    pub epoch: usize,
+    /// The batch of that epoch to run next.
+    pub batch: usize,
+    /// Optimiser steps taken so far.
+    pub steps: usize,
+    /// Finished epochs.
+    pub history: Vec<EpochRecord>,
+    /// Epoch of the best model so far: lowest validation ADE at the longest horizon, or the
+    /// latest epoch when there is no validation data.
+    pub best_epoch: Option<usize>,
+    /// That model's validation ADE at the longest horizon.
+    pub best_val_ade: Option<f64>,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ModelError + '_ {
+    move |source| ModelError::Io { path: path.into(), source }
+}
+
+fn record_error(path: &Path, e: RecordError) -> ModelError {
+    match e {
+        RecordError::Io(m) => ModelError::Corrupt { path: path.into(), format: "burnpack", message: m },
+        RecordError::Validation(m) => ModelError::Mismatch {
+            path: path.into(),
+            name: "weights".into(),
+            expected: "the shapes of the network in config.json".into(),
+            found: m,
+        },
+    }
+}
+
+/// Writes a checkpoint folder atomically.
+pub fn save(dir: &Path, config: &TrainingConfig, net: &InferNet, optim: Option<&burn::optim::ModuleOptimizer>, progress: Option<&Progress>) -> Result<()> {
+    let tmp = dir.with_extension("tmp");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    let cfg = tmp.join("config.json");
+    config.save(&cfg).map_err(io(&cfg))?;
+    let model = tmp.join("model.bpk");
+    net.clone().save_file(&model).map_err(|e| record_error(&model, e))?;
+    if let Some(o) = optim {
+        let p = tmp.join("optim.bpk");
+        o.save(&p).map_err(|e| record_error(&p, e))?;
+    }
+    if let Some(p) = progress {
+        let path = tmp.join("progress.json");
+        std::fs::write(&path, serde_json::to_string_pretty(p).expect("progress serialises")).map_err(io(&path))?;
+    }
+    let old = dir.with_extension("old");
+    if dir.exists() {
+        std::fs::rename(dir, &old).map_err(io(dir))?;
+    }
+    std::fs::rename(&tmp, dir).map_err(io(dir))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    Ok(())
+}
+
+/// Reads `config.json` of a checkpoint folder.
+pub fn load_config(dir: &Path) -> Result<TrainingConfig> {
+    let path = dir.join("config.json");
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    let config: TrainingConfig =
+        serde_json::from_str(&text).map_err(|e| ModelError::Corrupt { path: path.clone(), format: "config JSON", message: e.to_string() })?;
+    config.model.validate().map_err(|m| ModelError::Corrupt { path, format: "config JSON", message: m })?;
+    Ok(config)
+}
+
+/// Loads the network of a checkpoint folder (on `device`), checking it against its config.
+pub fn load_net(dir: &Path, device: &Device) -> Result<(TrainingConfig, InferNet)> {
+    let config = load_config(dir)?;
+    let model = dir.join("model.bpk");
+    if !model.exists() {
+        return Err(ModelError::Io { path: model, source: std::io::Error::from(std::io::ErrorKind::NotFound) });
+    }
+    let net = config.model.net.init(0, device).try_load_file(&model).map_err(|e| record_error(&model, e))?;
+    Ok((config, net))
+}
+
+/// Loads the optimiser state and progress of a training checkpoint.
+pub fn load_training_state(dir: &Path, optim: burn::optim::ModuleOptimizer) -> Result<(burn::optim::ModuleOptimizer, Progress)> {
+    let p = dir.join("optim.bpk");
+    let optim = optim.load(&p).map_err(|e| record_error(&p, e))?;
+    let path = dir.join("progress.json");
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    let progress = serde_json::from_str(&text).map_err(|e| ModelError::Corrupt { path, format: "progress JSON", message: e.to_string() })?;
+    Ok((optim, progress))
+}
+
+/// The conventional sub-folders of a training output folder.
+pub fn last(out: &Path) -> PathBuf {
+    out.join("last")
+}
+
+/// Where the best model (by validation ADE) of a run is kept.
+pub fn best(out: &Path) -> PathBuf {
+    out.join("best")
+}

@@ -1,0 +1,148 @@
+//! An INFER network as a [`Predictor`]: autoregressive rollout and heatmap decoding.
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use nalgebra::Point2;
+
+use infer_eval::{Heatmap, Prediction, Predictor, Query};
+use infer_sim::Pose2;
+
+use crate::config::ModelConfig;
+use crate::data::{EpisodeInputs, InputBuilder};
+use crate::network::{InferNet, NetState};
+
+/// How maps become positions.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decoding {
+    /// Cell size the maps are bilinearly upsampled to before the argmax (0.25 m: the paper).
+    pub upsample_to: f64,
+    /// Refine the argmax below the cell size with a parabola through its neighbours.
+    pub refine: bool,
+    /// Number of trajectory hypotheses: the plain rollout plus one rollout conditioned on each
+    /// further distinct peak of the first predicted map.
+    pub rollouts: usize,
+    /// Minimum distance between the first-step peaks that seed the hypotheses, metres.
+    pub nms_radius: f64,
+}
+
+impl Default for Decoding {
+    fn default() -> Self {
+        Self { upsample_to: 0.25, refine: false, rollouts: 5, nms_radius: 2.0 }
+    }
+}
+
+impl Decoding {
+    fn position(&self, map: &Heatmap) -> Point2<f64> {
+        let factor = (map.spec.resolution / self.upsample_to).round().max(1.0) as usize;
+        let up = map.upsampled(factor);
+        let i = up.argmax();
+        if self.refine { up.refined_world(i) } else { up.cell_world(i) }
+    }
+}
+
+/// Per-sample min-max normalisation to `[0, 1]`, as the official code feeds outputs back.
+///
+/// # Shapes
+/// - `x`: `[batch, 1, height, width]`
+pub fn min_max(x: Tensor<4>) -> Tensor<4> {
+    let [b, _, h, w] = x.dims();
+    let flat = x.clone().reshape([b, h * w]);
+    let lo = flat.clone().min_dim(1).reshape([b, 1, 1, 1]);
+    let hi = flat.max_dim(1).reshape([b, 1, 1, 1]);
+    (x - lo.clone()) / (hi - lo + 1e-6)
+}
+
+/// A trained network ready to predict.
+pub struct InferPredictor {
+    /// The network (inference device, no autodiff).
+    pub net: InferNet,
+    /// Its configuration.
+    pub config: ModelConfig,
+    /// Decoding knobs.
+    pub decoding: Decoding,
+    builder: InputBuilder,
+    device: Device,
+}
+
+impl InferPredictor {
+    /// Wraps a network.
+    pub fn new(net: InferNet, config: ModelConfig, decoding: Decoding, device: Device) -> Self {
+        let builder = InputBuilder::new(config.grid(), config.channels.clone());
+        Self { net: net.valid(), config, decoding, builder, device }
+    }
+
+    fn tensor(&self, values: Vec<f32>, channels: usize, batch: usize) -> Tensor<4> {
+        let n = self.config.grid_size;
+        Tensor::from_data(TensorData::new(values, [batch, channels, n, n]), &self.device)
+    }
+
+    fn maps(&self, out: Tensor<4>) -> Vec<Vec<f32>> {
+        let [b, _, h, w] = out.dims();
+        let values = out.into_data().try_to_vec::<f32>().expect("network outputs are f32");
+        values.chunks(h * w).take(b).map(<[f32]>::to_vec).collect()
+    }
+
+    fn heatmap(&self, data: Vec<f32>, view: Pose2) -> Heatmap {
+        Heatmap { spec: self.config.grid(), view, data }
+    }
+
+    /// Runs the observed frames, then rolls out every hypothesis in one batch. Hypothesis 0
+    /// feeds back the network's own first map; hypothesis `j` a Gaussian at the first map's
+    /// `j`-th peak. Returns, per hypothesis, one map per future step.
+    fn rollout(&self, inputs: &EpisodeInputs, future: usize) -> Vec<Vec<Heatmap>> {
+        let n = self.config.grid_size;
+        let channels = self.config.channels.len();
+        let mut state = self.net.zero_state(1, n, n, &self.device);
+        let mut out = None;
+        for x in &inputs.observed {
+            let (o, s) = self.net.forward(self.tensor(x.clone(), channels, 1), &state);
+            state = s;
+            out = Some(o);
+        }
+        let first = self.maps(out.expect("episodes observe at least one frame")).remove(0);
+        let first_map = self.heatmap(first.clone(), inputs.output_views[0]);
+        let mut seeds = vec![first];
+        for p in first_map.peaks(self.decoding.rollouts, self.decoding.nms_radius).into_iter().skip(1) {
+            let mut g = vec![0.0; n * n];
+            self.builder.rasterizer.draw_gaussian(&mut g, p, &inputs.output_views[0]);
+            seeds.push(g);
+        }
+        let k = seeds.len();
+        let mut maps: Vec<Vec<Heatmap>> = seeds.iter().map(|s| vec![self.heatmap(s.clone(), inputs.output_views[0])]).collect();
+        let mut prev = min_max(self.tensor(seeds.concat(), 1, k));
+        let mut state = repeat_state(&state, k);
+        for step in 1..future {
+            let ctx = &inputs.future_context[step - 1];
+            let context = self.tensor(ctx.repeat(k), channels - 1, k);
+            let (o, s) = self.net.forward(Tensor::cat(vec![prev, context], 1), &state);
+            state = s;
+            prev = min_max(o.clone());
+            for (j, m) in self.maps(o).into_iter().enumerate() {
+                maps[j].push(self.heatmap(m, inputs.output_views[step]));
+            }
+        }
+        maps
+    }
+}
+
+fn repeat_state(state: &NetState, k: usize) -> NetState {
+    let rep = |s: &crate::network::LstmState| crate::network::LstmState { h: s.h.clone().repeat_dim(0, k), c: s.c.clone().repeat_dim(0, k) };
+    NetState { mid: state.mid.as_ref().map(rep), skip1: state.skip1.as_ref().map(rep), skip2: state.skip2.as_ref().map(rep) }
+}
+
+impl Predictor for InferPredictor {
+    fn name(&self) -> String {
+        self.config.net.architecture.name().to_string()
+    }
+
+    fn predict(&self, q: &Query) -> infer_eval::Result<Prediction> {
+        let inputs = self.builder.inputs(q);
+        let maps = self.rollout(&inputs, q.future_len());
+        let trajectories = maps
+            .iter()
+            .map(|hyp| hyp.iter().enumerate().map(|(step, m)| q.to_scoring(step, self.decoding.position(m))).collect())
+            .collect();
+        let heatmaps = maps.into_iter().next();
+        Ok(Prediction { trajectories, heatmaps })
+    }
+}

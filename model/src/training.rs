@@ -1,0 +1,475 @@
+//! `infer train`: the paper's procedure.
+//!
+//! * Ground-truth preconditioning: the observed 2 s always feed the ground-truth target.
+//! * Curriculum: for the first `curriculum_epochs` every step is one-step prediction from
+//!   ground-truth inputs; afterwards, from the first future step on, the network's previous
+//!   output, min-max normalised (and detached: no gradient through the feedback), replaces
+//!   the target channel, with vehicles frozen and static layers as the protocol allows.
+//! * Truncated backpropagation through time every `tbptt` steps; loss = MSE to the label map
+//!   plus `safety_weight` x mean(|prediction| on obstacle cells); Adam; global gradient-norm
+//!   clipping as PyTorch's `clip_grad_norm_`.
+//! * Batches of several tracks step together; tracks that have ended are masked out of the
+//!   loss. Batch 1 is the paper's setting.
+//!
+//! Every random choice (shuffles, augmentation) is drawn from `seed`, the epoch and the batch
+//! index, so a run resumed from a checkpoint continues exactly as an uninterrupted one.
+
+use std::path::Path;
+use std::time::Instant;
+
+use burn::config::Config;
+use burn::module::{Module, ModuleVisitor, Param, ParamId};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use infer_eval::{evaluate, DataDescription, Episode, EpisodeFilter, Protocol, Query, SplitKind, SuiteConfig};
+use infer_sim::{Pose2, Scene};
+
+use crate::checkpoint::{self, EpochRecord, Progress};
+use crate::config::ModelConfig;
+use crate::data::{EpisodeInputs, EpisodeTargets, InputBuilder};
+use crate::error::{ModelError, Result};
+use crate::inference::{min_max, Decoding, InferPredictor};
+use crate::network::InferNet;
+
+/// Data augmentation, each switchable.
+#[derive(Config, Debug, PartialEq)]
+pub struct AugmentConfig {
+    /// Probability of mirroring a track's scene (right-hand traffic becomes left-hand).
+    #[config(default = 0.0)]
+    pub mirror: f64,
+    /// Largest random rotation of the view, degrees (uniform in ±).
+    #[config(default = 0.0)]
+    pub rotation_deg: f64,
+    /// Largest random shift of the view along each axis, metres (uniform in ±).
+    #[config(default = 0.0)]
+    pub shift_m: f64,
+    /// Probability of blanking each context channel (vehicles, road, lane, obstacles) of a track.
+    #[config(default = 0.0)]
+    pub channel_dropout: f64,
+}
+
+/// What the run was trained on (recorded for reproducibility; chosen by the caller).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DataRecord {
+    /// Dataset label (`kitti`, a shard folder).
+    pub dataset: String,
+    /// Episode filter.
+    pub filter: EpisodeFilter,
+    /// Number of folds.
+    pub folds: usize,
+    /// The fold used for validation and best-model selection, if any.
+    pub val_fold: Option<usize>,
+    /// The fold held out of training and validation (the test fold), if any.
+    pub test_fold: Option<usize>,
+    /// Fold split.
+    pub split: SplitKind,
+    /// Seed of the fold assignment.
+    pub fold_seed: u64,
+    /// Training tracks.
+    pub train_tracks: usize,
+    /// Validation tracks.
+    pub val_tracks: usize,
+}
+
+/// Every knob of a training run; saved as `config.json` in each checkpoint.
+#[derive(Config, Debug)]
+pub struct TrainingConfig {
+    /// The network and its grids.
+    pub model: ModelConfig,
+    /// Future-information protocol used to build inputs (and to validate).
+    #[config(default = "Protocol::Paper")]
+    pub protocol: Protocol,
+    /// Epochs.
+    #[config(default = 60)]
+    pub epochs: usize,
+    /// Epochs of one-step prediction from ground truth before autoregressive rollout.
+    #[config(default = 10)]
+    pub curriculum_epochs: usize,
+    /// Tracks per batch.
+    #[config(default = 1)]
+    pub batch_size: usize,
+    /// Steps between truncated-BPTT updates.
+    #[config(default = 5)]
+    pub tbptt: usize,
+    /// Adam learning rate.
+    #[config(default = 1e-4)]
+    pub learning_rate: f64,
+    /// Global gradient-norm clip.
+    #[config(default = 10.0)]
+    pub grad_clip: f64,
+    /// Weight of the safety loss (predicted mass on obstacle cells).
+    #[config(default = 0.1)]
+    pub safety_weight: f64,
+    /// Seed of the initial weights, shuffles and augmentation.
+    #[config(default = 0)]
+    pub seed: u64,
+    /// Augmentation.
+    #[config(default = "AugmentConfig::new()")]
+    pub augment: AugmentConfig,
+    /// Save `last/` every this many optimiser steps (and at every epoch end).
+    #[config(default = 200)]
+    pub checkpoint_every: usize,
+    /// Freeze the encoder (fine-tuning).
+    #[config(default = false)]
+    pub freeze_encoder: bool,
+    /// The data it was trained on.
+    pub data: Option<DataRecord>,
+}
+
+/// What the trainer reports while it runs.
+#[derive(Clone, Debug)]
+pub enum Event {
+    /// A batch finished.
+    Batch {
+        /// Epoch.
+        epoch: usize,
+        /// Batch index in the epoch.
+        batch: usize,
+        /// Batches per epoch.
+        batches: usize,
+        /// Mean loss of the batch.
+        loss: f64,
+        /// Frame-samples per second over the batch.
+        frames_per_s: f64,
+    },
+    /// An epoch finished (with its validation ADE).
+    Epoch(EpochRecord),
+    /// A checkpoint was written.
+    Saved(std::path::PathBuf),
+}
+
+/// Scenes and the episodes to train and validate on.
+pub struct TrainingData<'a> {
+    /// The scenes episodes refer to.
+    pub scenes: &'a [Scene],
+    /// Training episodes.
+    pub train: Vec<Episode>,
+    /// Validation episodes (may be empty).
+    pub val: Vec<Episode>,
+}
+
+/// Collects the squared gradient norm of every parameter.
+struct GradNorm<'a> {
+    grads: &'a GradientsParams,
+    total: f64,
+    ids: Vec<(ParamId, usize)>,
+}
+
+impl ModuleVisitor for GradNorm<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.get::<D>(param.id) {
+            let s: f32 = g.clone().powf_scalar(2.0).sum().into_scalar();
+            self.total += s as f64;
+            self.ids.push((param.id, D));
+        }
+    }
+}
+
+/// Scales every gradient by `factor`.
+struct Scale<'a> {
+    grads: &'a mut GradientsParams,
+    factor: f32,
+}
+
+impl ModuleVisitor for Scale<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(g) = self.grads.remove::<D>(param.id) {
+            self.grads.register::<D>(param.id, g * self.factor);
+        }
+    }
+}
+
+/// Clips the global norm of all gradients to `max`, as `torch.nn.utils.clip_grad_norm_`;
+/// returns the norm before clipping.
+pub(crate) fn clip_global_norm(net: &InferNet, grads: &mut GradientsParams, max: f64) -> f64 {
+    let mut v = GradNorm { grads, total: 0.0, ids: Vec::new() };
+    net.visit(&mut v);
+    let norm = v.total.sqrt();
+    if norm > max {
+        net.visit(&mut Scale { grads, factor: (max / (norm + 1e-6)) as f32 });
+    }
+    norm
+}
+
+/// One training track, ready to step through.
+struct Track {
+    inputs: EpisodeInputs,
+    targets: EpisodeTargets,
+    observed: usize,
+    steps: usize,
+}
+
+/// The trainer: network, optimiser and progress on an autodiff device.
+pub struct Trainer {
+    /// The configuration.
+    pub config: TrainingConfig,
+    /// The network being trained.
+    pub net: InferNet,
+    optim: ModuleOptimizer,
+    /// Where training stands.
+    pub progress: Progress,
+    device: Device,
+    builder: InputBuilder,
+}
+
+impl Trainer {
+    /// A fresh run (weights from `config.seed`, or from the checkpoint `init` for fine-tuning).
+    pub fn new(config: TrainingConfig, init: Option<&Path>, device: &Device) -> Result<Self> {
+        config.model.validate().map_err(ModelError::Request)?;
+        let device = device.clone().autodiff();
+        let mut net = match init {
+            None => config.model.net.init(config.seed, &device),
+            Some(dir) => {
+                let (init_cfg, net) = checkpoint::load_net(dir, &device)?;
+                if init_cfg.model != config.model {
+                    return Err(ModelError::Request(format!(
+                        "{}: the checkpoint's network and grids ({:?}) differ from this run's ({:?})",
+                        dir.display(),
+                        init_cfg.model,
+                        config.model
+                    )));
+                }
+                net
+            }
+        };
+        if config.freeze_encoder {
+            net = net.with_frozen_encoder();
+        }
+        let builder = InputBuilder::new(config.model.grid(), config.model.channels.clone());
+        Ok(Self { optim: AdamConfig::new().init(), net, progress: Progress::default(), device, builder, config })
+    }
+
+    /// Continues the run saved in `dir` (its `last/` checkpoint).
+    pub fn resume(dir: &Path, device: &Device) -> Result<Self> {
+        let config = checkpoint::load_config(dir)?;
+        let device = device.clone().autodiff();
+        let (_, mut net) = checkpoint::load_net(dir, &device)?;
+        if config.freeze_encoder {
+            net = net.with_frozen_encoder();
+        }
+        let (optim, progress) = checkpoint::load_training_state(dir, AdamConfig::new().init())?;
+        let builder = InputBuilder::new(config.model.grid(), config.model.channels.clone());
+        Ok(Self { config, net, optim, progress, device, builder })
+    }
+
+    fn rng(&self, epoch: usize, batch: usize, salt: u64) -> ChaCha8Rng {
+        ChaCha8Rng::seed_from_u64(self.config.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (batch as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ salt)
+    }
+
+    /// The order of training episodes in `epoch`.
+    fn order(&self, epoch: usize, n: usize) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..n).collect();
+        order.shuffle(&mut self.rng(epoch, usize::MAX, 1));
+        order
+    }
+
+    fn prepare(&self, scene: &Scene, ep: &Episode, rng: &mut ChaCha8Rng) -> Track {
+        let a = &self.config.augment;
+        let mut scene = if a.mirror > 0.0 && rng.random::<f64>() < a.mirror { scene.mirrored() } else { scene.clone() };
+        if a.rotation_deg > 0.0 || a.shift_m > 0.0 {
+            let u = |rng: &mut ChaCha8Rng, r: f64| if r > 0.0 { rng.random_range(-r..=r) } else { 0.0 };
+            let off = Pose2::new(u(rng, a.shift_m), u(rng, a.shift_m), u(rng, a.rotation_deg).to_radians());
+            scene = scene.with_ego_offset(&off, "view-jitter");
+        }
+        let q = Query::new(&scene, ep, self.config.protocol);
+        let mut inputs = self.builder.inputs(&q);
+        if a.channel_dropout > 0.0 {
+            let cells = self.builder.cells();
+            let context = self.builder.channels.len() - 1;
+            for c in 0..context {
+                if rng.random::<f64>() < a.channel_dropout {
+                    // Context channel c sits at index c + 1 of observed inputs and c of future ones.
+                    for x in &mut inputs.observed {
+                        x[(c + 1) * cells..(c + 2) * cells].fill(0.0);
+                    }
+                    for x in &mut inputs.future_context {
+                        x[c * cells..(c + 1) * cells].fill(0.0);
+                    }
+                }
+            }
+        }
+        let targets = EpisodeTargets::build(&scene, ep, self.config.protocol, &self.builder.rasterizer);
+        Track { steps: targets.labels.len(), observed: ep.observed, inputs, targets }
+    }
+
+    fn tensor(&self, values: Vec<f32>, channels: usize, batch: usize) -> Tensor<4> {
+        let n = self.config.model.grid_size;
+        Tensor::from_data(TensorData::new(values, [batch, channels, n, n]), &self.device)
+    }
+
+    /// Trains on one batch of tracks; returns (mean loss, frame-samples).
+    fn train_batch(&mut self, tracks: &[Track], teacher: bool) -> (f64, usize) {
+        let n = self.config.model.grid_size;
+        let cells = n * n;
+        let channels = self.config.model.channels.len();
+        let b = tracks.len();
+        let steps = tracks.iter().map(|t| t.steps).max().unwrap_or(0);
+        let observed = tracks[0].observed;
+        let mut state = self.net.zero_state(b, n, n, &self.device);
+        let mut prev: Option<Tensor<4>> = None;
+        let mut window: Option<Tensor<1>> = None;
+        let mut window_frames = 0usize;
+        let (mut total, mut frames, mut updates) = (0.0, 0usize, 0usize);
+        for s in 0..steps {
+            let alive: Vec<f32> = tracks.iter().map(|t| if s < t.steps { 1.0 } else { 0.0 }).collect();
+            let live = alive.iter().filter(|a| **a > 0.0).count();
+            let x = if s < observed {
+                let mut v = Vec::with_capacity(b * channels * cells);
+                for t in tracks {
+                    v.extend_from_slice(&t.inputs.observed[s]);
+                }
+                self.tensor(v, channels, b)
+            } else {
+                let k = s - observed; // index into future inputs
+                let mut ctx = Vec::with_capacity(b * (channels - 1) * cells);
+                for t in tracks {
+                    match t.inputs.future_context.get(k) {
+                        Some(c) => ctx.extend_from_slice(c),
+                        None => ctx.resize(ctx.len() + (channels - 1) * cells, 0.0),
+                    }
+                }
+                let target = if teacher || prev.is_none() {
+                    let mut v = Vec::with_capacity(b * cells);
+                    for t in tracks {
+                        match t.targets.future_targets.get(k) {
+                            Some(g) => v.extend_from_slice(g),
+                            None => v.resize(v.len() + cells, 0.0),
+                        }
+                    }
+                    self.tensor(v, 1, b)
+                } else {
+                    min_max(prev.clone().expect("checked above").detach())
+                };
+                Tensor::cat(vec![target, self.tensor(ctx, channels - 1, b)], 1)
+            };
+            let (out, next) = self.net.forward(x, &state);
+            state = next;
+            let mut label = Vec::with_capacity(b * cells);
+            let mut obst = Vec::with_capacity(b * cells);
+            for t in tracks {
+                match (t.targets.labels.get(s), t.targets.obstacles.get(s)) {
+                    (Some(l), Some(o)) => {
+                        label.extend_from_slice(l);
+                        obst.extend_from_slice(o);
+                    }
+                    _ => {
+                        label.resize(label.len() + cells, 0.0);
+                        obst.resize(obst.len() + cells, 0.0);
+                    }
+                }
+            }
+            let mask = Tensor::<1>::from_data(TensorData::new(alive, [b]), &self.device);
+            let err = (out.clone() - self.tensor(label, 1, b)).powf_scalar(2.0).reshape([b, cells]).mean_dim(1).reshape([b]);
+            let safety = (out.clone().abs() * self.tensor(obst, 1, b)).reshape([b, cells]).mean_dim(1).reshape([b]);
+            let per_sample = (err + safety * self.config.safety_weight) * mask;
+            let step_loss = per_sample.sum();
+            window = Some(match window {
+                Some(w) => w + step_loss,
+                None => step_loss,
+            });
+            window_frames += live;
+            frames += live;
+            prev = Some(out);
+            if (s + 1) % self.config.tbptt == 0 || s + 1 == steps {
+                let loss = window.take().expect("set above") / window_frames.max(1) as f64;
+                let value: f32 = loss.clone().into_scalar();
+                total += value as f64;
+                updates += 1;
+                let mut grads = GradientsParams::from_grads(loss.backward(), &self.net);
+                clip_global_norm(&self.net, &mut grads, self.config.grad_clip);
+                self.net = self.optim.step(self.config.learning_rate, self.net.clone(), grads);
+                state = state.detached();
+                prev = prev.map(|p| p.detach());
+                window_frames = 0;
+            }
+        }
+        (total / updates.max(1) as f64, frames)
+    }
+
+    /// Validation ADE (top-1, metres, per horizon) of the current network on `episodes`.
+    pub fn validate(&self, scenes: &[Scene], episodes: &[Episode]) -> Result<Vec<f64>> {
+        if episodes.is_empty() {
+            return Ok(Vec::new());
+        }
+        let net = self.net.valid();
+        let predictor = InferPredictor::new(net, self.config.model.clone(), Decoding { rollouts: 1, ..Decoding::default() }, self.device.clone().inner());
+        let mut cfg = SuiteConfig::new(self.config.protocol);
+        cfg.k = 1;
+        cfg.bootstrap = 0;
+        let data = DataDescription { dataset: "validation".into(), filter: EpisodeFilter::LOOSE, split: SplitKind::Trajectories, folds: 1, fold_seed: 0 };
+        let folds = vec![0; episodes.len()];
+        let report = evaluate(&predictor, scenes, episodes, &folds, &data, &cfg, &|| {})?;
+        Ok(report.horizons.iter().map(|h| h.ade.mean).collect())
+    }
+
+    /// Runs (or continues) training, writing `out/last` and `out/best`.
+    pub fn run(&mut self, data: &TrainingData, out: &Path, on_event: &mut dyn FnMut(Event)) -> Result<Progress> {
+        if data.train.is_empty() {
+            return Err(ModelError::Request("no training tracks".into()));
+        }
+        let bs = self.config.batch_size.max(1);
+        let batches = data.train.len().div_ceil(bs);
+        while self.progress.epoch < self.config.epochs {
+            let epoch = self.progress.epoch;
+            let started = Instant::now();
+            let order = self.order(epoch, data.train.len());
+            let teacher = epoch < self.config.curriculum_epochs;
+            let mut losses = Vec::new();
+            for batch in self.progress.batch..batches {
+                let t0 = Instant::now();
+                let mut rng = self.rng(epoch, batch, 2);
+                let idx = &order[batch * bs..((batch + 1) * bs).min(order.len())];
+                // Tracks of one batch step together, so they must share the observed length.
+                let tracks: Vec<Track> = idx.iter().map(|&i| self.prepare(&data.scenes[data.train[i].scene], &data.train[i], &mut rng)).collect();
+                if tracks.iter().any(|t| t.observed != tracks[0].observed) {
+                    return Err(ModelError::Request("tracks of one batch have different observed lengths (mixed frame rates): use --batch-size 1".into()));
+                }
+                let (loss, frames) = self.train_batch(&tracks, teacher);
+                losses.push(loss);
+                self.progress.batch = batch + 1;
+                self.progress.steps += 1;
+                on_event(Event::Batch { epoch, batch, batches, loss, frames_per_s: frames as f64 / t0.elapsed().as_secs_f64() });
+                if self.progress.steps % self.config.checkpoint_every.max(1) == 0 {
+                    self.save_last(out, on_event)?;
+                }
+            }
+            let val_ade = self.validate(data.scenes, &data.val)?;
+            let record = EpochRecord {
+                epoch,
+                train_loss: losses.iter().sum::<f64>() / losses.len().max(1) as f64,
+                val_ade: val_ade.clone(),
+                seconds: started.elapsed().as_secs_f64(),
+            };
+            self.progress.history.push(record.clone());
+            self.progress.epoch += 1;
+            self.progress.batch = 0;
+            on_event(Event::Epoch(record));
+            let score = val_ade.last().copied();
+            let improved = match (score, self.progress.best_val_ade) {
+                (Some(s), Some(b)) => s < b,
+                _ => true, // the first epoch, or no validation data: the latest model is the best we know
+            };
+            if improved {
+                self.progress.best_epoch = Some(epoch);
+                self.progress.best_val_ade = score;
+                let best = checkpoint::best(out);
+                checkpoint::save(&best, &self.config, &self.net.valid(), None, Some(&self.progress))?;
+                on_event(Event::Saved(best));
+            }
+            self.save_last(out, on_event)?;
+        }
+        Ok(self.progress.clone())
+    }
+
+    fn save_last(&self, out: &Path, on_event: &mut dyn FnMut(Event)) -> Result<()> {
+        let last = checkpoint::last(out);
+        checkpoint::save(&last, &self.config, &self.net, Some(&self.optim), Some(&self.progress))?;
+        on_event(Event::Saved(last));
+        Ok(())
+    }
+}

@@ -1,0 +1,163 @@
+//! Training end to end on tiny synthetic scenes: it learns, it resumes exactly, it fine-tunes
+//! with a frozen encoder, and bad checkpoints say what is wrong.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::tensor::Device;
+use nalgebra::Point2;
+
+use infer_eval::{Episode, Protocol};
+use infer_model::checkpoint;
+use infer_model::training::Event;
+use infer_model::{Architecture, InferNetConfig, ModelConfig, Trainer, TrainingConfig, TrainingData};
+use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance, Scene};
+
+/// Cars driving straight ahead of a static ego at different speeds and lateral offsets.
+fn scenes() -> (Vec<Scene>, Vec<Episode>) {
+    let mut scenes = Vec::new();
+    let mut eps = Vec::new();
+    for i in 0..4 {
+        let speed = 4.0 + 2.0 * i as f64;
+        let lateral = -6.0 + 4.0 * i as f64;
+        scenes.push(Scene {
+            provenance: Provenance { dataset: "t".into(), sequence: format!("s{i}"), seed: None, transforms: vec![] },
+            frame_rate: 10.0,
+            handedness: Handedness::Right,
+            frames: (0..14)
+                .map(|f| Frame {
+                    time: f as f64 / 10.0,
+                    ego: Pose2::new(0.0, 0.0, 0.0),
+                    agents: vec![AgentState {
+                        id: AgentId(1),
+                        class: AgentClass::Car,
+                        position: Point2::new(8.0 + speed * f as f64 / 10.0, lateral),
+                        heading: 0.0,
+                        length: 4.0,
+                        width: 2.0,
+                        speed: Some(speed),
+                    }],
+                })
+                .collect(),
+            map: vec![],
+        });
+        eps.push(Episode { scene: i, sequence: format!("s{i}"), voi: AgentId(1), first_frame: 0, observed: 4, future: 10 });
+    }
+    (scenes, eps)
+}
+
+fn config(arch: Architecture, epochs: usize) -> TrainingConfig {
+    let model = ModelConfig::new(InferNetConfig::new(arch)).with_grid_size(32).with_resolution(1.0);
+    TrainingConfig::new(model).with_epochs(epochs).with_curriculum_epochs(1).with_batch_size(2).with_learning_rate(3e-3).with_checkpoint_every(1).with_protocol(Protocol::Paper)
+}
+
+fn weights(dir: &Path) -> Vec<f32> {
+    let (_, net) = checkpoint::load_net(dir, &Device::flex()).unwrap();
+    let mut v = Vec::new();
+    struct Collect<'a>(&'a mut Vec<f32>);
+    impl burn::module::ModuleVisitor for Collect<'_> {
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<burn::tensor::Tensor<D>>) {
+            self.0.extend(p.val().into_data().try_to_vec::<f32>().unwrap());
+        }
+    }
+    net.visit(&mut Collect(&mut v));
+    v
+}
+
+#[test]
+fn training_lowers_the_loss_and_writes_checkpoints() {
+    let (scenes, eps) = scenes();
+    let dir = tempfile::tempdir().unwrap();
+    let data = TrainingData { scenes: &scenes, train: eps.clone(), val: eps[..2].to_vec() };
+    let mut t = Trainer::new(config(Architecture::InferSkip, 6), None, &Device::flex()).unwrap();
+    let mut losses = Vec::new();
+    let progress = t
+        .run(&data, dir.path(), &mut |e| {
+            if let Event::Epoch(r) = e {
+                losses.push(r.train_loss);
+            }
+        })
+        .unwrap();
+    assert_eq!(progress.history.len(), 6);
+    assert!(losses[5] < 0.7 * losses[0], "{losses:?}");
+    assert_eq!(progress.history[0].val_ade.len(), 1, "one horizon (1 s) fits a 10-step future");
+    for f in ["config.json", "model.bpk", "optim.bpk", "progress.json"] {
+        assert!(dir.path().join("last").join(f).exists(), "{f}");
+    }
+    assert!(dir.path().join("best/model.bpk").exists());
+    assert!(!dir.path().join("last.tmp").exists());
+}
+
+#[test]
+fn a_resumed_run_matches_an_uninterrupted_one() {
+    let (scenes, eps) = scenes();
+    let data = TrainingData { scenes: &scenes, train: eps, val: vec![] };
+    let full = tempfile::tempdir().unwrap();
+    Trainer::new(config(Architecture::Infer, 3), None, &Device::flex()).unwrap().run(&data, full.path(), &mut |_| {}).unwrap();
+    // Interrupt after the first batch of epoch 1: run with an event hook that stops there.
+    let part = tempfile::tempdir().unwrap();
+    let mut t = Trainer::new(config(Architecture::Infer, 3), None, &Device::flex()).unwrap();
+    let mut stop = false;
+    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        t.run(&data, part.path(), &mut |e| {
+            if let Event::Saved(p) = &e {
+                if stop && p.ends_with("last") {
+                    panic!("simulated interruption");
+                }
+            }
+            if let Event::Batch { epoch: 1, batch: 0, .. } = e {
+                stop = true;
+            }
+        })
+    }));
+    let mut resumed = Trainer::resume(&part.path().join("last"), &Device::flex()).unwrap();
+    assert_eq!((resumed.progress.epoch, resumed.progress.batch), (1, 1));
+    resumed.run(&data, part.path(), &mut |_| {}).unwrap();
+    assert_eq!(weights(&full.path().join("last")), weights(&part.path().join("last")));
+}
+
+#[test]
+fn fine_tuning_with_a_frozen_encoder_keeps_the_encoder() {
+    let (scenes, eps) = scenes();
+    let data = TrainingData { scenes: &scenes, train: eps, val: vec![] };
+    let base = tempfile::tempdir().unwrap();
+    Trainer::new(config(Architecture::InferSkip, 1), None, &Device::flex()).unwrap().run(&data, base.path(), &mut |_| {}).unwrap();
+    let tuned = tempfile::tempdir().unwrap();
+    let cfg = config(Architecture::InferSkip, 1).with_freeze_encoder(true).with_seed(5);
+    Trainer::new(cfg, Some(&base.path().join("last")), &Device::flex()).unwrap().run(&data, tuned.path(), &mut |_| {}).unwrap();
+    let (a, b) = (weights(&base.path().join("last")), weights(&tuned.path().join("last")));
+    // Parameters are visited in declaration order: conv1, conv2, conv3 first.
+    let encoder = (16 * 5 * 9 + 16) + (32 * 16 * 9 + 32) + (64 * 32 * 9 + 64);
+    assert_eq!(a[..encoder], b[..encoder]);
+    assert_ne!(a[encoder..], b[encoder..]);
+    // A checkpoint of another architecture is refused for --init.
+    let err = Trainer::new(config(Architecture::Infer, 1), Some(&base.path().join("last")), &Device::flex()).err().unwrap();
+    assert!(err.to_string().contains("differ from this run's"), "{err}");
+}
+
+#[test]
+fn broken_checkpoints_say_which_file_and_what() {
+    let (scenes, eps) = scenes();
+    let data = TrainingData { scenes: &scenes, train: eps, val: vec![] };
+    let dir = tempfile::tempdir().unwrap();
+    Trainer::new(config(Architecture::InferSkip, 1), None, &Device::flex()).unwrap().run(&data, dir.path(), &mut |_| {}).unwrap();
+    let last = dir.path().join("last");
+    let dev = Device::flex();
+    // Truncated weights.
+    let model = last.join("model.bpk");
+    let bytes = std::fs::read(&model).unwrap();
+    std::fs::write(&model, &bytes[..bytes.len() / 2]).unwrap();
+    let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
+    assert!(err.contains("model.bpk") && err.contains("corrupt or truncated burnpack"), "{err}");
+    std::fs::write(&model, &bytes).unwrap();
+    // Weights of another architecture than config.json says.
+    let cfg_path = last.join("config.json");
+    let cfg = std::fs::read_to_string(&cfg_path).unwrap();
+    std::fs::write(&cfg_path, cfg.replace("InferSkip", "Infer")).unwrap();
+    let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
+    assert!(err.contains("model.bpk") && err.contains("shapes of the network in config.json"), "{err}");
+    // A corrupt config.
+    std::fs::write(&cfg_path, "{ not json").unwrap();
+    let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
+    assert!(err.contains("config.json: corrupt or truncated config JSON"), "{err}");
+}
