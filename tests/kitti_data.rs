@@ -18,7 +18,7 @@ fn a_mirrored_scaled_raw_drive_is_found_and_registered_exactly() {
     assert_eq!(reg["reflected"], true);
     assert!((reg["scale"].as_f64().unwrap() - 0.97).abs() < 1e-3, "{reg}");
     assert!(reg["global"]["p90"].as_f64().unwrap() < 0.01, "{reg}");
-    assert_eq!(seq["detections"], 80);
+    assert_eq!(seq["detections"], 4 * 80);
     // The drive is the same recording, so it is not also loaded as a raw-only scene.
     assert_eq!(info.as_array().unwrap().len(), 1);
 }
@@ -67,6 +67,7 @@ fn malformed_files_are_reported_with_file_and_line() {
     let labels = root.join("tracking/training/label_02/0000.txt");
     let mut text = std::fs::read_to_string(&labels).unwrap();
     text = text.replacen("0 0 Car 0 0 0 0 0 10 10 1.5 1.8 4.2", "0 0 Car 0 0 0 0 0 10 10 1.5 1.8 four", 1);
+    assert!(text.starts_with("0 0 Car 0 0 0 0 0 10 10 1.5 1.8 four"));
     std::fs::write(&labels, text).unwrap();
     let o = infer(&["data", "summary", "--kitti-root", root.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));

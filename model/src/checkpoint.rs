@@ -64,7 +64,13 @@ fn record_error(path: &Path, e: RecordError) -> ModelError {
 }
 
 /// Writes a checkpoint folder atomically.
-pub fn save(dir: &Path, config: &TrainingConfig, net: &InferNet, optim: Option<&burn::optim::ModuleOptimizer>, progress: Option<&Progress>) -> Result<()> {
+pub fn save(
+    dir: &Path,
+    config: &TrainingConfig,
+    net: &InferNet,
+    optim: Option<&burn::optim::ModuleOptimizer>,
+    progress: Option<&Progress>,
+) -> Result<()> {
     let tmp = dir.with_extension("tmp");
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
@@ -97,8 +103,11 @@ pub fn save(dir: &Path, config: &TrainingConfig, net: &InferNet, optim: Option<&
 pub fn load_config(dir: &Path) -> Result<TrainingConfig> {
     let path = dir.join("config.json");
     let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    let config: TrainingConfig =
-        serde_json::from_str(&text).map_err(|e| ModelError::Corrupt { path: path.clone(), format: "config JSON", message: e.to_string() })?;
+    let config: TrainingConfig = serde_json::from_str(&text).map_err(|e| ModelError::Corrupt {
+        path: path.clone(),
+        format: "config JSON",
+        message: e.to_string(),
+    })?;
     config.model.validate().map_err(|m| ModelError::Corrupt { path, format: "config JSON", message: m })?;
     Ok(config)
 }
@@ -115,12 +124,19 @@ pub fn load_net(dir: &Path, device: &Device) -> Result<(TrainingConfig, InferNet
 }
 
 /// Loads the optimiser state and progress of a training checkpoint.
-pub fn load_training_state(dir: &Path, optim: burn::optim::ModuleOptimizer) -> Result<(burn::optim::ModuleOptimizer, Progress)> {
+pub fn load_training_state(
+    dir: &Path,
+    optim: burn::optim::ModuleOptimizer,
+) -> Result<(burn::optim::ModuleOptimizer, Progress)> {
     let p = dir.join("optim.bpk");
     let optim = optim.load(&p).map_err(|e| record_error(&p, e))?;
     let path = dir.join("progress.json");
     let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    let progress = serde_json::from_str(&text).map_err(|e| ModelError::Corrupt { path, format: "progress JSON", message: e.to_string() })?;
+    let progress = serde_json::from_str(&text).map_err(|e| ModelError::Corrupt {
+        path,
+        format: "progress JSON",
+        message: e.to_string(),
+    })?;
     Ok((optim, progress))
 }
 

@@ -17,7 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use infer_eval::{Episode, Protocol, Query};
-use infer_sim::{Channel, Grid, GridSpec, Pose2, Rasterizer, Scene};
+use infer_sim::{Channel, Grid, Pose2, Rasterizer, Scene};
 
 /// The grid channels a network reads, always starting with the target; a subset of the five
 /// for channel ablations.
@@ -79,9 +79,9 @@ pub struct InputBuilder {
 }
 
 impl InputBuilder {
-    /// A builder for `spec` and `channels`.
-    pub fn new(spec: GridSpec, channels: ChannelSet) -> Self {
-        Self { rasterizer: Rasterizer::new(spec), channels }
+    /// A builder drawing with `rasterizer` (its grid is the network's input) and reading `channels`.
+    pub fn new(rasterizer: Rasterizer, channels: ChannelSet) -> Self {
+        Self { rasterizer, channels }
     }
 
     /// Cells per channel.
@@ -92,7 +92,8 @@ impl InputBuilder {
     /// Everything a predictor may use for `query`, drawn as network inputs.
     pub fn inputs(&self, q: &Query) -> EpisodeInputs {
         let n_obs = q.observed_len();
-        let grids: Vec<Grid> = (0..n_obs).map(|i| q.observed_grid_from(i, &q.input_view(i), &self.rasterizer)).collect();
+        let grids: Vec<Grid> =
+            (0..n_obs).map(|i| q.observed_grid_from(i, &q.input_view(i), &self.rasterizer)).collect();
         let observed = grids
             .iter()
             .map(|g| {
@@ -111,7 +112,11 @@ impl InputBuilder {
                 v
             })
             .collect();
-        EpisodeInputs { observed, future_context, output_views: (0..q.future_len()).map(|k| q.scoring_pose(k)).collect() }
+        EpisodeInputs {
+            observed,
+            future_context,
+            output_views: (0..q.future_len()).map(|k| q.scoring_pose(k)).collect(),
+        }
     }
 }
 
@@ -146,7 +151,9 @@ impl EpisodeTargets {
         for s in 0..steps {
             let frame = ep.first_frame + s + 1;
             let view = view_of(scene, ep, protocol, frame);
-            labels.push(rasterizer.label(scene, frame, ep.voi, &view).expect("episodes cover runs where the VoI is present"));
+            labels.push(
+                rasterizer.label(scene, frame, ep.voi, &view).expect("episodes cover runs where the VoI is present"),
+            );
             g.clear();
             let static_frame = if protocol == Protocol::Strict { ep.last_observed() } else { frame };
             rasterizer.draw_static(&mut g, scene, static_frame, &view);
@@ -167,7 +174,7 @@ impl EpisodeTargets {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Provenance};
+    use infer_sim::{AgentClass, AgentId, AgentState, Frame, GridSpec, Handedness, Provenance};
     use nalgebra::Point2;
 
     fn scene() -> Scene {
@@ -180,8 +187,24 @@ mod tests {
                     time: f as f64 / 10.0,
                     ego: Pose2::new(f as f64, 0.0, 0.0),
                     agents: vec![
-                        AgentState { id: AgentId(1), class: AgentClass::Car, position: Point2::new(20.0 + 2.0 * f as f64, 0.0), heading: 0.0, length: 4.0, width: 2.0, speed: None },
-                        AgentState { id: AgentId(2), class: AgentClass::Car, position: Point2::new(10.0 + f as f64, 6.0), heading: 0.0, length: 4.0, width: 2.0, speed: None },
+                        AgentState {
+                            id: AgentId(1),
+                            class: AgentClass::Car,
+                            position: Point2::new(20.0 + 2.0 * f as f64, 0.0),
+                            heading: 0.0,
+                            length: 4.0,
+                            width: 2.0,
+                            speed: None,
+                        },
+                        AgentState {
+                            id: AgentId(2),
+                            class: AgentClass::Car,
+                            position: Point2::new(10.0 + f as f64, 6.0),
+                            heading: 0.0,
+                            length: 4.0,
+                            width: 2.0,
+                            speed: None,
+                        },
                     ],
                 })
                 .collect(),
@@ -193,7 +216,7 @@ mod tests {
     fn inputs_and_labels_line_up_step_by_step() {
         let s = scene();
         let ep = Episode { scene: 0, sequence: "s".into(), voi: AgentId(1), first_frame: 0, observed: 4, future: 6 };
-        let b = InputBuilder::new(GridSpec::square(64, 1.0), ChannelSet::without(&[Channel::Lane]));
+        let b = InputBuilder::new(Rasterizer::new(GridSpec::square(64, 1.0)), ChannelSet::without(&[Channel::Lane]));
         for protocol in [Protocol::Paper, Protocol::Strict] {
             let q = Query::new(&s, &ep, protocol);
             let inp = b.inputs(&q);

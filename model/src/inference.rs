@@ -67,7 +67,7 @@ pub struct InferPredictor {
 impl InferPredictor {
     /// Wraps a network.
     pub fn new(net: InferNet, config: ModelConfig, decoding: Decoding, device: Device) -> Self {
-        let builder = InputBuilder::new(config.grid(), config.channels.clone());
+        let builder = InputBuilder::new(config.rasterizer(), config.channels.clone());
         Self { net: net.valid(), config, decoding, builder, device }
     }
 
@@ -108,7 +108,8 @@ impl InferPredictor {
             seeds.push(g);
         }
         let k = seeds.len();
-        let mut maps: Vec<Vec<Heatmap>> = seeds.iter().map(|s| vec![self.heatmap(s.clone(), inputs.output_views[0])]).collect();
+        let mut maps: Vec<Vec<Heatmap>> =
+            seeds.iter().map(|s| vec![self.heatmap(s.clone(), inputs.output_views[0])]).collect();
         let mut prev = min_max(self.tensor(seeds.concat(), 1, k));
         let mut state = repeat_state(&state, k);
         for step in 1..future {
@@ -126,8 +127,15 @@ impl InferPredictor {
 }
 
 fn repeat_state(state: &NetState, k: usize) -> NetState {
-    let rep = |s: &crate::network::LstmState| crate::network::LstmState { h: s.h.clone().repeat_dim(0, k), c: s.c.clone().repeat_dim(0, k) };
-    NetState { mid: state.mid.as_ref().map(rep), skip1: state.skip1.as_ref().map(rep), skip2: state.skip2.as_ref().map(rep) }
+    let rep = |s: &crate::network::LstmState| crate::network::LstmState {
+        h: s.h.clone().repeat_dim(0, k),
+        c: s.c.clone().repeat_dim(0, k),
+    };
+    NetState {
+        mid: state.mid.as_ref().map(rep),
+        skip1: state.skip1.as_ref().map(rep),
+        skip2: state.skip2.as_ref().map(rep),
+    }
 }
 
 impl Predictor for InferPredictor {

@@ -42,6 +42,51 @@ impl Architecture {
     }
 }
 
+/// A 3x3 (stride 1, padding 1) or 1x1 convolution, computed the fastest way for the mode.
+///
+/// When the weights take gradients (training), the convolution is one matrix product over
+/// im2col patches ([`conv_as_matmul`]): burn's CPU backend computes a convolution's weight
+/// gradient as a convolution whose kernel is the whole output-gradient plane, which dominated
+/// training time in profiles. Without gradients (inference) its direct convolution is faster.
+/// Both give the same result (tested).
+pub fn conv(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    if conv.weight.val().is_require_grad() { conv_as_matmul(conv, x) } else { conv.forward(x) }
+}
+
+/// A 3x3 convolution (stride 1, padding 1) or a 1x1 convolution as one matrix product over
+/// im2col patches, `y = W · patches(x)`: with the patches built from nine shifted slices,
+/// every backward pass is a matrix product or a cheap scatter. Weights keep PyTorch's
+/// `[out, in, kh, kw]` layout, so imports and checkpoints are unchanged.
+///
+/// # Shapes
+/// - `x`: `[batch, in, height, width]`; output `[batch, out, height, width]`
+pub fn conv_as_matmul(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    let [o, _, kh, kw] = conv.weight.dims();
+    let patches = if kh == 1 && kw == 1 {
+        x.reshape([b, c, h * w])
+    } else {
+        debug_assert_eq!((kh, kw), (3, 3), "only 1x1 and 3x3 kernels");
+        let padded = x.pad([(1, 1), (1, 1)], burn::tensor::ops::PadMode::Constant(0.0));
+        let mut shifted = Vec::with_capacity(9);
+        for dy in 0..3 {
+            for dx in 0..3 {
+                shifted.push(padded.clone().slice([0..b, 0..c, dy..dy + h, dx..dx + w]));
+            }
+        }
+        // Channel index of the patch tensor: (dy * 3 + dx) * c + input channel.
+        Tensor::cat(shifted, 1).reshape([b, 9 * c, h * w])
+    };
+    // [out, in, kh, kw] -> [out, kh, kw, in] -> [out, kh * kw * in], matching the patch order.
+    let weight = conv.weight.val().swap_dims(1, 2).swap_dims(2, 3).reshape([1, o, kh * kw * c]);
+    let y = weight.matmul(patches);
+    let y = match &conv.bias {
+        Some(bias) => y + bias.val().reshape([1, o, 1]),
+        None => y,
+    };
+    y.reshape([b, o, h, w])
+}
+
 /// A convolutional LSTM cell: one 3x3 convolution over `concat(x, h)` gives the gates
 /// `i, f, o, g` (in that order, as PyTorch's official cell); `c' = σ(f)·c + σ(i)·tanh(g)`,
 /// `h' = σ(o)·tanh(c')`.
@@ -87,7 +132,7 @@ impl ConvLstm {
     /// - `x`: `[batch, input, height, width]`
     /// - state and output: `[batch, hidden, height, width]`
     pub fn forward(&self, x: Tensor<4>, state: &LstmState) -> LstmState {
-        let gates = self.conv.forward(Tensor::cat(vec![x, state.h.clone()], 1));
+        let gates = conv(&self.conv, Tensor::cat(vec![x, state.h.clone()], 1));
         let mut g = gates.chunk(4, 1).into_iter();
         let (i, f, o, g) = (g.next().unwrap(), g.next().unwrap(), g.next().unwrap(), g.next().unwrap());
         let c = sigmoid(f) * state.c.clone() + sigmoid(i) * tanh(g);
@@ -267,9 +312,9 @@ impl InferNet {
     /// - `x`: `[batch, in_channels, height, width]`, height and width divisible by 8
     /// - output: `[batch, 1, height, width]`
     pub fn forward(&self, x: Tensor<4>, state: &NetState) -> (Tensor<4>, NetState) {
-        let a1 = self.pool.forward(relu(self.conv1.forward(x)));
-        let a2 = self.pool.forward(relu(self.conv2.forward(a1.clone())));
-        let a3 = self.pool.forward(relu(self.conv3.forward(a2.clone())));
+        let a1 = self.pool.forward(relu(conv(&self.conv1, x)));
+        let a2 = self.pool.forward(relu(conv(&self.conv2, a1.clone())));
+        let a3 = self.pool.forward(relu(conv(&self.conv3, a2.clone())));
         let (mid, mid_state) = match (&self.lstm, &state.mid) {
             (Some(cell), Some(s)) => {
                 let s = cell.forward(a3, s);
@@ -282,13 +327,13 @@ impl InferNet {
         let d = relu(self.deconv3.forward(mid)) + s2;
         let d = relu(self.deconv2.forward(d)) + s1;
         let d = relu(self.deconv1.forward(d));
-        (self.classifier.forward(d), NetState { mid: mid_state, skip1: skip1_state, skip2: skip2_state })
+        (conv(&self.classifier, d), NetState { mid: mid_state, skip1: skip1_state, skip2: skip2_state })
     }
 
     /// A skip path's contribution `relu(skip(x))` and its next state.
     fn skip(&self, skip: &Skip, x: Tensor<4>, state: Option<&LstmState>) -> (Tensor<4>, Option<LstmState>) {
         match (skip, state) {
-            (Skip::Conv(conv), _) => (relu(conv.forward(x)), None),
+            (Skip::Conv(c), _) => (relu(conv(c, x)), None),
             (Skip::Lstm(cell), Some(s)) => {
                 let next = cell.forward(x, s);
                 let out = relu(next.h.clone());
@@ -342,4 +387,23 @@ pub(crate) struct Parts<'a> {
     pub deconv2: &'a mut ConvTranspose2d,
     pub deconv1: &'a mut ConvTranspose2d,
     pub classifier: &'a mut Conv2d,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_matmul_convolution_equals_burns_convolution() {
+        let device = Device::flex();
+        let mut init = Init { rng: ChaCha8Rng::seed_from_u64(3), device: &device };
+        for (cin, cout, k) in [(5, 16, 3), (48, 128, 3), (16, 16, 1)] {
+            let mut c = init.conv(cin, cout, k);
+            c.bias =
+                Some(Param::from_tensor(Tensor::<1>::random([cout], burn::tensor::Distribution::Default, &device)));
+            let x = Tensor::<4>::random([2, cin, 12, 10], burn::tensor::Distribution::Default, &device);
+            let diff: f32 = (conv_as_matmul(&c, x.clone()) - c.forward(x)).abs().max().into_scalar();
+            assert!(diff < 1e-4, "{cin}->{cout} k{k}: {diff}");
+        }
+    }
 }

@@ -26,14 +26,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use infer_eval::{evaluate, DataDescription, Episode, EpisodeFilter, Protocol, Query, SplitKind, SuiteConfig};
+use infer_eval::{DataDescription, Episode, EpisodeFilter, Protocol, Query, SplitKind, SuiteConfig, evaluate};
 use infer_sim::{Pose2, Scene};
 
 use crate::checkpoint::{self, EpochRecord, Progress};
 use crate::config::ModelConfig;
 use crate::data::{EpisodeInputs, EpisodeTargets, InputBuilder};
 use crate::error::{ModelError, Result};
-use crate::inference::{min_max, Decoding, InferPredictor};
+use crate::inference::{Decoding, InferPredictor, min_max};
 use crate::network::InferNet;
 
 /// Data augmentation, each switchable.
@@ -240,7 +240,7 @@ impl Trainer {
         if config.freeze_encoder {
             net = net.with_frozen_encoder();
         }
-        let builder = InputBuilder::new(config.model.grid(), config.model.channels.clone());
+        let builder = InputBuilder::new(config.model.rasterizer(), config.model.channels.clone());
         Ok(Self { optim: AdamConfig::new().init(), net, progress: Progress::default(), device, builder, config })
     }
 
@@ -253,12 +253,17 @@ impl Trainer {
             net = net.with_frozen_encoder();
         }
         let (optim, progress) = checkpoint::load_training_state(dir, AdamConfig::new().init())?;
-        let builder = InputBuilder::new(config.model.grid(), config.model.channels.clone());
+        let builder = InputBuilder::new(config.model.rasterizer(), config.model.channels.clone());
         Ok(Self { config, net, optim, progress, device, builder })
     }
 
     fn rng(&self, epoch: usize, batch: usize, salt: u64) -> ChaCha8Rng {
-        ChaCha8Rng::seed_from_u64(self.config.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (batch as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ salt)
+        ChaCha8Rng::seed_from_u64(
+            self.config.seed
+                ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ (batch as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+                ^ salt,
+        )
     }
 
     /// The order of training episodes in `epoch`.
@@ -364,7 +369,8 @@ impl Trainer {
                 }
             }
             let mask = Tensor::<1>::from_data(TensorData::new(alive, [b]), &self.device);
-            let err = (out.clone() - self.tensor(label, 1, b)).powf_scalar(2.0).reshape([b, cells]).mean_dim(1).reshape([b]);
+            let err =
+                (out.clone() - self.tensor(label, 1, b)).powf_scalar(2.0).reshape([b, cells]).mean_dim(1).reshape([b]);
             let safety = (out.clone().abs() * self.tensor(obst, 1, b)).reshape([b, cells]).mean_dim(1).reshape([b]);
             let per_sample = (err + safety * self.config.safety_weight) * mask;
             let step_loss = per_sample.sum();
@@ -397,11 +403,22 @@ impl Trainer {
             return Ok(Vec::new());
         }
         let net = self.net.valid();
-        let predictor = InferPredictor::new(net, self.config.model.clone(), Decoding { rollouts: 1, ..Decoding::default() }, self.device.clone().inner());
+        let predictor = InferPredictor::new(
+            net,
+            self.config.model.clone(),
+            Decoding { rollouts: 1, ..Decoding::default() },
+            self.device.clone().inner(),
+        );
         let mut cfg = SuiteConfig::new(self.config.protocol);
         cfg.k = 1;
         cfg.bootstrap = 0;
-        let data = DataDescription { dataset: "validation".into(), filter: EpisodeFilter::LOOSE, split: SplitKind::Trajectories, folds: 1, fold_seed: 0 };
+        let data = DataDescription {
+            dataset: "validation".into(),
+            filter: EpisodeFilter::LOOSE,
+            split: SplitKind::Trajectories,
+            folds: 1,
+            fold_seed: 0,
+        };
         let folds = vec![0; episodes.len()];
         let report = evaluate(&predictor, scenes, episodes, &folds, &data, &cfg, &|| {})?;
         Ok(report.horizons.iter().map(|h| h.ade.mean).collect())
@@ -425,16 +442,28 @@ impl Trainer {
                 let mut rng = self.rng(epoch, batch, 2);
                 let idx = &order[batch * bs..((batch + 1) * bs).min(order.len())];
                 // Tracks of one batch step together, so they must share the observed length.
-                let tracks: Vec<Track> = idx.iter().map(|&i| self.prepare(&data.scenes[data.train[i].scene], &data.train[i], &mut rng)).collect();
+                let tracks: Vec<Track> = idx
+                    .iter()
+                    .map(|&i| self.prepare(&data.scenes[data.train[i].scene], &data.train[i], &mut rng))
+                    .collect();
                 if tracks.iter().any(|t| t.observed != tracks[0].observed) {
-                    return Err(ModelError::Request("tracks of one batch have different observed lengths (mixed frame rates): use --batch-size 1".into()));
+                    return Err(ModelError::Request(
+                        "tracks of one batch have different observed lengths (mixed frame rates): use --batch-size 1"
+                            .into(),
+                    ));
                 }
                 let (loss, frames) = self.train_batch(&tracks, teacher);
                 losses.push(loss);
                 self.progress.batch = batch + 1;
                 self.progress.steps += 1;
-                on_event(Event::Batch { epoch, batch, batches, loss, frames_per_s: frames as f64 / t0.elapsed().as_secs_f64() });
-                if self.progress.steps % self.config.checkpoint_every.max(1) == 0 {
+                on_event(Event::Batch {
+                    epoch,
+                    batch,
+                    batches,
+                    loss,
+                    frames_per_s: frames as f64 / t0.elapsed().as_secs_f64(),
+                });
+                if self.progress.steps.is_multiple_of(self.config.checkpoint_every.max(1)) {
                     self.save_last(out, on_event)?;
                 }
             }

@@ -41,14 +41,27 @@ fn scenes() -> (Vec<Scene>, Vec<Episode>) {
                 .collect(),
             map: vec![],
         });
-        eps.push(Episode { scene: i, sequence: format!("s{i}"), voi: AgentId(1), first_frame: 0, observed: 4, future: 10 });
+        eps.push(Episode {
+            scene: i,
+            sequence: format!("s{i}"),
+            voi: AgentId(1),
+            first_frame: 0,
+            observed: 4,
+            future: 10,
+        });
     }
     (scenes, eps)
 }
 
 fn config(arch: Architecture, epochs: usize) -> TrainingConfig {
     let model = ModelConfig::new(InferNetConfig::new(arch)).with_grid_size(32).with_resolution(1.0);
-    TrainingConfig::new(model).with_epochs(epochs).with_curriculum_epochs(1).with_batch_size(2).with_learning_rate(3e-3).with_checkpoint_every(1).with_protocol(Protocol::Paper)
+    TrainingConfig::new(model)
+        .with_epochs(epochs)
+        .with_curriculum_epochs(1)
+        .with_batch_size(2)
+        .with_learning_rate(3e-3)
+        .with_checkpoint_every(1)
+        .with_protocol(Protocol::Paper)
 }
 
 fn weights(dir: &Path) -> Vec<f32> {
@@ -93,17 +106,21 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
     let (scenes, eps) = scenes();
     let data = TrainingData { scenes: &scenes, train: eps, val: vec![] };
     let full = tempfile::tempdir().unwrap();
-    Trainer::new(config(Architecture::Infer, 3), None, &Device::flex()).unwrap().run(&data, full.path(), &mut |_| {}).unwrap();
+    Trainer::new(config(Architecture::Infer, 3), None, &Device::flex())
+        .unwrap()
+        .run(&data, full.path(), &mut |_| {})
+        .unwrap();
     // Interrupt after the first batch of epoch 1: run with an event hook that stops there.
     let part = tempfile::tempdir().unwrap();
     let mut t = Trainer::new(config(Architecture::Infer, 3), None, &Device::flex()).unwrap();
     let mut stop = false;
     let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         t.run(&data, part.path(), &mut |e| {
-            if let Event::Saved(p) = &e {
-                if stop && p.ends_with("last") {
-                    panic!("simulated interruption");
-                }
+            if let Event::Saved(p) = &e
+                && stop
+                && p.ends_with("last")
+            {
+                panic!("simulated interruption");
             }
             if let Event::Batch { epoch: 1, batch: 0, .. } = e {
                 stop = true;
@@ -121,17 +138,24 @@ fn fine_tuning_with_a_frozen_encoder_keeps_the_encoder() {
     let (scenes, eps) = scenes();
     let data = TrainingData { scenes: &scenes, train: eps, val: vec![] };
     let base = tempfile::tempdir().unwrap();
-    Trainer::new(config(Architecture::InferSkip, 1), None, &Device::flex()).unwrap().run(&data, base.path(), &mut |_| {}).unwrap();
+    Trainer::new(config(Architecture::InferSkip, 1), None, &Device::flex())
+        .unwrap()
+        .run(&data, base.path(), &mut |_| {})
+        .unwrap();
     let tuned = tempfile::tempdir().unwrap();
     let cfg = config(Architecture::InferSkip, 1).with_freeze_encoder(true).with_seed(5);
-    Trainer::new(cfg, Some(&base.path().join("last")), &Device::flex()).unwrap().run(&data, tuned.path(), &mut |_| {}).unwrap();
+    Trainer::new(cfg, Some(&base.path().join("last")), &Device::flex())
+        .unwrap()
+        .run(&data, tuned.path(), &mut |_| {})
+        .unwrap();
     let (a, b) = (weights(&base.path().join("last")), weights(&tuned.path().join("last")));
     // Parameters are visited in declaration order: conv1, conv2, conv3 first.
     let encoder = (16 * 5 * 9 + 16) + (32 * 16 * 9 + 32) + (64 * 32 * 9 + 64);
     assert_eq!(a[..encoder], b[..encoder]);
     assert_ne!(a[encoder..], b[encoder..]);
     // A checkpoint of another architecture is refused for --init.
-    let err = Trainer::new(config(Architecture::Infer, 1), Some(&base.path().join("last")), &Device::flex()).err().unwrap();
+    let err =
+        Trainer::new(config(Architecture::Infer, 1), Some(&base.path().join("last")), &Device::flex()).err().unwrap();
     assert!(err.to_string().contains("differ from this run's"), "{err}");
 }
 
@@ -140,7 +164,10 @@ fn broken_checkpoints_say_which_file_and_what() {
     let (scenes, eps) = scenes();
     let data = TrainingData { scenes: &scenes, train: eps, val: vec![] };
     let dir = tempfile::tempdir().unwrap();
-    Trainer::new(config(Architecture::InferSkip, 1), None, &Device::flex()).unwrap().run(&data, dir.path(), &mut |_| {}).unwrap();
+    Trainer::new(config(Architecture::InferSkip, 1), None, &Device::flex())
+        .unwrap()
+        .run(&data, dir.path(), &mut |_| {})
+        .unwrap();
     let last = dir.path().join("last");
     let dev = Device::flex();
     // Truncated weights.

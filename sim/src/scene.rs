@@ -380,7 +380,10 @@ impl Scene {
     pub fn with_ego_offset(&self, offset: &Pose2, label: &str) -> Scene {
         let mut s = self.clone();
         for f in &mut s.frames {
-            f.ego = Pose2 { position: f.ego.to_world(offset.position), heading: wrap_angle(f.ego.heading + offset.heading) };
+            f.ego = Pose2 {
+                position: f.ego.to_world(offset.position),
+                heading: wrap_angle(f.ego.heading + offset.heading),
+            };
         }
         s.provenance.transforms.push(label.to_string());
         s

@@ -58,10 +58,14 @@ fn network(args: &NetBenchArgs, train: bool) -> anyhow::Result<i32> {
             .split_once('x')
             .and_then(|(s, b)| Some((s.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
             .with_context(|| format!("--shapes: '{shape}' is not SIZExBATCH"))?;
-        anyhow::ensure!(size % 8 == 0 && size > 0 && batch > 0, "--shapes: '{shape}': size must be a positive multiple of 8");
+        anyhow::ensure!(
+            size % 8 == 0 && size > 0 && batch > 0,
+            "--shapes: '{shape}': size must be a positive multiple of 8"
+        );
         let times = infer_model::bench::infer_skip(size, batch, args.seq, args.iters.max(2), train, &device);
         let ours = infer_model::bench::median_after_warmup(&times);
-        let mut line = format!("burn {mode} {size}x{size} batch {batch} seq {}: {ours:.1} ms per frame-sample", args.seq);
+        let mut line =
+            format!("burn {mode} {size}x{size} batch {batch} seq {}: {ours:.1} ms per frame-sample", args.seq);
         if let Some(py) = &args.torch {
             let out = std::process::Command::new(py)
                 .env("OMP_NUM_THREADS", "1")

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -133,12 +133,18 @@ impl PredictorName {
 /// The predictor the arguments ask for: a baseline, or a network loaded from --checkpoint.
 pub fn build_predictor(args: &EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
     if let Some(p) = args.predictor.baseline() {
-        anyhow::ensure!(args.checkpoint.is_none(), "--checkpoint is for networks, not the {:?} baseline", args.predictor);
+        anyhow::ensure!(
+            args.checkpoint.is_none(),
+            "--checkpoint is for networks, not the {:?} baseline",
+            args.predictor
+        );
         return Ok(p);
     }
-    let dir = args.checkpoint.as_ref().context("networks need --checkpoint DIR (a folder with config.json and model.bpk)")?;
+    let dir =
+        args.checkpoint.as_ref().context("networks need --checkpoint DIR (a folder with config.json and model.bpk)")?;
     let device = args.device.device()?;
-    let (cfg, net) = infer_model::checkpoint::load_net(dir, &device).with_context(|| format!("loading {}", dir.display()))?;
+    let (cfg, net) =
+        infer_model::checkpoint::load_net(dir, &device).with_context(|| format!("loading {}", dir.display()))?;
     let arch = cfg.model.net.architecture;
     let wanted = match args.predictor {
         PredictorName::Infer => infer_model::Architecture::Infer,

@@ -6,15 +6,15 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use infer_eval::{assign_folds, select_episodes, Episode};
+use infer_eval::{Episode, assign_folds, select_episodes};
+use infer_model::data::ChannelSet;
 use infer_model::training::{DataRecord, Event};
 use infer_model::{AugmentConfig, InferNetConfig, ModelConfig, Trainer, TrainingConfig, TrainingData};
-use infer_model::data::ChannelSet;
 use infer_sim::Channel;
 
-use super::device::DeviceArg;
-use super::eval::{filter_of, split_of, FilterArg, ProtocolArg, SplitArg};
 use super::KittiArgs;
+use super::device::DeviceArg;
+use super::eval::{FilterArg, ProtocolArg, SplitArg, filter_of, split_of};
 
 /// The networks `infer train` builds.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -56,6 +56,9 @@ pub struct TrainArgs {
     /// Metres per cell (128 x 1.0 m covers the paper's 128 m x 128 m).
     #[arg(long, default_value_t = 1.0)]
     resolution: f64,
+    /// Standard deviation of the target and label Gaussian, metres.
+    #[arg(long, default_value_t = 1.0)]
+    target_sigma: f64,
     /// Channel ablation: drop the road channel.
     #[arg(long)]
     no_road: bool,
@@ -140,11 +143,16 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
-    anyhow::ensure!(args.data == "kitti", "--data {}: this build trains on the KITTI layout only (--data kitti)", args.data);
+    anyhow::ensure!(
+        args.data == "kitti",
+        "--data {}: this build trains on the KITTI layout only (--data kitti)",
+        args.data
+    );
     let device = args.device.device()?;
     let scenes = args.kitti.load()?.scenes;
     let mut trainer = if args.resume {
-        Trainer::resume(&args.out.join("last"), &device).with_context(|| format!("resuming from {}", args.out.join("last").display()))?
+        Trainer::resume(&args.out.join("last"), &device)
+            .with_context(|| format!("resuming from {}", args.out.join("last").display()))?
     } else {
         Trainer::new(config(&args)?, args.init.as_deref(), &device)?
     };
@@ -152,7 +160,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     let rec = cfg.data.clone().context("the checkpoint records no data selection")?;
     let episodes = select_episodes(&scenes, &rec.filter, &infer_sim::GridSpec::PAPER);
     let folds = assign_folds(&episodes, rec.folds, rec.split, rec.fold_seed)?;
-    let pick = |keep: &dyn Fn(usize) -> bool| -> Vec<Episode> { episodes.iter().zip(&folds).filter(|(_, f)| keep(**f)).map(|(e, _)| e.clone()).collect() };
+    let pick = |keep: &dyn Fn(usize) -> bool| -> Vec<Episode> {
+        episodes.iter().zip(&folds).filter(|(_, f)| keep(**f)).map(|(e, _)| e.clone()).collect()
+    };
     let (val_fold, test_fold) = (rec.val_fold, rec.test_fold);
     let train = pick(&|f| Some(f) != val_fold && Some(f) != test_fold);
     let val = pick(&|f| Some(f) == val_fold);
@@ -175,7 +185,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         cfg.epochs
     );
     let bar = ProgressBar::new(0);
-    bar.set_style(ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} batches  loss {msg}  eta {eta}").expect("valid template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} batches  loss {msg}  eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
     let data = TrainingData { scenes: &scenes, train, val };
     let progress = trainer.run(&data, &args.out, &mut |e| match e {
         Event::Batch { epoch, batch, batches, loss, frames_per_s } => {
@@ -186,7 +200,19 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         }
         Event::Epoch(r) => {
             let ade: Vec<String> = r.val_ade.iter().map(|a| format!("{a:.2}")).collect();
-            bar.println(format!("epoch {:>3}: loss {:.5}, validation ADE top-1 [{}] m, {:.0} s", r.epoch, r.train_loss, ade.join(", "), r.seconds));
+            let line = format!(
+                "epoch {:>3}: loss {:.5}, validation ADE top-1 [{}] m, {:.0} s",
+                r.epoch,
+                r.train_loss,
+                ade.join(", "),
+                r.seconds
+            );
+            // A hidden bar (no terminal: CI, logs) swallows println; the epoch lines must reach the log.
+            if bar.is_hidden() {
+                eprintln!("{line}");
+            } else {
+                bar.println(line);
+            }
         }
         Event::Saved(_) => {}
     })?;
@@ -204,16 +230,29 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
 
 fn config(args: &TrainArgs) -> anyhow::Result<TrainingConfig> {
     let mut removed = Vec::new();
-    for (flag, ch) in [(args.no_road, Channel::Road), (args.no_lane, Channel::Lane), (args.no_obstacles, Channel::Obstacles), (args.no_vehicles, Channel::Vehicles)] {
+    for (flag, ch) in [
+        (args.no_road, Channel::Road),
+        (args.no_lane, Channel::Lane),
+        (args.no_obstacles, Channel::Obstacles),
+        (args.no_vehicles, Channel::Vehicles),
+    ] {
         if flag {
             removed.push(ch);
         }
     }
     let channels = ChannelSet::without(&removed);
     let net = InferNetConfig::new(args.architecture.into()).with_in_channels(channels.len());
-    let model = ModelConfig::new(net).with_grid_size(args.grid_size).with_resolution(args.resolution).with_channels(channels);
+    let model = ModelConfig::new(net)
+        .with_grid_size(args.grid_size)
+        .with_resolution(args.resolution)
+        .with_channels(channels)
+        .with_target_sigma(args.target_sigma);
     model.validate().map_err(anyhow::Error::msg)?;
-    anyhow::ensure!(args.val_fold < args.folds && args.test_fold < args.folds, "--val-fold and --test-fold must be below --folds {}", args.folds);
+    anyhow::ensure!(
+        args.val_fold < args.folds && args.test_fold < args.folds,
+        "--val-fold and --test-fold must be below --folds {}",
+        args.folds
+    );
     anyhow::ensure!(args.val_fold != args.test_fold, "--val-fold and --test-fold must differ");
     let augment = AugmentConfig::new()
         .with_mirror(args.mirror_prob)

@@ -22,7 +22,8 @@ pub fn stderr(o: &Output) -> String {
 }
 
 /// Writes a minimal KITTI layout: one tracking sequence `0000` of `frames` frames in which the
-/// ego drives along camera +z at 5 m/s and car 0 drives ahead of it at 8 m/s, 3 m to its left;
+/// ego drives along camera +z at 5 m/s and cars 0-3 drive ahead of it, car `k` at `8 + k` m/s
+/// and `3 - 2k` m to its left (car 0: 8 m/s, 3 m left);
 /// a raw drive recording the same run in mirrored, rotated, 3%-scaled coordinates; and its map:
 /// road within 6 m of the ego's path, buildings beyond 12 m.
 pub fn write_fixture(root: &Path, frames: usize) -> PathBuf {
@@ -32,7 +33,9 @@ pub fn write_fixture(root: &Path, frames: usize) -> PathBuf {
     }
     std::fs::create_dir_all(root.join("raw/maps")).unwrap();
     let (mut labels, mut poses, mut dets) = (String::new(), String::new(), String::new());
-    let (mut ego_x, mut ego_y, mut car_x, mut car_y) = (vec![], vec![], vec![], vec![]);
+    const CARS: usize = 4;
+    let (mut ego_x, mut ego_y) = (vec![], vec![]);
+    let (mut car_x, mut car_y) = (vec![vec![]; CARS], vec![vec![]; CARS]);
     // Raw frame: image coordinates (x right, y down) of the world (X, Z) rotated by 30 degrees,
     // scaled by 0.97 and mirrored, offset into the map.
     let (c, s, k) = (30f64.to_radians().cos(), 30f64.to_radians().sin(), 0.97);
@@ -40,26 +43,36 @@ pub fn write_fixture(root: &Path, frames: usize) -> PathBuf {
     for f in 0..frames {
         let tz = 5.0 * f as f64 / 10.0;
         poses += &format!("1 0 0 0 0 1 0 0 0 0 1 {tz}\n");
-        let car_z = 12.0 + 8.0 * f as f64 / 10.0;
-        // Camera-frame position of the car: x = -3 (left), z relative to the ego.
-        labels += &format!("{f} 0 Car 0 0 0 0 0 10 10 1.5 1.8 4.2 -3.0 1.6 {:.4} -1.5708\n", car_z - tz);
+        for k in 0..CARS {
+            let car_z = 12.0 + (8.0 + k as f64) * f as f64 / 10.0;
+            // Camera-frame position: x = 2k - 3 (negative is left), z relative to the ego.
+            let x = 2.0 * k as f64 - 3.0;
+            labels += &format!("{f} {k} Car 0 0 0 0 0 10 10 1.5 1.8 4.2 {x:.1} 1.6 {:.4} -1.5708\n", car_z - tz);
+            dets += &format!("{f},2,0,0,10,10,0.9,1.5,1.8,4.2,{x:.1},1.6,{:.4},-1.5708,0\n", car_z - tz);
+            let (cx, cy) = to_raw(x, car_z);
+            car_x[k].push(cx);
+            car_y[k].push(cy);
+        }
         labels += &format!("{f} -1 DontCare -1 -1 -10 0 0 1 1 -1000 -1000 -1000 -10 -1 -1 -1\n");
-        dets += &format!("{f},2,0,0,10,10,0.9,1.5,1.8,4.2,-3.0,1.6,{:.4},-1.5708,0\n", car_z - tz);
         let (ex, ey) = to_raw(0.0, tz);
         ego_x.push(ex);
         ego_y.push(ey);
-        let (cx, cy) = to_raw(-3.0, car_z);
-        car_x.push(cx);
-        car_y.push(cy);
     }
     std::fs::write(t.join("label_02/0000.txt"), labels).unwrap();
     std::fs::write(t.join("poses/0000.txt"), poses).unwrap();
     std::fs::write(t.join("det_02_pointrcnn/0000.txt"), dets).unwrap();
     let end = frames - 1;
-    let json = format!(
-        r#"{{"2011_09_26_drive_0099_sync": {{"track_0": {{"trajectory": [{ego_x:?}, {ego_y:?}], "cls": "Car", "start": 0, "end": {end}}},
-             "track_1": {{"trajectory": [{car_x:?}, {car_y:?}], "cls": "Car", "start": 0, "end": {end}}}}}}}"#
-    );
+    let mut tracks =
+        vec![format!(r#""track_0": {{"trajectory": [{ego_x:?}, {ego_y:?}], "cls": "Car", "start": 0, "end": {end}}}"#)];
+    for k in 0..CARS {
+        tracks.push(format!(
+            r#""track_{}": {{"trajectory": [{:?}, {:?}], "cls": "Car", "start": 0, "end": {end}}}"#,
+            k + 1,
+            car_x[k],
+            car_y[k]
+        ));
+    }
+    let json = format!(r#"{{"2011_09_26_drive_0099_sync": {{{}}}}}"#, tracks.join(",\n"));
     std::fs::write(root.join("raw/trajectories.json"), json).unwrap();
     // Map: 0.5 m pixels; class by distance from the ego's straight path in raw coordinates.
     let (w, h) = (400u32, 400u32);

@@ -1,0 +1,94 @@
+//! `infer train` and `infer eval --checkpoint` end to end on a generated KITTI-layout folder.
+
+mod common;
+
+use common::*;
+
+#[test]
+fn train_then_score_the_held_out_fold_with_the_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = write_fixture(&dir.path().join("kitti"), 70);
+    let root = root.to_str().unwrap();
+    let out = dir.path().join("run");
+    let out_s = out.to_str().unwrap();
+    let small = ["--grid-size", "32", "--resolution", "4", "--folds", "4"];
+    let mut args = vec![
+        "train",
+        "--kitti-root",
+        root,
+        "--out",
+        out_s,
+        "--epochs",
+        "2",
+        "--curriculum-epochs",
+        "1",
+        "--batch-size",
+        "2",
+        "--val-fold",
+        "1",
+        "--test-fold",
+        "0",
+    ];
+    args.extend_from_slice(&small);
+    let o = infer(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("done: 2 epochs"), "{}", stdout(&o));
+    assert!(stderr(&o).contains("training infer-skip on 2 tracks"), "{}", stderr(&o));
+    for f in ["best/config.json", "best/model.bpk", "last/optim.bpk", "last/progress.json"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    // Resuming a finished run trains nothing more.
+    let o = infer(&["train", "--kitti-root", root, "--out", out_s, "--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("done: 2 epochs"), "{}", stdout(&o));
+
+    let best = out.join("best");
+    let json = dir.path().join("r.json");
+    for protocol in ["paper", "strict"] {
+        let o = infer(&[
+            "eval",
+            "--kitti-root",
+            root,
+            "--predictor",
+            "infer-skip",
+            "--checkpoint",
+            best.to_str().unwrap(),
+            "--folds",
+            "4",
+            "--only-fold",
+            "0",
+            "--rollouts",
+            "3",
+            "--protocol",
+            protocol,
+            "--bootstrap",
+            "0",
+            "--json",
+            json.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(r["predictor"], "infer-skip");
+        assert_eq!(r["n_tracks"], 1);
+        assert!(r["dataset"].as_str().unwrap().contains("fold 0 only"));
+        assert!(r["horizons"][0]["ade"]["mean"].as_f64().unwrap().is_finite());
+    }
+    // The wrong network name for a checkpoint, and a checkpoint given to a baseline, are refused.
+    let o = infer(&[
+        "eval",
+        "--kitti-root",
+        root,
+        "--predictor",
+        "infer",
+        "--checkpoint",
+        best.to_str().unwrap(),
+        "--folds",
+        "4",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("holds infer-skip, not infer"), "{}", stderr(&o));
+    let o = infer(&["eval", "--kitti-root", root, "--predictor", "cv", "--checkpoint", best.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = infer(&["eval", "--kitti-root", root, "--predictor", "infer-skip", "--folds", "4"]);
+    assert!(stderr(&o).contains("networks need --checkpoint"), "{}", stderr(&o));
+}
