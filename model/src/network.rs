@@ -61,8 +61,13 @@ pub fn conv(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 /// # Shapes
 /// - `x`: `[batch, in, height, width]`; output `[batch, out, height, width]`
 pub fn conv_as_matmul(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    matmul_conv(conv.weight.val(), conv.bias.as_ref().map(|b| b.val()), x)
+}
+
+/// [`conv_as_matmul`] on plain tensors: `weight` `[out, in, kh, kw]` with `kh = kw` 1 or 3.
+pub fn matmul_conv(weight: Tensor<4>, bias: Option<Tensor<1>>, x: Tensor<4>) -> Tensor<4> {
     let [b, c, h, w] = x.dims();
-    let [o, _, kh, kw] = conv.weight.dims();
+    let [o, _, kh, kw] = weight.dims();
     let patches = if kh == 1 && kw == 1 {
         x.reshape([b, c, h * w])
     } else {
@@ -78,10 +83,10 @@ pub fn conv_as_matmul(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         Tensor::cat(shifted, 1).reshape([b, 9 * c, h * w])
     };
     // [out, in, kh, kw] -> [out, kh, kw, in] -> [out, kh * kw * in], matching the patch order.
-    let weight = conv.weight.val().swap_dims(1, 2).swap_dims(2, 3).reshape([1, o, kh * kw * c]);
+    let weight = weight.swap_dims(1, 2).swap_dims(2, 3).reshape([1, o, kh * kw * c]);
     let y = weight.matmul(patches);
-    let y = match &conv.bias {
-        Some(bias) => y + bias.val().reshape([1, o, 1]),
+    let y = match bias {
+        Some(bias) => y + bias.reshape([1, o, 1]),
         None => y,
     };
     y.reshape([b, o, h, w])
@@ -405,5 +410,14 @@ mod tests {
             let diff: f32 = (conv_as_matmul(&c, x.clone()) - c.forward(x)).abs().max().into_scalar();
             assert!(diff < 1e-4, "{cin}->{cout} k{k}: {diff}");
         }
+    }
+
+    #[test]
+    fn inference_modules_take_the_direct_convolution() {
+        let plain = InferNetConfig::new(Architecture::InferSkip).init(0, &Device::flex());
+        assert!(!plain.valid().conv1.weight.val().is_require_grad());
+        let trained = InferNetConfig::new(Architecture::InferSkip).init(0, &Device::flex().autodiff());
+        assert!(trained.conv1.weight.val().is_require_grad());
+        assert!(!trained.valid().conv1.weight.val().is_require_grad());
     }
 }
