@@ -79,3 +79,22 @@ fn the_same_seed_gives_the_same_bytes() {
     let c = eval_json(&["--predictor", "markov", "--seed", "8"]);
     assert_ne!(a["per_fold"], c["per_fold"]);
 }
+
+#[test]
+fn the_demo_writes_summary_renders_and_every_baseline_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = infer(&["demo", "--kitti-root", KITTI, "--out", out.to_str().unwrap(), "--bootstrap", "20"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains(&format!("report: {}", out.join("baselines.md").display())));
+    let tables = std::fs::read_to_string(out.join("baselines.md")).unwrap();
+    for p in ["cv", "ctrv", "markov"] {
+        for protocol in ["paper", "strict"] {
+            assert!(out.join(format!("{p}_{protocol}.json")).exists(), "{p} {protocol}");
+            assert!(tables.contains(&format!("{p} on kitti")) && tables.contains(&format!("protocol {protocol}")));
+        }
+    }
+    let renders: Vec<_> = std::fs::read_dir(out.join("renders")).unwrap().collect();
+    assert_eq!(renders.len(), 6);
+    assert!(std::fs::read_to_string(out.join("summary.txt")).unwrap().contains("Lane channel: empty"));
+}

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser};
 
-use super::eval::{EvalArgs, PredictorName, ProtocolArg, load_scenes, score};
+use super::eval::{EvalArgs, PredictorName, ProtocolArg, score};
 use super::{KittiArgs, write_atomic};
 
 #[derive(Args, Debug)]
@@ -26,8 +26,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     print!("{summary}");
     write_atomic(&args.out.join("summary.txt"), &summary)?;
 
-    // A few grids to look at: the first frame of each mapped tracking sequence with its first
-    // vehicle as VoI, and the same frame mirrored.
+    // A few grids to look at: the middle frame of the first three scenes with a map, with a
+    // vehicle of that frame as VoI, and the same frame mirrored (left-hand traffic).
     let renders = args.out.join("renders");
     std::fs::create_dir_all(&renders)?;
     let raster = infer_sim::Rasterizer::new(infer_sim::GridSpec::PAPER);
@@ -48,7 +48,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
         eval: EvalArgs,
     }
     let base = Defaults::parse_from(["eval"]).eval;
-    let scenes = load_scenes(&EvalArgs { kitti: args.kitti.clone(), ..base.clone() })?;
+    let scenes = data.scenes;
     let mut all = String::from("# Baselines on the KITTI folder\n\n");
     for protocol in [ProtocolArg::Paper, ProtocolArg::Strict] {
         for predictor in [PredictorName::Cv, PredictorName::Ctrv, PredictorName::Markov] {
