@@ -92,6 +92,47 @@ pub fn matmul_conv(weight: Tensor<4>, bias: Option<Tensor<1>>, x: Tensor<4>) -> 
     y.reshape([b, o, h, w])
 }
 
+/// The decoder's transposed convolution, computed the fastest way for the mode: as matrix
+/// products ([`deconv_as_matmul`]) when the weights take gradients (its backward was a quarter
+/// of a training step on burn's CPU backend: 35 ms against 14 ms for the 16 -> 8 stage at
+/// 64 x 64, batch 4), burn's direct transposed convolution otherwise. Same result (tested).
+pub fn deconv(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
+    if d.weight.val().is_require_grad() { deconv_as_matmul(d, x) } else { d.forward(x) }
+}
+
+/// The decoder's transposed convolution (kernel 3, stride 2, padding 1, output padding 1) as
+/// one matrix product: each of the four output phases `(row, col) mod 2` is a small
+/// convolution of the input with 1, 2 or 4 taps of the kernel, so the patches are the input and
+/// its three shifts, and the output is the phases interleaved.
+///
+/// # Shapes
+/// - `x`: `[batch, in, height, width]`; output `[batch, out, 2 * height, 2 * width]`
+pub fn deconv_as_matmul(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    let weight = d.weight.val(); // [in, out, 3, 3]
+    let [_, o, _, _] = weight.dims();
+    let padded = x.pad([(0, 1), (0, 1)], burn::tensor::ops::PadMode::Constant(0.0));
+    let shift = |di: usize, dj: usize| padded.clone().slice([0..b, 0..c, di..di + h, dj..dj + w]);
+    let patches = Tensor::cat(vec![shift(0, 0), shift(0, 1), shift(1, 0), shift(1, 1)], 1).reshape([b, 4 * c, h * w]);
+    let tap =
+        |ky: usize, kx: usize| weight.clone().slice([0..c, 0..o, ky..ky + 1, kx..kx + 1]).reshape([c, o]).transpose();
+    let zero = || Tensor::<2>::zeros([o, c], &weight.device());
+    // Rows: output phases (0,0), (0,1), (1,0), (1,1); columns: shifts (0,0), (0,1), (1,0), (1,1).
+    let rows = vec![
+        Tensor::cat(vec![tap(1, 1), zero(), zero(), zero()], 1),
+        Tensor::cat(vec![tap(1, 2), tap(1, 0), zero(), zero()], 1),
+        Tensor::cat(vec![tap(2, 1), zero(), tap(0, 1), zero()], 1),
+        Tensor::cat(vec![tap(2, 2), tap(2, 0), tap(0, 2), tap(0, 0)], 1),
+    ];
+    let matrix = Tensor::cat(rows, 0).reshape([1, 4 * o, 4 * c]);
+    let y =
+        matrix.matmul(patches).reshape([b, 2, 2, o, h, w]).permute([0, 3, 4, 1, 5, 2]).reshape([b, o, 2 * h, 2 * w]);
+    match &d.bias {
+        Some(bias) => y + bias.val().reshape([1, o, 1, 1]),
+        None => y,
+    }
+}
+
 /// A convolutional LSTM cell: one 3x3 convolution over `concat(x, h)` gives the gates
 /// `i, f, o, g` (in that order, as PyTorch's official cell); `c' = σ(f)·c + σ(i)·tanh(g)`,
 /// `h' = σ(o)·tanh(c')`.
@@ -329,9 +370,9 @@ impl InferNet {
         };
         let (s2, skip2_state) = self.skip(&self.skip2, a2, state.skip2.as_ref());
         let (s1, skip1_state) = self.skip(&self.skip1, a1, state.skip1.as_ref());
-        let d = relu(self.deconv3.forward(mid)) + s2;
-        let d = relu(self.deconv2.forward(d)) + s1;
-        let d = relu(self.deconv1.forward(d));
+        let d = relu(deconv(&self.deconv3, mid)) + s2;
+        let d = relu(deconv(&self.deconv2, d)) + s1;
+        let d = relu(deconv(&self.deconv1, d));
         (conv(&self.classifier, d), NetState { mid: mid_state, skip1: skip1_state, skip2: skip2_state })
     }
 
@@ -409,6 +450,20 @@ mod tests {
             let x = Tensor::<4>::random([2, cin, 12, 10], burn::tensor::Distribution::Default, &device);
             let diff: f32 = (conv_as_matmul(&c, x.clone()) - c.forward(x)).abs().max().into_scalar();
             assert!(diff < 1e-4, "{cin}->{cout} k{k}: {diff}");
+        }
+    }
+
+    #[test]
+    fn the_matmul_transposed_convolution_equals_burns() {
+        let device = Device::flex();
+        let mut init = Init { rng: ChaCha8Rng::seed_from_u64(4), device: &device };
+        for (cin, cout) in [(64, 32), (16, 8)] {
+            let mut d = init.deconv(cin, cout);
+            d.bias =
+                Some(Param::from_tensor(Tensor::<1>::random([cout], burn::tensor::Distribution::Default, &device)));
+            let x = Tensor::<4>::random([2, cin, 6, 5], burn::tensor::Distribution::Default, &device);
+            let diff: f32 = (deconv_as_matmul(&d, x.clone()) - d.forward(x)).abs().max().into_scalar();
+            assert!(diff < 1e-4, "{cin}->{cout}: {diff}");
         }
     }
 
