@@ -167,7 +167,7 @@ mod tests {
     /// A scene at `fps` with one car present in the given frames, 20 m ahead of a static ego.
     fn scene(fps: f64, frames: usize, present: impl Fn(usize) -> bool, class: AgentClass) -> Scene {
         Scene {
-            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            provenance: Provenance::new("t", "s"),
             frame_rate: fps,
             handedness: Handedness::Right,
             frames: (0..frames)

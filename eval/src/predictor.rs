@@ -217,7 +217,7 @@ mod tests {
             polylines: vec![],
         };
         Scene {
-            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            provenance: Provenance::new("t", "s"),
             frame_rate: 10.0,
             handedness: infer_sim::Handedness::Right,
             frames: (0..30)

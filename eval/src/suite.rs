@@ -190,7 +190,7 @@ mod tests {
     /// A car driving along +x at 10 m/s from x = 10 while the ego drives along +x at 5 m/s.
     fn scene() -> Scene {
         Scene {
-            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            provenance: Provenance::new("t", "s"),
             frame_rate: 10.0,
             handedness: Handedness::Right,
             frames: (0..60)

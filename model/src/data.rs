@@ -179,7 +179,7 @@ mod tests {
 
     fn scene() -> Scene {
         Scene {
-            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            provenance: Provenance::new("t", "s"),
             frame_rate: 10.0,
             handedness: Handedness::Right,
             frames: (0..12)

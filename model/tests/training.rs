@@ -21,7 +21,7 @@ fn scenes() -> (Vec<Scene>, Vec<Episode>) {
         let speed = 4.0 + 2.0 * i as f64;
         let lateral = -6.0 + 4.0 * i as f64;
         scenes.push(Scene {
-            provenance: Provenance { dataset: "t".into(), sequence: format!("s{i}"), seed: None, transforms: vec![] },
+            provenance: Provenance::new("t", format!("s{i}")),
             frame_rate: 10.0,
             handedness: Handedness::Right,
             frames: (0..14)

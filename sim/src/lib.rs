@@ -12,7 +12,7 @@
 //! let car = AgentState { id: AgentId(7), class: AgentClass::Car, position: Point2::new(10.0, 0.0),
 //!                        heading: 0.0, length: 4.0, width: 2.0, speed: Some(8.0) };
 //! let scene = Scene {
-//!     provenance: Provenance { dataset: "doc".into(), sequence: "0".into(), seed: None, transforms: vec![] },
+//!     provenance: Provenance::new("doc", "0"),
 //!     frame_rate: 10.0, handedness: Handedness::Right, map: vec![],
 //!     frames: vec![Frame { time: 0.0, ego: Pose2::new(0.0, 0.0, 0.0), agents: vec![car] }],
 //! };

@@ -318,7 +318,7 @@ mod tests {
 
     fn scene_with(agents: Vec<AgentState>, map: Vec<MapLayer>, ego: Pose2) -> Scene {
         Scene {
-            provenance: Provenance { dataset: "test".into(), sequence: "t".into(), seed: None, transforms: vec![] },
+            provenance: Provenance::new("test", "t"),
             frame_rate: 10.0,
             handedness: Handedness::Right,
             frames: vec![Frame { time: 0.0, ego, agents }],

@@ -139,6 +139,13 @@ pub struct Provenance {
     pub transforms: Vec<String>,
 }
 
+impl Provenance {
+    /// The provenance of a sequence as loaded: no seed, no transforms yet.
+    pub fn new(dataset: impl Into<String>, sequence: impl Into<String>) -> Self {
+        Self { dataset: dataset.into(), sequence: sequence.into(), seed: None, transforms: Vec::new() }
+    }
+}
+
 /// A static semantic layer of the map, i.e. a grid channel that does not move with agents.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum StaticChannel {

@@ -34,7 +34,7 @@ pub(crate) mod testing {
     /// A scene with a static ego at the origin facing +x and car 1 at `path(t)`, `frames` long.
     pub fn scene_with_path(frames: usize, path: impl Fn(f64) -> (f64, f64)) -> (Scene, Episode) {
         let scene = Scene {
-            provenance: Provenance { dataset: "t".into(), sequence: "s".into(), seed: None, transforms: vec![] },
+            provenance: Provenance::new("t", "s"),
             frame_rate: 10.0,
             handedness: Handedness::Right,
             frames: (0..frames)

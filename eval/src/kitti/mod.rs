@@ -273,12 +273,7 @@ fn tracking_scene(name: &str, labels: &[LabelRow], poses: &[[f64; 12]]) -> Scene
         });
     }
     Scene {
-        provenance: Provenance {
-            dataset: "kitti-tracking".into(),
-            sequence: name.into(),
-            seed: None,
-            transforms: vec![],
-        },
+        provenance: Provenance::new("kitti-tracking", name),
         frame_rate: KITTI_FPS,
         handedness: Handedness::Right,
         frames,
@@ -409,7 +404,7 @@ fn raw_scene(drive: &str, tracks: &BTreeMap<String, RawTrack>, classes: Option<A
     }
     let map = classes.map(|c| vec![map_layer(c, Georef::Fixed(raw_world_to_pixel()))]).unwrap_or_default();
     Scene {
-        provenance: Provenance { dataset: "kitti-raw".into(), sequence: drive.into(), seed: None, transforms: vec![] },
+        provenance: Provenance::new("kitti-raw", drive),
         frame_rate: KITTI_FPS,
         handedness: Handedness::Right,
         frames,
