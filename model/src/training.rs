@@ -221,6 +221,13 @@ impl Trainer {
     /// A fresh run (weights from `config.seed`, or from the checkpoint `init` for fine-tuning).
     pub fn new(config: TrainingConfig, init: Option<&Path>, device: &Device) -> Result<Self> {
         config.model.validate().map_err(ModelError::Request)?;
+        for (name, v) in
+            [("batch_size", config.batch_size), ("tbptt", config.tbptt), ("checkpoint_every", config.checkpoint_every)]
+        {
+            if v == 0 {
+                return Err(ModelError::Request(format!("{name} must be at least 1")));
+            }
+        }
         let device = device.clone().autodiff();
         let mut net = match init {
             None => config.model.net.init(config.seed, &device),

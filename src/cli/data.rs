@@ -63,6 +63,8 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
             Ok(0)
         }
         DataCommand::Render { kitti, sequence, frames, voi, size, resolution, mirror, out } => {
+            anyhow::ensure!(size > 0, "--size must be at least 1");
+            anyhow::ensure!(resolution > 0.0, "--resolution must be positive");
             let data = kitti.load()?;
             let written = render(&data, &sequence, &frames, voi, GridSpec::square(size, resolution), mirror, &out)?;
             for p in written {
