@@ -328,8 +328,9 @@ fn pair_with_drive(
             .collect();
         for r in labels {
             if let Some(q) = tracks.get(&format!("track_{}", r.track_id + 1)).and_then(|t| raw_point(t, r.frame)) {
-                let p = scene.frames[r.frame].agent(AgentId(r.track_id)).map(|a| a.position)?;
-                pairs.push(PointPair { frame: r.frame, source: p, target: q });
+                if let Some(a) = scene.frames[r.frame].agent(AgentId(r.track_id)) {
+                    pairs.push(PointPair { frame: r.frame, source: a.position, target: q });
+                }
             }
         }
         let Some(reg) = register(&pairs, n, &opts.registration) else { continue };
