@@ -327,10 +327,9 @@ fn pair_with_drive(
             })
             .collect();
         for r in labels {
-            if let Some(q) = tracks.get(&format!("track_{}", r.track_id + 1)).and_then(|t| raw_point(t, r.frame)) {
-                if let Some(a) = scene.frames[r.frame].agent(AgentId(r.track_id)) {
-                    pairs.push(PointPair { frame: r.frame, source: a.position, target: q });
-                }
+            let raw = tracks.get(&format!("track_{}", r.track_id + 1)).and_then(|t| raw_point(t, r.frame));
+            if let (Some(q), Some(a)) = (raw, scene.frames[r.frame].agent(AgentId(r.track_id))) {
+                pairs.push(PointPair { frame: r.frame, source: a.position, target: q });
             }
         }
         let Some(reg) = register(&pairs, n, &opts.registration) else { continue };
