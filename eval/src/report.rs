@@ -56,7 +56,8 @@ pub struct AdeReport {
     pub future_information: String,
     /// Dataset label.
     pub dataset: String,
-    /// Frames per second of the scored data.
+    /// Frames per second of the scored data (of its first track when rates are mixed; each
+    /// track's horizons use its own rate).
     pub frame_rate: f64,
     /// Episode filter.
     pub filter: EpisodeFilter,

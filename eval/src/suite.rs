@@ -94,12 +94,20 @@ pub fn evaluate(
             Ok(e)
         })
         .collect::<Result<_>>()?;
-    let fps = scenes[episodes[0].scene].frame_rate;
-    let steps: Vec<usize> = cfg.horizons_s.iter().map(|h| (h * fps).round() as usize).collect();
+    // Per track and horizon, once: horizons are seconds, converted with each track's own frame
+    // rate, so scenes of different rates can be scored together.
+    let per_track: Vec<Vec<Option<TrackHorizon>>> = errors
+        .iter()
+        .zip(episodes)
+        .map(|(e, ep)| {
+            let fps = scenes[ep.scene].frame_rate;
+            cfg.horizons_s.iter().map(|h| track_horizon(e, (h * fps).round() as usize)).collect()
+        })
+        .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut horizons = Vec::new();
-    for (h, n) in cfg.horizons_s.iter().zip(&steps) {
-        let rows: Vec<TrackHorizon> = errors.iter().filter_map(|e| track_horizon(e, *n)).collect();
+    for (hi, h) in cfg.horizons_s.iter().enumerate() {
+        let rows: Vec<TrackHorizon> = per_track.iter().filter_map(|t| t[hi]).collect();
         if rows.is_empty() {
             continue;
         }
@@ -121,12 +129,12 @@ pub fn evaluate(
     }
     let fold_rows: Vec<FoldRow> = (0..data.folds)
         .map(|f| {
-            let mine: Vec<&TrackErrors> = errors.iter().zip(folds).filter(|(_, g)| **g == f).map(|(e, _)| e).collect();
+            let mine: Vec<&Vec<Option<TrackHorizon>>> =
+                per_track.iter().zip(folds).filter(|(_, g)| **g == f).map(|(t, _)| t).collect();
             let per = |pick: fn(&TrackHorizon) -> f64| -> Vec<Option<f64>> {
-                steps
-                    .iter()
-                    .map(|n| {
-                        let v: Vec<f64> = mine.iter().filter_map(|e| track_horizon(e, *n)).map(|r| pick(&r)).collect();
+                (0..cfg.horizons_s.len())
+                    .map(|hi| {
+                        let v: Vec<f64> = mine.iter().filter_map(|t| t[hi]).map(|r| pick(&r)).collect();
                         (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
                     })
                     .collect()
@@ -134,6 +142,7 @@ pub fn evaluate(
             FoldRow { fold: f, n_tracks: mine.len(), ade: per(|r| r.ade), ade_topk: per(|r| r.ade_topk) }
         })
         .collect();
+    let fps = scenes[episodes[0].scene].frame_rate;
     Ok(AdeReport::new(name, cfg, data, episodes.len(), fps, horizons, fold_rows))
 }
 
@@ -189,13 +198,18 @@ mod tests {
 
     /// A car driving along +x at 10 m/s from x = 10 while the ego drives along +x at 5 m/s.
     fn scene() -> Scene {
+        scene_at(10.0)
+    }
+
+    /// The same motion per frame at `fps` frames per second, 6 s long.
+    fn scene_at(fps: f64) -> Scene {
         Scene {
-            provenance: Provenance::new("t", "s"),
-            frame_rate: 10.0,
+            provenance: Provenance::new("t", format!("s{fps}")),
+            frame_rate: fps,
             handedness: Handedness::Right,
-            frames: (0..60)
+            frames: (0..(6.0 * fps) as usize)
                 .map(|f| Frame {
-                    time: f as f64 / 10.0,
+                    time: f as f64 / fps,
                     ego: Pose2::new(0.5 * f as f64, 0.0, 0.0),
                     agents: vec![AgentState {
                         id: AgentId(1),
@@ -254,5 +268,25 @@ mod tests {
             }
         }
         assert!(run(0.0, Protocol::Strict).horizons.iter().all(|h| h.ade.mean == 0.0));
+    }
+
+    #[test]
+    fn horizons_use_each_tracks_own_frame_rate() {
+        let scenes = [scene_at(10.0), scene_at(5.0)];
+        let eps = select_episodes(&scenes, &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        assert_eq!(eps.len(), 2);
+        let data = DataDescription {
+            dataset: "t".into(),
+            filter: EpisodeFilter::PAPER,
+            split: SplitKind::Trajectories,
+            folds: 1,
+            fold_seed: 0,
+        };
+        let r =
+            evaluate(&Offset(1.5), &scenes, &eps, &[0, 0], &data, &SuiteConfig::new(Protocol::Strict), &|| {}).unwrap();
+        for h in &r.horizons {
+            assert_eq!(h.n_tracks, 2, "{h:?}");
+            assert!((h.ade.mean - 1.5).abs() < 1e-9);
+        }
     }
 }

@@ -399,11 +399,6 @@ impl InferNet {
         self
     }
 
-    /// Number of parameters.
-    pub fn parameters(&self) -> usize {
-        self.num_params()
-    }
-
     /// Mutable access to every layer, for weight import.
     pub(crate) fn parts_mut(&mut self) -> Parts<'_> {
         Parts {

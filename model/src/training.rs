@@ -253,9 +253,8 @@ impl Trainer {
 
     /// Continues the run saved in `dir` (its `last/` checkpoint).
     pub fn resume(dir: &Path, device: &Device) -> Result<Self> {
-        let config = checkpoint::load_config(dir)?;
         let device = device.clone().autodiff();
-        let (_, mut net) = checkpoint::load_net(dir, &device)?;
+        let (config, mut net) = checkpoint::load_net(dir, &device)?;
         if config.freeze_encoder {
             net = net.with_frozen_encoder();
         }

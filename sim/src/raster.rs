@@ -503,6 +503,44 @@ mod tests {
     }
 
     #[test]
+    fn bilinear_sampling_blends_class_indicators_at_an_edge() {
+        use crate::scene::{ClassRaster, Georef};
+        use std::sync::Arc;
+        // 1 m pixels, pixel (col, row) = (x, -y); road (class 1) for x >= 10. A 0.5 m grid
+        // samples pixel centres and midpoints between them: the cell whose centre falls half-way
+        // between pixel 9 (off-road) and pixel 10 (road) gets 0.5.
+        let mut data = vec![0u8; 40 * 40];
+        for row in 0..40 {
+            for col in 10..40 {
+                data[row * 40 + col] = 1;
+            }
+        }
+        let layer = |interpolation| {
+            MapLayer::Raster(RasterLayer {
+                classes: Arc::new(ClassRaster { width: 40, height: 40, data: data.clone() }),
+                class_channels: vec![(1, StaticChannel::Road)],
+                georef: Georef::Fixed(Affine2 {
+                    linear: nalgebra::Matrix2::new(1.0, 0.0, 0.0, -1.0),
+                    translation: Vector2::zeros(),
+                }),
+                interpolation,
+            })
+        };
+        // Ego at (0.25, -20) facing +x: cell c has its centre at x = 0.5 + 0.5 c.
+        let spec = GridSpec::square(32, 0.5);
+        let at = |interp| {
+            let s = scene_with(vec![], vec![layer(interp)], Pose2::new(0.25, -20.0, 0.0));
+            let g = Rasterizer::new(spec).render(&s, 0, None);
+            (g.at(Channel::Road, 16, 18), g.at(Channel::Road, 16, 19), g.at(Channel::Road, 16, 17))
+        };
+        // c = 18: x = 9.5, half-way between pixels 9 and 10; c = 19: x = 10 (road); c = 17: x = 9.
+        let (mid, road, off) = at(Interpolation::Bilinear);
+        assert!((mid - 0.5).abs() < 1e-6 && (road - 1.0).abs() < 1e-6 && off == 0.0, "{mid} {road} {off}");
+        let (mid, _, _) = at(Interpolation::Nearest);
+        assert!(mid == 0.0 || mid == 1.0);
+    }
+
+    #[test]
     fn mirrored_scene_renders_as_row_flipped_grid() {
         let road = VectorLayer {
             channel: StaticChannel::Road,
