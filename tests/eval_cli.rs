@@ -81,7 +81,7 @@ fn the_same_seed_gives_the_same_bytes() {
 }
 
 #[test]
-fn the_demo_writes_summary_renders_and_every_baseline_table() {
+fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
     let o = infer(&["demo", "--kitti-root", KITTI, "--out", out.to_str().unwrap(), "--bootstrap", "20"]);
@@ -94,7 +94,12 @@ fn the_demo_writes_summary_renders_and_every_baseline_table() {
             assert!(tables.contains(&format!("{p} on kitti")) && tables.contains(&format!("protocol {protocol}")));
         }
     }
+    // Six KITTI renderings (three frames, each also mirrored) and one per synthetic set.
     let renders: Vec<_> = std::fs::read_dir(out.join("renders")).unwrap().collect();
-    assert_eq!(renders.len(), 6);
+    assert_eq!(renders.len(), 8);
+    for name in ["town-grid-rht", "town-grid-lht"] {
+        assert!(tables.contains(&format!("cv on synthetic {name}")), "{name} missing from baselines.md");
+        assert!(out.join("synthetic").join(name).join("manifest.json").exists());
+    }
     assert!(std::fs::read_to_string(out.join("summary.txt")).unwrap().contains("Lane channel: empty"));
 }

@@ -22,12 +22,15 @@
 //! assert!(grid.at(Channel::Vehicles, 127, 20) == 0.0); // the VoI is not an "other vehicle"
 //! ```
 
+pub mod error;
 pub mod geometry;
 pub mod grid;
 pub mod raster;
 pub mod render;
 pub mod scene;
+pub mod synth;
 
+pub use error::{Result, SimError};
 pub use geometry::{Affine2, Pose2, wrap_angle};
 pub use grid::{Channel, Grid, GridSpec};
 pub use raster::{RasterParameters, Rasterizer};

@@ -195,8 +195,9 @@ pub enum Interpolation {
     Bilinear,
 }
 
-/// A class-id image: one byte per pixel, row-major.
-#[derive(Clone, Debug, PartialEq)]
+/// A class-id image: one byte per pixel, row-major. Serialised run-length encoded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(into = "RunLengthRaster", try_from = "RunLengthRaster")]
 pub struct ClassRaster {
     /// Pixels per row.
     pub width: usize,
@@ -213,6 +214,42 @@ impl ClassRaster {
             return None;
         }
         Some(self.data[row as usize * self.width + col as usize])
+    }
+}
+
+/// The stored form of a [`ClassRaster`]: `(class, run length)` pairs in row-major order.
+#[derive(Serialize, Deserialize)]
+struct RunLengthRaster {
+    width: usize,
+    height: usize,
+    runs: Vec<(u8, u32)>,
+}
+
+impl From<ClassRaster> for RunLengthRaster {
+    fn from(r: ClassRaster) -> Self {
+        let mut runs: Vec<(u8, u32)> = Vec::new();
+        for &v in &r.data {
+            match runs.last_mut() {
+                Some((c, n)) if *c == v && *n < u32::MAX => *n += 1,
+                _ => runs.push((v, 1)),
+            }
+        }
+        RunLengthRaster { width: r.width, height: r.height, runs }
+    }
+}
+
+impl TryFrom<RunLengthRaster> for ClassRaster {
+    type Error = String;
+    fn try_from(r: RunLengthRaster) -> Result<Self, String> {
+        let total: u64 = r.runs.iter().map(|(_, n)| *n as u64).sum();
+        if total != (r.width as u64) * (r.height as u64) {
+            return Err(format!("raster runs cover {total} pixels, not {} x {}", r.width, r.height));
+        }
+        let mut data = Vec::with_capacity(total as usize);
+        for (c, n) in r.runs {
+            data.extend(std::iter::repeat_n(c, n as usize));
+        }
+        Ok(ClassRaster { width: r.width, height: r.height, data })
     }
 }
 
@@ -244,7 +281,7 @@ impl Georef {
 }
 
 /// A layer given as a georeferenced class raster (such as KITTI's top-view semantic maps).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RasterLayer {
     /// The class image, shared between a scene and its transformed copies.
     pub classes: Arc<ClassRaster>,
@@ -257,7 +294,7 @@ pub struct RasterLayer {
 }
 
 /// A static map layer.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum MapLayer {
     /// Polygons and polylines.
     Vector(VectorLayer),
@@ -266,7 +303,7 @@ pub enum MapLayer {
 }
 
 /// A driving scene over time.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scene {
     /// Where it came from.
     pub provenance: Provenance,

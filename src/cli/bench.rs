@@ -1,5 +1,6 @@
 //! `infer bench`: speed figures.
 
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
@@ -39,6 +40,17 @@ pub enum BenchCommand {
     Train(NetBenchArgs),
     /// INFER-Skip inference in ms per frame-sample.
     Infer(NetBenchArgs),
+    /// Synthetic generation of one shard: scenes/s and rasterised frames/s, each stage's
+    /// time, and libsumo's raw stepping rate on the same simulation (the harness's overhead
+    /// over SUMO itself as a ratio).
+    Generate {
+        /// Scenario file.
+        #[arg(value_name = "SCENARIO.toml", default_value = "scenarios/town-grid-rht.toml")]
+        scenario: PathBuf,
+        /// Which shard of the scenario to make.
+        #[arg(long, default_value_t = 0)]
+        shard: u32,
+    },
     /// Rasterised frames per second at 512 x 512 (0.25 m) and 256 x 256 (0.5 m) on real
     /// KITTI scenes with maps: every channel, one VoI per frame, one thread.
     Raster {
@@ -92,6 +104,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<i32> {
     match cmd {
         BenchCommand::Train(a) => network(&a, true),
         BenchCommand::Infer(a) => network(&a, false),
+        BenchCommand::Generate { scenario, shard } => generate(&scenario, shard),
         BenchCommand::Raster { kitti, frames } => {
             let data = kitti.load()?;
             // Scenes with a raster map exercise every code path (boxes, Gaussian, map resampling).
@@ -128,4 +141,63 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<i32> {
             Ok(0)
         }
     }
+}
+
+fn generate(path: &std::path::Path, index: u32) -> anyhow::Result<i32> {
+    use infer_sim::synth::{Scenario, SumoInstall, shard};
+    let scenario = Scenario::load(path)?;
+    let install = SumoInstall::locate()?;
+    let work = tempfile::tempdir().context("making a scratch folder")?;
+    let started = Instant::now();
+    let (file, times, req) = shard::generate_shard_timed(&install, &scenario, index, work.path(), &mut |_| {})?;
+    let clock = Instant::now();
+    let bytes = shard::encode_shard(&file);
+    let encode_s = clock.elapsed().as_secs_f64();
+    let total = started.elapsed().as_secs_f64();
+    let frames: usize = file.scenes.iter().map(|s| s.frames.len()).sum();
+
+    // Rasterise every frame of every scene at the paper's grid, the first agent as VoI.
+    let raster = Rasterizer::new(GridSpec::PAPER);
+    let mut grid = Grid::zeros(GridSpec::PAPER);
+    let clock = Instant::now();
+    for s in &file.scenes {
+        for f in 0..s.frames.len() {
+            raster.render_into(&mut grid, s, f, s.frames[f].agents.first().map(|a| a.id));
+        }
+    }
+    let raster_s = clock.elapsed().as_secs_f64();
+
+    let (raw_s, steps) = infer_sim::synth::sumo::raw_stepping(&install, &req)?;
+    let sim_seconds = req.end_s;
+    println!(
+        "scenario {} shard {index}: {} scenes, {frames} frames, {} bytes",
+        scenario.name,
+        file.scenes.len(),
+        bytes.len()
+    );
+    println!(
+        "stages: network+demand {:.2} s, simulation (reading every vehicle each step) {:.2} s, layout {:.2} s, scenes (interpolation, rays, randomisation) {:.2} s, encoding {:.2} s",
+        times.network_s, times.simulate_s, times.layout_s, times.scenes_s, encode_s
+    );
+    println!(
+        "generation: {:.2} scenes/s, {:.0} frames/s ({:.2} s for the shard)",
+        file.scenes.len() as f64 / (total + encode_s),
+        frames as f64 / (total + encode_s),
+        total + encode_s
+    );
+    println!(
+        "rasterising at 512x512 @ 0.25 m: {:.0} frames/s ({frames} frames in {raster_s:.2} s)",
+        frames as f64 / raster_s
+    );
+    println!(
+        "libsumo raw stepping: {:.0} steps/s ({steps} steps, {sim_seconds:.0} s simulated, in {raw_s:.2} s); harness recording {:.0} steps/s",
+        steps as f64 / raw_s,
+        steps as f64 / times.simulate_s
+    );
+    println!(
+        "overhead ratios: simulation with reading / raw stepping = {:.2}; whole shard (tools, simulation, layout, scenes, encoding) / raw stepping = {:.2}",
+        times.simulate_s / raw_s,
+        (total + encode_s) / raw_s
+    );
+    Ok(0)
 }

@@ -7,9 +7,9 @@ use clap::Subcommand;
 
 use infer_eval::kitti::KittiDataset;
 use infer_eval::{EpisodeFilter, select_episodes};
-use infer_sim::{AgentId, GridSpec, Rasterizer, StaticChannel};
+use infer_sim::{AgentId, GridSpec, Rasterizer, Scene, StaticChannel};
 
-use super::KittiArgs;
+use super::DataArgs;
 
 #[derive(Subcommand, Debug)]
 pub enum DataCommand {
@@ -17,7 +17,7 @@ pub enum DataCommand {
     /// registration residual.
     Summary {
         #[command(flatten)]
-        kitti: KittiArgs,
+        data: DataArgs,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -26,8 +26,9 @@ pub enum DataCommand {
     /// target orange, ego white at the left middle).
     Render {
         #[command(flatten)]
-        kitti: KittiArgs,
-        /// Sequence (0005) or raw drive (2011_09_26_drive_0001_sync) to render.
+        data: DataArgs,
+        /// Sequence (0005), raw drive (2011_09_26_drive_0001_sync) or synthetic scene
+        /// (town-grid-rht-s00000-c00-10hz; `infer data summary --data DIR` lists them) to render.
         #[arg(long, value_name = "NAME")]
         sequence: String,
         /// Frames to render, comma-separated.
@@ -53,8 +54,18 @@ pub enum DataCommand {
 
 pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
     match cmd {
-        DataCommand::Summary { kitti, json } => {
-            let data = kitti.load()?;
+        DataCommand::Summary { data, json } if !data.is_kitti() => {
+            let (scenes, name) = data.load()?;
+            if json {
+                let rows: Vec<_> = scenes.iter().map(scene_row).collect();
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                print!("{}", synthetic_table(&name, &scenes));
+            }
+            Ok(0)
+        }
+        DataCommand::Summary { data, json } => {
+            let data = data.kitti.load()?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&data.info)?);
             } else {
@@ -62,11 +73,11 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
             }
             Ok(0)
         }
-        DataCommand::Render { kitti, sequence, frames, voi, size, resolution, mirror, out } => {
+        DataCommand::Render { data, sequence, frames, voi, size, resolution, mirror, out } => {
             anyhow::ensure!(size > 0, "--size must be at least 1");
             anyhow::ensure!(resolution > 0.0, "--resolution must be positive");
-            let data = kitti.load()?;
-            let written = render(&data, &sequence, &frames, voi, GridSpec::square(size, resolution), mirror, &out)?;
+            let (scenes, _) = data.load()?;
+            let written = render(&scenes, &sequence, &frames, voi, GridSpec::square(size, resolution), mirror, &out)?;
             for p in written {
                 println!("{}", p.display());
             }
@@ -118,8 +129,48 @@ pub fn summary_table(data: &KittiDataset) -> String {
     out
 }
 
+/// One synthetic scene in `infer data summary --json`.
+fn scene_row(s: &Scene) -> serde_json::Value {
+    let paper = select_episodes(std::slice::from_ref(s), &EpisodeFilter::PAPER, &GridSpec::PAPER).len();
+    serde_json::json!({
+        "sequence": s.provenance.sequence,
+        "frames": s.frames.len(),
+        "frame_rate": s.frame_rate,
+        "handedness": s.handedness,
+        "vehicle_tracks": s.tracks().iter().filter(|t| t.class.is_vehicle()).count(),
+        "trajectories_paper_filter": paper,
+    })
+}
+
+/// The summary table of a synthetic dataset.
+pub fn synthetic_table(name: &str, scenes: &[Scene]) -> String {
+    let mut out =
+        format!("{name}\n{:<40} {:>6} {:>5} {:>8} {:>6} {:>6}\n", "scene", "frames", "Hz", "vehicles", ">=6s", ">=3s");
+    let (mut paper_all, mut loose_all) = (0, 0);
+    for s in scenes {
+        let one = std::slice::from_ref(s);
+        let paper = select_episodes(one, &EpisodeFilter::PAPER, &GridSpec::PAPER).len();
+        let loose = select_episodes(one, &EpisodeFilter::LOOSE, &GridSpec::PAPER).len();
+        (paper_all, loose_all) = (paper_all + paper, loose_all + loose);
+        out += &format!(
+            "{:<40} {:>6} {:>5} {:>8} {:>6} {:>6}\n",
+            s.provenance.sequence,
+            s.frames.len(),
+            infer_sim::synth::scenes::fmt_rate(s.frame_rate),
+            s.tracks().iter().filter(|t| t.class.is_vehicle()).count(),
+            paper,
+            loose
+        );
+    }
+    out += &format!(
+        "\n{} scenes; trajectories kept: {paper_all} by the paper filter (>= 6 s), {loose_all} by the loose filter (>= 3 s).\n",
+        scenes.len()
+    );
+    out
+}
+
 fn render(
-    data: &KittiDataset,
+    scenes: &[Scene],
     sequence: &str,
     frames: &[usize],
     voi: Option<u32>,
@@ -127,8 +178,8 @@ fn render(
     mirror: bool,
     out: &std::path::Path,
 ) -> anyhow::Result<Vec<PathBuf>> {
-    let Some(scene) = data.scenes.iter().find(|s| s.provenance.sequence == sequence) else {
-        let names: Vec<&str> = data.scenes.iter().map(|s| s.provenance.sequence.as_str()).collect();
+    let Some(scene) = scenes.iter().find(|s| s.provenance.sequence == sequence) else {
+        let names: Vec<&str> = scenes.iter().map(|s| s.provenance.sequence.as_str()).collect();
         bail!("no sequence named {sequence}; available: {}", names.join(", "));
     };
     let scene = if mirror { scene.mirrored() } else { scene.clone() };

@@ -18,6 +18,12 @@ pub struct DemoArgs {
     /// Bootstrap resamples for the intervals.
     #[arg(long, default_value_t = 1000)]
     bootstrap: usize,
+    /// Folder of the shipped scenarios (the synthetic part uses town-grid-rht and -lht).
+    #[arg(long, value_name = "DIR", default_value = "scenarios")]
+    scenarios: PathBuf,
+    /// Skip the synthetic part (no SUMO needed).
+    #[arg(long)]
+    no_synthetic: bool,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
@@ -52,9 +58,9 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     let mut all = String::from("# Baselines on the KITTI folder\n\n");
     for protocol in [ProtocolArg::Paper, ProtocolArg::Strict] {
         for predictor in [PredictorName::Cv, PredictorName::Ctrv, PredictorName::Markov] {
-            let run =
-                EvalArgs { predictor, protocol, bootstrap: args.bootstrap, kitti: args.kitti.clone(), ..base.clone() };
-            let report = score(&run, &scenes, super::eval::build_predictor(&run)?.as_ref())?;
+            let mut run = EvalArgs { predictor, protocol, bootstrap: args.bootstrap, ..base.clone() };
+            run.data.kitti = args.kitti.clone();
+            let report = score(&run, "kitti", &scenes, super::eval::build_predictor(&run)?.as_ref())?;
             print!("\n{}", report.to_table());
             let stem = format!("{}_{}", report.predictor, report.protocol.name());
             write_atomic(&args.out.join(format!("{stem}.json")), &report.to_json())?;
@@ -63,7 +69,42 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
             all.push('\n');
         }
     }
+    if !args.no_synthetic {
+        all += &synthetic(&args, &base, &raster)?;
+    }
     write_atomic(&args.out.join("baselines.md"), &all)?;
     println!("\nreport: {}", args.out.join("baselines.md").display());
     Ok(0)
+}
+
+/// Small right- and left-hand synthetic sets from the shipped town-grid scenarios: generated
+/// (resumed if already there), rendered, and scored by constant velocity.
+fn synthetic(args: &DemoArgs, base: &EvalArgs, raster: &infer_sim::Rasterizer) -> anyhow::Result<String> {
+    let mut md = String::new();
+    for name in ["town-grid-rht", "town-grid-lht"] {
+        let scenario = args.scenarios.join(format!("{name}.toml"));
+        let out = args.out.join("synthetic").join(name);
+        println!("\ngenerating {} into {}", scenario.display(), out.display());
+        super::generate::generate_dataset(&scenario, &out, super::generate::default_jobs(), None)?;
+        let mut run = EvalArgs {
+            predictor: PredictorName::Cv,
+            protocol: ProtocolArg::Paper,
+            bootstrap: args.bootstrap,
+            folds: 2,
+            filter: super::eval::FilterArg::Loose,
+            ..base.clone()
+        };
+        run.data.data = out.display().to_string();
+        let (scenes, dataset) = run.data.load()?;
+        if let Some(scene) = scenes.first() {
+            let f = scene.frames.len() / 2;
+            let voi = scene.frames[f].agents.first().map(|a| a.id);
+            let p = args.out.join("renders").join(format!("{}_{f:04}.png", scene.provenance.sequence));
+            infer_sim::render::save_png(&infer_sim::render::to_rgb(&raster.render(scene, f, voi)), &p)?;
+        }
+        let report = score(&run, &dataset, &scenes, super::eval::build_predictor(&run)?.as_ref())?;
+        print!("\n{}", report.to_table());
+        md += &format!("\n# Constant velocity on synthetic {name}\n\n{}", report.to_markdown());
+    }
+    Ok(md)
 }

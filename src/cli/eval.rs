@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -14,15 +14,12 @@ use infer_eval::{
 use infer_sim::{GridSpec, Scene};
 
 use super::device::DeviceArg;
-use super::{KittiArgs, write_atomic};
+use super::{DataArgs, write_atomic};
 
 #[derive(Args, Debug, Clone)]
 pub struct EvalArgs {
-    /// What to score on: `kitti` reads the KITTI layout from --kitti-root.
-    #[arg(long, value_name = "kitti", default_value = "kitti")]
-    pub data: String,
     #[command(flatten)]
-    pub kitti: KittiArgs,
+    pub data: DataArgs,
     /// Which predictor.
     #[arg(long, value_enum, default_value_t = PredictorName::Cv)]
     pub predictor: PredictorName,
@@ -180,27 +177,26 @@ impl From<ProtocolArg> for Protocol {
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
-    let scenes = load_scenes(&args)?;
+    let (scenes, name) = load_scenes(&args)?;
     let predictor = build_predictor(&args)?;
-    let report = score(&args, &scenes, predictor.as_ref())?;
+    let report = score(&args, &name, &scenes, predictor.as_ref())?;
     print!("{}", report.to_table());
     write_outputs(&args, &report)?;
     Ok(0)
 }
 
-pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<Vec<Scene>> {
-    if args.data != "kitti" {
-        bail!("--data {}: this build reads the KITTI layout only (--data kitti, folder from --kitti-root)", args.data);
-    }
-    let mut scenes = args.kitti.load()?.scenes;
+/// The scenes `--data` names (mirrored with `--mirror`) and the dataset's name.
+pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<(Vec<Scene>, String)> {
+    let (mut scenes, mut name) = args.data.load()?;
     if args.mirror {
         scenes = scenes.iter().map(Scene::mirrored).collect();
+        name += " (mirrored)";
     }
-    Ok(scenes)
+    Ok((scenes, name))
 }
 
 /// Runs the suite for one predictor on already loaded scenes.
-pub fn score(args: &EvalArgs, scenes: &[Scene], predictor: &dyn Predictor) -> anyhow::Result<AdeReport> {
+pub fn score(args: &EvalArgs, dataset: &str, scenes: &[Scene], predictor: &dyn Predictor) -> anyhow::Result<AdeReport> {
     let (filter, split) = (filter_of(args.filter), split_of(args.split));
     let mut episodes = select_episodes(scenes, &filter, &GridSpec::PAPER);
     let mut folds = assign_folds(&episodes, args.folds, split, args.seed)?;
@@ -214,7 +210,7 @@ pub fn score(args: &EvalArgs, scenes: &[Scene], predictor: &dyn Predictor) -> an
     cfg.k = args.k;
     cfg.bootstrap = args.bootstrap;
     cfg.seed = args.seed;
-    let mut dataset = if args.mirror { "kitti (mirrored: left-hand)".to_string() } else { "kitti".to_string() };
+    let mut dataset = dataset.to_string();
     if let Some(f) = args.only_fold {
         dataset += &format!(", fold {f} only");
     }

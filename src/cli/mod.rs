@@ -5,14 +5,15 @@ mod data;
 mod demo;
 mod device;
 mod eval;
+mod generate;
 mod train;
 
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
-/// Vehicle trajectory prediction on bird's-eye-view grids: real KITTI grids, baselines and
-/// one ADE suite (INFER, IROS 2019).
+/// Vehicle trajectory prediction on bird's-eye-view grids: synthetic data from SUMO, real
+/// KITTI grids, INFER networks, baselines and one ADE suite (INFER, IROS 2019).
 ///
 /// Grids are 5 channels (target, vehicles, road, lane, obstacles) in the ego frame of each
 /// time step: the ego sits at the middle of the left edge facing +column, its left towards
@@ -33,6 +34,11 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Train an INFER network (the paper's curriculum, TBPTT, checkpoints, resume, fine-tune).
     Train(train::TrainArgs),
+    /// Generate a synthetic dataset from a scenario file: SUMO traffic, rapier2d layouts,
+    /// the sensor model, written as hash-checked shards with a manifest (resumable).
+    Generate(generate::GenerateArgs),
+    #[command(hide = true)]
+    GenerateShard(generate::ShardArgs),
     /// Print speed figures (rasterised frames per second, ...).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -52,6 +58,37 @@ pub struct KittiArgs {
     no_raw_drives: bool,
 }
 
+/// Which scenes a command reads: the KITTI folder or a synthetic dataset folder.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DataArgs {
+    /// `kitti` (the folder given by --kitti-root) or a synthetic dataset folder made by
+    /// `infer generate` (read through its manifest.json, every shard hash-checked).
+    #[arg(long, value_name = "kitti|DIR", default_value = "kitti")]
+    pub data: String,
+    #[command(flatten)]
+    pub kitti: KittiArgs,
+}
+
+impl DataArgs {
+    /// Whether the KITTI folder is meant.
+    pub fn is_kitti(&self) -> bool {
+        self.data == "kitti"
+    }
+
+    /// The scenes, and a one-line name of the dataset for reports.
+    pub fn load(&self) -> anyhow::Result<(Vec<infer_sim::Scene>, String)> {
+        use anyhow::Context;
+        if self.is_kitti() {
+            return Ok((self.kitti.load()?.scenes, "kitti".into()));
+        }
+        let dir = std::path::Path::new(&self.data);
+        let (manifest, scenes) = infer_sim::synth::load_dataset(dir)
+            .with_context(|| format!("--data {}: reading the synthetic dataset", dir.display()))?;
+        let name = format!("synthetic {} ({} scenes, {:?}-hand)", manifest.name, scenes.len(), manifest.handedness);
+        Ok((scenes, name))
+    }
+}
+
 impl KittiArgs {
     fn load(&self) -> anyhow::Result<infer_eval::kitti::KittiDataset> {
         use anyhow::Context;
@@ -67,6 +104,8 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Data(c) => data::run(c),
         Command::Eval(a) => eval::run(a),
         Command::Train(a) => train::run(a),
+        Command::Generate(a) => generate::run(a),
+        Command::GenerateShard(a) => generate::run_shard(a),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),
     }

@@ -12,7 +12,7 @@ use infer_model::training::{DataRecord, Event};
 use infer_model::{AugmentConfig, InferNetConfig, ModelConfig, Trainer, TrainingConfig, TrainingData};
 use infer_sim::Channel;
 
-use super::KittiArgs;
+use super::DataArgs;
 use super::device::DeviceArg;
 use super::eval::{FilterArg, ProtocolArg, SplitArg, filter_of, split_of};
 
@@ -42,11 +42,8 @@ pub struct TrainArgs {
     /// Output folder: `last/` (resumable checkpoint) and `best/` (best validation ADE).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Data to train on (`kitti`: the folder given by --kitti-root).
-    #[arg(long, default_value = "kitti")]
-    data: String,
     #[command(flatten)]
-    kitti: KittiArgs,
+    data: DataArgs,
     /// Network.
     #[arg(long, value_enum, default_value_t = ArchArg::InferSkip)]
     architecture: ArchArg,
@@ -143,21 +140,21 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
-    anyhow::ensure!(
-        args.data == "kitti",
-        "--data {}: this build trains on the KITTI layout only (--data kitti)",
-        args.data
-    );
     let device = args.device.device()?;
-    let scenes = args.kitti.load()?.scenes;
+    let (scenes, dataset) = args.data.load()?;
     let mut trainer = if args.resume {
         Trainer::resume(&args.out.join("last"), &device)
             .with_context(|| format!("resuming from {}", args.out.join("last").display()))?
     } else {
-        Trainer::new(config(&args)?, args.init.as_deref(), &device)?
+        Trainer::new(config(&args, &dataset)?, args.init.as_deref(), &device)?
     };
     let cfg = &trainer.config;
     let rec = cfg.data.clone().context("the checkpoint records no data selection")?;
+    anyhow::ensure!(
+        rec.dataset == dataset,
+        "the checkpoint was trained on {}, but --data gives {dataset}",
+        rec.dataset
+    );
     let episodes = select_episodes(&scenes, &rec.filter, &infer_sim::GridSpec::PAPER);
     let folds = assign_folds(&episodes, rec.folds, rec.split, rec.fold_seed)?;
     let pick = |keep: &dyn Fn(usize) -> bool| -> Vec<Episode> {
@@ -228,7 +225,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
-fn config(args: &TrainArgs) -> anyhow::Result<TrainingConfig> {
+fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
     let mut removed = Vec::new();
     for (flag, ch) in [
         (args.no_road, Channel::Road),
@@ -272,7 +269,7 @@ fn config(args: &TrainArgs) -> anyhow::Result<TrainingConfig> {
         .with_checkpoint_every(args.checkpoint_every)
         .with_freeze_encoder(args.freeze_encoder)
         .with_data(Some(DataRecord {
-            dataset: "kitti".into(),
+            dataset: dataset.into(),
             filter: filter_of(args.filter),
             folds: args.folds,
             val_fold: Some(args.val_fold),

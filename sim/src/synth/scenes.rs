@@ -1,0 +1,241 @@
+//! Cutting ego-centred [`Scene`]s out of a simulation: an ego vehicle driving in the traffic,
+//! frames at exact times of each output rate, the map around its path (oracle vectors or the
+//! sensor's accumulated raster), and per-scene randomisation of the static channels.
+
+use nalgebra::{Point2, Vector2};
+use rand::Rng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::Pose2;
+use crate::grid::GridSpec;
+use crate::scene::{AgentId, AgentState, Frame, MapLayer, Provenance, Scene, VectorLayer};
+use crate::synth::layout::{Layout, LayoutObject};
+use crate::synth::scenario::{Scenario, SensorMode};
+use crate::synth::sensor::{MapAccumulator, SensorWorld};
+use crate::synth::traffic::{RoadGeometry, TrafficLog, VehicleSample, bounds_of};
+
+/// Where a scene is cut: which vehicle is the ego, from when.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneCut {
+    /// The ego vehicle.
+    pub ego: u32,
+    /// Start, seconds into the recorded log.
+    pub start_s: f64,
+    /// Vehicles that stay in the ego's paper grid for the episode length (VoI candidates).
+    pub vois: usize,
+}
+
+/// Seconds a vehicle must stay in view to be a vehicle of interest (2 s observed + 4 s future).
+const VOI_SECONDS: f64 = 6.0;
+
+/// Picks one cut per scene slot: windows evenly spread over the log, each with an ego drawn
+/// among the vehicles present throughout, preferring egos with vehicles of interest around.
+pub fn choose_cuts(log: &TrafficLog, scenario: &Scenario, rng: &mut impl Rng) -> Vec<SceneCut> {
+    let o = &scenario.output;
+    let n = o.scenes_per_shard as usize;
+    let length = o.scene_length_s;
+    let span = (log.duration() - length).max(0.0);
+    let mut cuts = Vec::with_capacity(n);
+    for i in 0..n {
+        let start_s = ((span * (i as f64 + 0.5) / n as f64) / log.step_s).round() * log.step_s;
+        let probes: Vec<Vec<VehicleSample>> =
+            (0..=length.floor() as usize).map(|s| log.at_time(start_s + s as f64)).collect();
+        let mut candidates: Vec<u32> = probes[0]
+            .iter()
+            .map(|v| v.vehicle)
+            .filter(|id| probes.iter().all(|p| p.binary_search_by_key(id, |v| v.vehicle).is_ok()))
+            .collect();
+        candidates.shuffle(rng);
+        let mut best: Option<SceneCut> = None;
+        for &ego in candidates.iter().take(25) {
+            let vois = voi_count(&probes, ego, length.min(VOI_SECONDS));
+            if best.is_none_or(|b| vois > b.vois) {
+                best = Some(SceneCut { ego, start_s, vois });
+            }
+            if vois > 0 {
+                break;
+            }
+        }
+        cuts.extend(best);
+    }
+    cuts
+}
+
+/// Vehicles inside the ego's paper grid for at least `seconds` consecutive 1 s probes.
+fn voi_count(probes: &[Vec<VehicleSample>], ego: u32, seconds: f64) -> usize {
+    let grid = GridSpec::PAPER;
+    let mut run: std::collections::BTreeMap<u32, (usize, usize)> = Default::default();
+    for p in probes {
+        let Ok(e) = p.binary_search_by_key(&ego, |v| v.vehicle) else { continue };
+        let pose = Pose2 { position: p[e].position, heading: p[e].heading };
+        for v in p.iter().filter(|v| v.vehicle != ego) {
+            let entry = run.entry(v.vehicle).or_default();
+            if grid.cell_of(pose.to_local(v.position)).is_some() {
+                entry.0 += 1;
+                entry.1 = entry.1.max(entry.0);
+            } else {
+                entry.0 = 0;
+            }
+        }
+    }
+    run.values().filter(|(_, best)| *best as f64 >= seconds).count()
+}
+
+/// Everything that stays the same across the scenes of one simulation.
+pub struct SceneSource<'a> {
+    /// The simulation.
+    pub log: &'a TrafficLog,
+    /// The layout around its roads.
+    pub layout: &'a Layout,
+    /// The scenario.
+    pub scenario: &'a Scenario,
+    /// Shard index (names scenes).
+    pub shard: u32,
+    /// Seed of the shard.
+    pub seed: u64,
+}
+
+impl SceneSource<'_> {
+    /// The scene of `cut` (number `index` in the shard) at `fps` frames per second.
+    pub fn build(&self, cut: &SceneCut, index: usize, fps: f64, rng: &mut ChaCha8Rng) -> Scene {
+        let s = self.scenario;
+        let n = (s.output.scene_length_s * fps + 1e-9).floor() as usize;
+        let mut frames = Vec::with_capacity(n);
+        for i in 0..n {
+            let time = i as f64 / fps;
+            let now = self.log.at_time(cut.start_s + time);
+            let Ok(e) = now.binary_search_by_key(&cut.ego, |v| v.vehicle) else { break };
+            let ego = Pose2 { position: now[e].position, heading: now[e].heading };
+            let agents = now
+                .iter()
+                .filter(|v| v.vehicle != cut.ego && (v.position - ego.position).norm() <= s.output.radius_m)
+                .map(|v| AgentState {
+                    id: AgentId(v.vehicle),
+                    class: v.class,
+                    position: v.position,
+                    heading: v.heading,
+                    length: v.length,
+                    width: v.width,
+                    speed: Some(v.speed),
+                })
+                .collect();
+            frames.push(Frame { time, ego, agents });
+        }
+        let path = frames.iter().map(|f| f.ego.position).collect::<Vec<_>>();
+        let margin = GridSpec::PAPER.cols as f64 * GridSpec::PAPER.resolution + 10.0;
+        let (lo, hi) = bounds_of(&path).unwrap_or((Point2::origin(), Point2::origin()));
+        let bounds = (lo - Vector2::new(margin, margin), hi + Vector2::new(margin, margin));
+        let (layers, objects) = self.static_layers(bounds, rng);
+        let map = match s.sensor.mode {
+            SensorMode::Oracle => layers.into_iter().map(MapLayer::Vector).collect(),
+            SensorMode::Rays => {
+                let mut acc = MapAccumulator::new(&layers, bounds, s.sensor.map_cell_m);
+                let mut world = SensorWorld::new(&Layout { objects });
+                let every = (s.sensor.scan_period_s * fps).round().max(1.0) as usize;
+                let mut seen_at: std::collections::BTreeMap<AgentId, Vec<usize>> = Default::default();
+                for (i, f) in frames.iter_mut().enumerate() {
+                    // Vehicles beyond the sensor's range cannot occlude anything it sees.
+                    let near: Vec<AgentState> = f
+                        .agents
+                        .iter()
+                        .filter(|a| (a.position - f.ego.position).norm() <= s.sensor.range_m + 10.0)
+                        .copied()
+                        .collect();
+                    world.set_vehicles(&near);
+                    for id in world.visible_agents(&f.ego, &s.sensor) {
+                        seen_at.entry(id).or_default().push(i);
+                    }
+                    if i % every == 0 {
+                        acc.scan(&world, &f.ego, &s.sensor, rng);
+                    }
+                }
+                // Perceived = seen by a ray, or hidden for less than `track_gap_s` between two
+                // sightings (annotated tracks bridge short occlusions; long ones split).
+                let gap = (s.sensor.track_gap_s * fps).round() as usize;
+                let mut perceived = vec![std::collections::BTreeSet::new(); frames.len()];
+                for (id, at) in &seen_at {
+                    for w in at.windows(2) {
+                        let until = if w[1] - w[0] <= gap + 1 { w[1] } else { w[0] + 1 };
+                        for p in &mut perceived[w[0]..until] {
+                            p.insert(*id);
+                        }
+                    }
+                    perceived[*at.last().expect("non-empty")].insert(*id);
+                }
+                for (f, keep) in frames.iter_mut().zip(&perceived) {
+                    f.agents.retain(|a| keep.contains(&a.id));
+                }
+                vec![MapLayer::Raster(acc.into_layer())]
+            }
+        };
+        let mut provenance =
+            Provenance::new(s.name.clone(), format!("{}-s{:05}-c{:02}-{}hz", s.name, self.shard, index, fmt_rate(fps)));
+        provenance.seed = Some(self.seed);
+        Scene { provenance, frame_rate: fps, handedness: s.handedness, frames, map }
+    }
+
+    /// Road, lane and obstacle layers inside `bounds`, randomised per the scenario's ranges,
+    /// and the (jittered) layout objects behind the obstacle layer.
+    fn static_layers(
+        &self,
+        bounds: (Point2<f64>, Point2<f64>),
+        rng: &mut ChaCha8Rng,
+    ) -> (Vec<VectorLayer>, Vec<LayoutObject>) {
+        let r = &self.scenario.randomization;
+        let draw = |rng: &mut ChaCha8Rng, range: [f64; 2]| {
+            if range[1] > range[0] { rng.random_range(range[0]..=range[1]) } else { range[0] }
+        };
+        let (lane_dropout, jitter, edge_noise) =
+            (draw(rng, r.lane_dropout), draw(rng, r.obstacle_jitter_m), draw(rng, r.road_edge_noise_m));
+        let inside = |p: &Point2<f64>| p.x >= bounds.0.x && p.y >= bounds.0.y && p.x <= bounds.1.x && p.y <= bounds.1.y;
+        let roads = crop_roads(self.log.roads.clone(), &inside);
+        let mut road = roads.road_layer();
+        if edge_noise > 0.0 {
+            let normal = Normal::new(0.0, edge_noise).expect("finite");
+            for p in &mut road.polygons {
+                for v in &mut p.vertices {
+                    *v += Vector2::new(normal.sample(rng), normal.sample(rng));
+                }
+            }
+        }
+        let mut lane = roads.lane_layer();
+        lane.polylines.retain(|_| !rng.random_bool(lane_dropout));
+        let mut objects: Vec<_> = self.layout.objects.iter().filter(|o| inside(&o.centre)).copied().collect();
+        if jitter > 0.0 {
+            let normal = Normal::new(0.0, jitter).expect("finite");
+            for o in &mut objects {
+                o.centre += Vector2::new(normal.sample(rng), normal.sample(rng));
+            }
+        }
+        let layout = Layout { objects };
+        (vec![road, lane, layout.obstacle_layer()], layout.objects)
+    }
+}
+
+/// Rate as used in names: `10`, `12.5`.
+pub fn fmt_rate(fps: f64) -> String {
+    let s = format!("{fps:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// The part of the road geometry with a point inside.
+fn crop_roads(mut roads: RoadGeometry, inside: &impl Fn(&Point2<f64>) -> bool) -> RoadGeometry {
+    let keep: Vec<bool> = roads.lanes.iter().map(|l| l.shape.iter().any(inside)).collect();
+    let mut new_index = vec![usize::MAX; roads.lanes.len()];
+    let mut lanes = Vec::new();
+    for (i, l) in roads.lanes.drain(..).enumerate() {
+        if keep[i] {
+            new_index[i] = lanes.len();
+            lanes.push(l);
+        }
+    }
+    for e in &mut roads.edges {
+        e.lanes = e.lanes.iter().filter(|&&l| keep[l]).map(|&l| new_index[l]).collect();
+    }
+    roads.lanes = lanes;
+    roads.junctions.retain(|j| j.iter().any(inside));
+    roads
+}

@@ -1,0 +1,191 @@
+//! `infer generate` end to end: SUMO through the worker processes, shards, manifest, resume,
+//! determinism, and the synthetic data read by the same commands as KITTI.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::*;
+use infer_sim::synth::load_dataset;
+use infer_sim::{Handedness, Scene};
+
+fn scenario(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios").join(format!("{name}.toml"))
+}
+
+fn generate(name: &str, out: &Path, extra: &[&str]) -> String {
+    let path = scenario(name);
+    let mut args = vec!["generate", path.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let o = infer(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    stderr(&o) + &stdout(&o)
+}
+
+/// Signed lateral offsets (ego-left positive) of oncoming vehicles within 40 m ahead.
+fn oncoming_offsets(scenes: &[Scene]) -> Vec<f64> {
+    let mut out = Vec::new();
+    for s in scenes {
+        for f in &s.frames {
+            for a in &f.agents {
+                let local = f.ego.to_local(a.position);
+                let dh = f.ego.heading_to_local(a.heading);
+                if dh.cos() < -0.95 && (3.0..40.0).contains(&local.x) && local.y.abs() < 12.0 {
+                    out.push(local.y);
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn left_and_right_hand_datasets_come_out_driving_on_their_side_and_evaluate_like_kitti() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, hand) in [("town-grid-rht", Handedness::Right), ("town-grid-lht", Handedness::Left)] {
+        let out = dir.path().join(name);
+        generate(name, &out, &["--shards", "1"]);
+        let (manifest, scenes) = load_dataset(&out).unwrap();
+        assert_eq!(manifest.handedness, hand);
+        assert!(manifest.sumo_version.contains("1.28.0"), "{}", manifest.sumo_version);
+        assert_eq!(scenes.len(), 2);
+        assert!(scenes.iter().all(|s| s.handedness == hand && s.frames.len() == 200 && !s.map.is_empty()));
+        // Oncoming traffic passes on the ego's left in right-hand traffic, on its right in left-hand.
+        let off = oncoming_offsets(&scenes);
+        assert!(off.len() > 20, "{name}: {} oncoming samples", off.len());
+        let on_left = off.iter().filter(|y| **y > 0.0).count() as f64 / off.len() as f64;
+        match hand {
+            Handedness::Right => assert!(on_left > 0.95, "{name}: {on_left}"),
+            Handedness::Left => assert!(on_left < 0.05, "{name}: {on_left}"),
+        }
+
+        let o =
+            infer(&["eval", "--data", out.to_str().unwrap(), "--predictor", "cv", "--folds", "2", "--filter", "loose"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(stdout(&o).contains(&format!("synthetic {name}")), "{}", stdout(&o));
+        assert!(stdout(&o).contains("ADE top-1 (m)"));
+
+        let png = dir.path().join(format!("{name}-png"));
+        let seq = &scenes[0].provenance.sequence;
+        let o = infer(&[
+            "data",
+            "render",
+            "--data",
+            out.to_str().unwrap(),
+            "--sequence",
+            seq,
+            "--frames",
+            "50",
+            "--out",
+            png.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let img = image::open(png.join(format!("{seq}_0050.png"))).unwrap().to_rgb8();
+        let road = img.pixels().filter(|p| p.0 == [0, 150, 160]).count();
+        assert!(road > 2000, "{name}: only {road} road pixels in the rendering");
+    }
+}
+
+#[test]
+fn shards_are_byte_identical_across_worker_counts_and_an_interrupted_run_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    generate("arterial-lht", &a, &["--shards", "2", "--jobs", "2"]);
+    generate("arterial-lht", &b, &["--shards", "2", "--jobs", "1"]);
+    let read = |d: &Path, f: &str| std::fs::read(d.join(f)).unwrap();
+    for f in ["shard-00000.json.gz", "shard-00001.json.gz", "manifest.json", "scenario.toml"] {
+        assert!(read(&a, f) == read(&b, f), "{f} differs between --jobs 2 and --jobs 1");
+    }
+    // Interrupt: a shard lost after the manifest listed it, and a temporary file left behind.
+    std::fs::remove_file(b.join("shard-00001.json.gz")).unwrap();
+    std::fs::write(b.join("shard-00002.json.tmp999"), b"partial").unwrap();
+    let log = generate("arterial-lht", &b, &["--shards", "2", "--jobs", "1"]);
+    assert!(log.contains("resuming: 1 of 2 shards already made"), "{log}");
+    assert!(read(&a, "shard-00001.json.gz") == read(&b, "shard-00001.json.gz"));
+    assert!(!b.join("shard-00002.json.tmp999").exists());
+    // A finished dataset reruns as a no-op.
+    let log = generate("arterial-lht", &b, &["--shards", "2"]);
+    assert!(log.contains("2 shards (0 new)"), "{log}");
+    // Another scenario in the same folder is refused unless forced.
+    let o =
+        infer(&["generate", scenario("arterial-rht").to_str().unwrap(), "--out", b.to_str().unwrap(), "--shards", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("holds a dataset of another scenario"), "{}", stderr(&o));
+}
+
+#[test]
+fn output_frame_rates_are_exact_and_horizons_stay_in_seconds() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("fast");
+    generate("town-grid-rht-15hz", &out, &["--shards", "1"]);
+    let (_, scenes) = load_dataset(&out).unwrap();
+    for s in &scenes {
+        assert_eq!(s.frame_rate, 15.0);
+        assert_eq!(s.frames.len(), 300, "20 s at 15 Hz");
+        for (i, f) in s.frames.iter().enumerate() {
+            assert_eq!(f.time, i as f64 / 15.0);
+        }
+        // Distance covered between consecutive frames matches SUMO's speeds over 1/15 s
+        // (in aggregate: single steps differ in turns, where the centre cuts the corner).
+        let (mut moved, mut expected) = (0.0, 0.0);
+        for t in s.tracks() {
+            for w in t.states.windows(2).filter(|w| w[1].0 == w[0].0 + 1) {
+                moved += (w[1].1.position - w[0].1.position).norm();
+                expected += (w[0].1.speed.unwrap() + w[1].1.speed.unwrap()) / 2.0 / 15.0;
+            }
+        }
+        assert!(expected > 100.0, "{expected} m of motion");
+        assert!((moved / expected - 1.0).abs() < 0.03, "moved {moved} m, speeds say {expected} m");
+    }
+}
+
+#[test]
+fn a_missing_sumo_install_is_reported_with_the_command_that_installs_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_infer"))
+        .args([
+            "generate",
+            scenario("town-grid-rht").to_str().unwrap(),
+            "--out",
+            dir.path().join("x").to_str().unwrap(),
+        ])
+        .env("INFER_VENV", dir.path().join("no-venv"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("SUMO is not installed") && e.contains("pip install eclipse-sumo==1.28.0 libsumo==1.28.0"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_bad_scenario_is_an_error_naming_the_file_and_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(scenario("town-grid-rht")).unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, text.replace("lanes = 2", "lanes = 2\nlane_count = 3")).unwrap();
+    let o = infer(&["generate", bad.to_str().unwrap(), "--out", dir.path().join("x").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("bad.toml") && stderr(&o).contains("lane_count"), "{}", stderr(&o));
+    std::fs::write(&bad, text.replace("range_m = 60", "range_m = -1")).unwrap();
+    let o = infer(&["generate", bad.to_str().unwrap(), "--out", dir.path().join("x").to_str().unwrap()]);
+    assert!(stderr(&o).contains("`sensor.range_m` = -1 is out of range"), "{}", stderr(&o));
+    assert!(!dir.path().join("x").exists(), "nothing is written for a bad scenario");
+}
+
+#[test]
+fn every_shipped_scenario_is_valid() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let s = infer_sim::synth::Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(p.file_stem().unwrap().to_str().unwrap(), s.name, "file name = scenario name");
+            n += 1;
+        }
+    }
+    assert!(n >= 8, "{n} scenarios");
+}
