@@ -189,3 +189,42 @@ fn every_shipped_scenario_is_valid() {
     }
     assert!(n >= 8, "{n} scenarios");
 }
+
+#[test]
+fn infer_train_reads_a_synthetic_dataset_and_resume_refuses_other_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("syn");
+    generate("town-grid-rht", &data, &["--shards", "1"]);
+    let run = dir.path().join("run");
+    let (data_s, run_s) = (data.to_str().unwrap(), run.to_str().unwrap());
+    let o = infer(&[
+        "train",
+        "--data",
+        data_s,
+        "--out",
+        run_s,
+        "--epochs",
+        "1",
+        "--curriculum-epochs",
+        "1",
+        "--grid-size",
+        "32",
+        "--resolution",
+        "4",
+        "--filter",
+        "loose",
+        "--folds",
+        "3",
+        "--val-fold",
+        "1",
+        "--test-fold",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("done: 1 epochs"), "{}", stdout(&o));
+    let cfg = std::fs::read_to_string(run.join("best/config.json")).unwrap();
+    assert!(cfg.contains("synthetic town-grid-rht"), "the data is recorded beside the weights: {cfg}");
+    let o = infer(&["train", "--out", run_s, "--resume"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("was trained on synthetic town-grid-rht"), "{}", stderr(&o));
+}

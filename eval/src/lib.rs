@@ -13,6 +13,7 @@ pub mod metrics;
 pub mod predictor;
 pub mod report;
 pub mod suite;
+pub mod transfer;
 
 pub use episodes::{Episode, EpisodeFilter, SplitKind, assign_folds, select_episodes};
 pub use error::{EvalError, Result};
@@ -20,3 +21,4 @@ pub use heatmap::Heatmap;
 pub use predictor::{Prediction, Predictor, Protocol, Query};
 pub use report::AdeReport;
 pub use suite::{DataDescription, SuiteConfig, evaluate};
+pub use transfer::{TransferBounds, TransferCheck};

@@ -433,6 +433,22 @@ impl Scene {
         s
     }
 
+    /// Every `k`-th frame (from the first): the same scene at `frame_rate / k`. Per-frame
+    /// georeferences are thinned with the frames.
+    pub fn subsampled(&self, k: usize) -> Scene {
+        assert!(k >= 1, "a subsampling factor is at least 1");
+        let mut s = self.clone();
+        s.frames = self.frames.iter().step_by(k).cloned().collect();
+        s.frame_rate = self.frame_rate / k as f64;
+        for layer in &mut s.map {
+            if let MapLayer::Raster(RasterLayer { georef: Georef::PerFrame(v), .. }) = layer {
+                *v = v.iter().step_by(k).cloned().collect();
+            }
+        }
+        s.provenance.transforms.push(format!("every {k} frames"));
+        s
+    }
+
     /// The mirror image of the scene: a right-hand scene becomes a geometrically valid
     /// left-hand one.
     ///
@@ -441,5 +457,39 @@ impl Scene {
     /// (rows flipped), whatever line is reflected across; the world `x` axis is used.
     pub fn mirrored(&self) -> Scene {
         self.transformed(&reflect_x_axis(), "mirrored")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn subsampling_keeps_every_kth_frame_its_time_and_its_georeference() {
+        let frames: Vec<Frame> = (0..7)
+            .map(|i| Frame { time: i as f64 / 10.0, ego: Pose2::new(i as f64, 0.0, 0.0), agents: vec![] })
+            .collect();
+        let georefs =
+            (0..7).map(|i| Affine2 { translation: nalgebra::Vector2::new(i as f64, 0.0), ..Affine2::identity() });
+        let raster = RasterLayer {
+            classes: Arc::new(ClassRaster { width: 1, height: 1, data: vec![1] }),
+            class_channels: vec![(1, StaticChannel::Road)],
+            georef: Georef::PerFrame(georefs.collect()),
+            interpolation: Interpolation::Nearest,
+        };
+        let scene = Scene {
+            provenance: Provenance::new("t", "t"),
+            frame_rate: 10.0,
+            handedness: Handedness::Right,
+            frames,
+            map: vec![MapLayer::Raster(raster)],
+        };
+        let s = scene.subsampled(3);
+        assert_eq!(s.frame_rate, 10.0 / 3.0);
+        let times: Vec<f64> = s.frames.iter().map(|f| f.time).collect();
+        assert_eq!(times, vec![0.0, 0.3, 0.6]);
+        let MapLayer::Raster(r) = &s.map[0] else { unreachable!() };
+        assert_eq!(r.georef.at(2).translation.x, 6.0, "frame 2 of the thinned scene is frame 6");
+        assert_eq!(s.provenance.transforms, vec!["every 3 frames".to_string()]);
     }
 }

@@ -176,7 +176,7 @@ fn generate(path: &std::path::Path, index: u32) -> anyhow::Result<i32> {
         bytes.len()
     );
     println!(
-        "stages: network+demand {:.2} s, simulation (reading every vehicle each step) {:.2} s, layout {:.2} s, scenes (interpolation, rays, randomisation) {:.2} s, encoding {:.2} s",
+        "stages: network+demand {:.2} s, simulation (reading every vehicle each step) {:.2} s, layout {:.3} s, scenes (interpolation, rays, randomisation) {:.2} s, encoding {:.3} s",
         times.network_s, times.simulate_s, times.layout_s, times.scenes_s, encode_s
     );
     println!(

@@ -1,6 +1,7 @@
 //! Argument definitions and dispatch.
 
 mod bench;
+mod check;
 mod data;
 mod demo;
 mod device;
@@ -39,6 +40,9 @@ enum Command {
     Generate(generate::GenerateArgs),
     #[command(hide = true)]
     GenerateShard(generate::ShardArgs),
+    /// Gates for CI: exit 1 with the reason when a bound is exceeded.
+    #[command(subcommand)]
+    Check(check::CheckCommand),
     /// Print speed figures (rasterised frames per second, ...).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -106,6 +110,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Train(a) => train::run(a),
         Command::Generate(a) => generate::run(a),
         Command::GenerateShard(a) => generate::run_shard(a),
+        Command::Check(c) => check::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),
     }

@@ -1,0 +1,229 @@
+//! The transfer gate: a predictor's ADE on a shifted domain (other handedness, other frame
+//! rate) against its ADE on the reference domain, with bounds that make a CI job fail.
+
+use serde::Serialize;
+
+use crate::report::AdeReport;
+
+/// Bounds on the degradation from the reference to the shifted domain, at every horizon.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct TransferBounds {
+    /// Shifted ADE may be at most this many times the reference ADE.
+    pub max_ratio: Option<f64>,
+    /// Shifted ADE may exceed the reference ADE by at most this many metres.
+    pub max_gap_m: Option<f64>,
+}
+
+/// One horizon of a transfer check.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TransferRow {
+    /// Horizon, seconds.
+    pub horizon_s: f64,
+    /// Top-1 ADE on the reference domain, metres.
+    pub reference_ade: f64,
+    /// Top-1 ADE on the shifted domain, metres.
+    pub shifted_ade: f64,
+    /// `shifted / reference` (infinite when the reference is 0 and the shifted is not).
+    pub ratio: f64,
+    /// `shifted - reference`, metres.
+    pub gap_m: f64,
+    /// Tracks scored on each domain at this horizon.
+    pub n_tracks: (usize, usize),
+    /// What this horizon violates, in words (empty when it passes).
+    pub violations: Vec<String>,
+}
+
+/// The outcome of a transfer check.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TransferCheck {
+    /// Predictor name.
+    pub predictor: String,
+    /// Name of the reference domain.
+    pub reference: String,
+    /// Name of the shifted domain.
+    pub shifted: String,
+    /// The bounds.
+    pub bounds: TransferBounds,
+    /// Per horizon.
+    pub rows: Vec<TransferRow>,
+}
+
+impl TransferCheck {
+    /// Compares two reports of the same predictor and horizons.
+    pub fn new(
+        reference: &AdeReport,
+        shifted: &AdeReport,
+        reference_name: &str,
+        shifted_name: &str,
+        bounds: TransferBounds,
+    ) -> TransferCheck {
+        let rows = reference
+            .horizons
+            .iter()
+            .zip(&shifted.horizons)
+            .filter(|(a, b)| a.n_tracks > 0 && b.n_tracks > 0)
+            .map(|(a, b)| {
+                let (r, s) = (a.ade.mean, b.ade.mean);
+                let ratio = if r > 0.0 {
+                    s / r
+                } else if s > 0.0 {
+                    f64::INFINITY
+                } else {
+                    1.0
+                };
+                let gap_m = s - r;
+                let mut violations = Vec::new();
+                let h = a.horizon_s;
+                if let Some(max) = bounds.max_ratio.filter(|m| ratio > *m) {
+                    violations.push(format!(
+                        "at {h} s ADE is {s:.2} m on {shifted_name} vs {r:.2} m on {reference_name}: ratio {ratio:.3} > {max}"
+                    ));
+                }
+                if let Some(max) = bounds.max_gap_m.filter(|m| gap_m > *m) {
+                    violations.push(format!(
+                        "at {h} s ADE is {s:.2} m on {shifted_name} vs {r:.2} m on {reference_name}: gap {gap_m:.3} m > {max} m"
+                    ));
+                }
+                TransferRow {
+                    horizon_s: h,
+                    reference_ade: r,
+                    shifted_ade: s,
+                    ratio,
+                    gap_m,
+                    n_tracks: (a.n_tracks, b.n_tracks),
+                    violations,
+                }
+            })
+            .collect();
+        TransferCheck {
+            predictor: reference.predictor.clone(),
+            reference: reference_name.into(),
+            shifted: shifted_name.into(),
+            bounds,
+            rows,
+        }
+    }
+
+    /// Whether every horizon is within the bounds (and at least one horizon was scored).
+    pub fn passed(&self) -> bool {
+        !self.rows.is_empty() && self.rows.iter().all(|r| r.violations.is_empty())
+    }
+
+    /// A table for people, ending with the verdict and every violation.
+    pub fn to_table(&self) -> String {
+        let mut out = format!(
+            "transfer of {}: {} (reference) -> {} (shifted); bounds: ratio <= {}, gap <= {}\n",
+            self.predictor,
+            self.reference,
+            self.shifted,
+            self.bounds.max_ratio.map_or("-".into(), |v| v.to_string()),
+            self.bounds.max_gap_m.map_or("-".into(), |v| format!("{v} m")),
+        );
+        out += &format!(
+            "{:>8} {:>12} {:>12} {:>7} {:>8} {:>9}  status\n",
+            "horizon", "reference m", "shifted m", "ratio", "gap m", "tracks"
+        );
+        for r in &self.rows {
+            out += &format!(
+                "{:>7}s {:>12.3} {:>12.3} {:>7.3} {:>8.3} {:>4}/{:<4}  {}\n",
+                r.horizon_s,
+                r.reference_ade,
+                r.shifted_ade,
+                r.ratio,
+                r.gap_m,
+                r.n_tracks.0,
+                r.n_tracks.1,
+                if r.violations.is_empty() { "ok" } else { "FAIL" }
+            );
+        }
+        if self.rows.is_empty() {
+            out += "FAIL: no horizon could be scored on both domains\n";
+        } else if self.passed() {
+            out += "PASS: within the bounds at every horizon\n";
+        } else {
+            for v in self.rows.iter().flat_map(|r| &r.violations) {
+                out += &format!("FAIL: {v}\n");
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::Estimate;
+    use crate::report::HorizonRow;
+    use crate::{EpisodeFilter, Protocol, SplitKind};
+
+    fn report(ades: &[f64]) -> AdeReport {
+        let est = |mean| Estimate { mean, ci_low: mean, ci_high: mean };
+        AdeReport {
+            predictor: "cv".into(),
+            protocol: Protocol::Paper,
+            future_information: String::new(),
+            dataset: "d".into(),
+            frame_rate: 10.0,
+            filter: EpisodeFilter::PAPER,
+            split: SplitKind::Trajectories,
+            folds: 1,
+            fold_seed: 0,
+            k: 5,
+            bootstrap: 0,
+            bootstrap_seed: 0,
+            n_tracks: 10,
+            horizons: ades
+                .iter()
+                .enumerate()
+                .map(|(i, &a)| HorizonRow {
+                    horizon_s: (i + 1) as f64,
+                    n_tracks: 10,
+                    ade: est(a),
+                    ade_topk: est(a),
+                    fde: est(a),
+                    hit_1m: est(0.0),
+                    hit_2m: est(0.0),
+                    min_ade: est(a),
+                    min_fde: est(a),
+                    miss_2m: est(0.0),
+                })
+                .collect(),
+            per_fold: vec![],
+            fold_mean_ade: vec![],
+            fold_mean_ade_topk: vec![],
+        }
+    }
+
+    #[test]
+    fn every_horizon_is_held_to_both_bounds() {
+        let bounds = TransferBounds { max_ratio: Some(1.2), max_gap_m: Some(0.5) };
+        let c = TransferCheck::new(&report(&[1.0, 2.0, 4.0]), &report(&[1.1, 2.5, 4.6]), "rht", "lht", bounds);
+        // 1 s: 1.1x, +0.1 m ok. 2 s: 1.25x (fails ratio), +0.5 m (not > 0.5: ok). 3 s: 1.15x ok, +0.6 m fails gap.
+        assert_eq!(c.rows[0].violations.len(), 0);
+        assert_eq!(c.rows[1].violations.len(), 1);
+        assert!(c.rows[1].violations[0].contains("ratio 1.250 > 1.2"), "{:?}", c.rows[1].violations);
+        assert_eq!(c.rows[2].violations.len(), 1);
+        assert!(c.rows[2].violations[0].contains("gap 0.600 m > 0.5 m"), "{:?}", c.rows[2].violations);
+        assert!(!c.passed());
+        let t = c.to_table();
+        assert!(t.contains("FAIL: at 2 s ADE is 2.50 m on lht vs 2.00 m on rht"), "{t}");
+
+        let same = TransferCheck::new(&report(&[1.0, 2.0]), &report(&[1.0, 2.0]), "rht", "lht", bounds);
+        assert!(same.passed() && same.to_table().contains("PASS"));
+    }
+
+    #[test]
+    fn a_zero_reference_gives_an_infinite_ratio_and_no_bounds_always_pass() {
+        let c = TransferCheck::new(&report(&[0.0]), &report(&[0.3]), "a", "b", TransferBounds::default());
+        assert!(c.rows[0].ratio.is_infinite());
+        assert!(c.passed());
+        let c = TransferCheck::new(
+            &report(&[0.0]),
+            &report(&[0.3]),
+            "a",
+            "b",
+            TransferBounds { max_ratio: Some(2.0), ..Default::default() },
+        );
+        assert!(!c.passed());
+    }
+}

@@ -1,0 +1,210 @@
+//! `infer check`: gates for CI. Exit 0 within the bounds, 1 outside them (with the reason),
+//! 2 on an error.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand};
+
+use infer_eval::{Predictor, TransferBounds, TransferCheck};
+use infer_sim::{Handedness, Scene};
+
+use super::DataArgs;
+use super::eval::{EvalArgs, FilterArg, PredictorName, ProtocolArg, score};
+
+#[derive(Subcommand, Debug)]
+pub enum CheckCommand {
+    /// Fail when a model's ADE on a shifted domain (other traffic handedness, other frame
+    /// rate) degrades beyond a ratio or a gap, at any horizon, relative to its reference domain.
+    ///
+    /// Domains: `rht` / `lht` (the data as right- or left-hand traffic: scenes of the other
+    /// handedness are mirrored) or a frame rate such as `5hz` (scenes at that rate, or at an
+    /// integer multiple of it thinned to it). `--test-data` takes the shifted domain from
+    /// another dataset (for instance a synthetic set generated at 15 Hz).
+    ///
+    /// Example for CI: `infer check transfer --model runs/a/best --train-domain rht
+    /// --test-domain lht --max-ratio 1.2 --max-gap 0.5` exits 1 and prints the failing horizons
+    /// when left-hand ADE exceeds either bound.
+    Transfer(TransferArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TransferArgs {
+    /// A baseline (`cv`, `ctrv`, `markov`) or a checkpoint folder (config.json + model.bpk).
+    #[arg(long, value_name = "NAME|DIR")]
+    model: String,
+    #[command(flatten)]
+    data: DataArgs,
+    /// Take the shifted domain's scenes from this dataset (`kitti` or a synthetic folder)
+    /// instead of --data.
+    #[arg(long, value_name = "kitti|DIR")]
+    test_data: Option<String>,
+    /// The domain the model is meant for (the reference).
+    #[arg(long, value_name = "rht|lht|RATEhz", default_value = "rht")]
+    train_domain: Domain,
+    /// The shifted domain.
+    #[arg(long, value_name = "rht|lht|RATEhz", default_value = "lht")]
+    test_domain: Domain,
+    /// Fail when shifted ADE > ratio x reference ADE at any horizon.
+    #[arg(long, value_name = "R")]
+    max_ratio: Option<f64>,
+    /// Fail when shifted ADE > reference ADE + gap (metres) at any horizon.
+    #[arg(long, value_name = "METRES")]
+    max_gap: Option<f64>,
+    /// Future information (see `infer eval --help`).
+    #[arg(long, value_enum, default_value_t = ProtocolArg::Paper)]
+    protocol: ProtocolArg,
+    /// Which trajectories are scored.
+    #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
+    filter: FilterArg,
+    /// Folds of the trajectory split (with --only-fold: score a checkpoint's held-out fold).
+    #[arg(long, default_value_t = 5)]
+    folds: usize,
+    /// Score only this fold.
+    #[arg(long, value_name = "FOLD")]
+    only_fold: Option<usize>,
+    /// Seed of folds and bootstrap.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also write the check as JSON here.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// A domain of the transfer gate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Domain {
+    /// Traffic keeps to this side.
+    Traffic(Handedness),
+    /// Frames per second.
+    Rate(f64),
+}
+
+impl std::str::FromStr for Domain {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "rht" | "right" => Ok(Domain::Traffic(Handedness::Right)),
+            "lht" | "left" => Ok(Domain::Traffic(Handedness::Left)),
+            other => other
+                .strip_suffix("hz")
+                .and_then(|r| r.parse::<f64>().ok())
+                .filter(|r| r.is_finite() && *r > 0.0)
+                .map(Domain::Rate)
+                .ok_or_else(|| format!("'{s}' is not a domain: use rht, lht or a rate such as 5hz")),
+        }
+    }
+}
+
+impl Domain {
+    fn name(&self) -> String {
+        match self {
+            Domain::Traffic(Handedness::Right) => "rht".into(),
+            Domain::Traffic(Handedness::Left) => "lht".into(),
+            Domain::Rate(r) => format!("{}hz", infer_sim::synth::scenes::fmt_rate(*r)),
+        }
+    }
+
+    /// The scenes of this domain made from `scenes`.
+    fn apply(&self, scenes: &[Scene]) -> anyhow::Result<Vec<Scene>> {
+        let out: Vec<Scene> = match *self {
+            Domain::Traffic(h) => {
+                scenes.iter().map(|s| if s.handedness == h { s.clone() } else { s.mirrored() }).collect()
+            }
+            Domain::Rate(r) => scenes
+                .iter()
+                .filter_map(|s| {
+                    let k = s.frame_rate / r;
+                    if (k - 1.0).abs() < 1e-9 {
+                        Some(s.clone())
+                    } else if k > 1.5 && (k - k.round()).abs() < 1e-9 {
+                        Some(s.subsampled(k.round() as usize))
+                    } else {
+                        None
+                    }
+                })
+                .collect(),
+        };
+        if out.is_empty() {
+            let rates: std::collections::BTreeSet<String> =
+                scenes.iter().map(|s| infer_sim::synth::scenes::fmt_rate(s.frame_rate)).collect();
+            bail!(
+                "no scene can be brought to {} (the data has rates {:?} Hz; a rate domain needs that rate or an integer multiple)",
+                self.name(),
+                rates
+            );
+        }
+        Ok(out)
+    }
+}
+
+pub fn run(cmd: CheckCommand) -> anyhow::Result<i32> {
+    match cmd {
+        CheckCommand::Transfer(a) => transfer(a),
+    }
+}
+
+fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
+    anyhow::ensure!(
+        args.max_ratio.is_some() || args.max_gap.is_some(),
+        "give a bound: --max-ratio R and/or --max-gap METRES"
+    );
+    let (scenes, name) = args.data.load()?;
+    let (test_scenes, test_name) = match &args.test_data {
+        Some(d) => DataArgs { data: d.clone(), kitti: args.data.kitti.clone() }.load()?,
+        None => (scenes.clone(), name.clone()),
+    };
+    let reference = args.train_domain.apply(&scenes).context("the reference domain")?;
+    let shifted = args.test_domain.apply(&test_scenes).context("the shifted domain")?;
+
+    #[derive(Parser)]
+    struct Defaults {
+        #[command(flatten)]
+        eval: EvalArgs,
+    }
+    let mut eval = Defaults::parse_from(["eval"]).eval;
+    eval.protocol = args.protocol;
+    eval.filter = args.filter;
+    eval.folds = args.folds;
+    eval.only_fold = args.only_fold;
+    eval.seed = args.seed;
+    eval.bootstrap = 200;
+    let predictor = model(&args.model, &mut eval)?;
+    let (ref_name, shift_name) = (args.train_domain.name(), args.test_domain.name());
+    let a = score(&eval, &format!("{name} as {ref_name}"), &reference, predictor.as_ref())?;
+    let b = score(&eval, &format!("{test_name} as {shift_name}"), &shifted, predictor.as_ref())?;
+    let bounds = TransferBounds { max_ratio: args.max_ratio, max_gap_m: args.max_gap };
+    let check = TransferCheck::new(&a, &b, &ref_name, &shift_name, bounds);
+    print!("{}", check.to_table());
+    if let Some(p) = &args.json {
+        super::write_atomic(p, &serde_json::to_string_pretty(&check)?)?;
+    }
+    Ok(if check.passed() { 0 } else { 1 })
+}
+
+/// A baseline by name, or the network in a checkpoint folder (whatever its architecture).
+fn model(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
+    let baseline = match spec {
+        "cv" => Some(PredictorName::Cv),
+        "ctrv" => Some(PredictorName::Ctrv),
+        "markov" => Some(PredictorName::Markov),
+        _ => None,
+    };
+    if let Some(b) = baseline {
+        eval.predictor = b;
+        return Ok(b.baseline().expect("a baseline"));
+    }
+    let dir = PathBuf::from(spec);
+    anyhow::ensure!(
+        dir.join("config.json").exists(),
+        "--model {spec}: neither a baseline (cv, ctrv, markov) nor a checkpoint folder with config.json"
+    );
+    let cfg = infer_model::checkpoint::load_config(&dir).with_context(|| format!("reading {}", dir.display()))?;
+    eval.predictor = match cfg.model.net.architecture {
+        infer_model::Architecture::Infer => PredictorName::Infer,
+        infer_model::Architecture::InferSkip => PredictorName::InferSkip,
+        infer_model::Architecture::EncoderDecoder => PredictorName::EncoderDecoder,
+    };
+    eval.checkpoint = Some(dir);
+    super::eval::build_predictor(eval)
+}

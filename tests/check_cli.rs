@@ -1,0 +1,72 @@
+//! `infer check transfer`: the CI gate for handedness and frame-rate shifts, on the real folder.
+
+mod common;
+
+use common::*;
+
+#[test]
+fn constant_velocity_passes_the_mirror_gate_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("check.json");
+    let o = infer(&[
+        "check",
+        "transfer",
+        "--kitti-root",
+        KITTI,
+        "--model",
+        "cv",
+        "--train-domain",
+        "rht",
+        "--test-domain",
+        "lht",
+        "--max-ratio",
+        "1.0",
+        "--max-gap",
+        "0.0",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}{}", stdout(&o), stderr(&o));
+    assert!(stdout(&o).contains("PASS"), "{}", stdout(&o));
+    let check: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let rows = check["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    // Constant velocity is mirror-invariant: identical ADE on both handednesses.
+    assert!(rows.iter().all(|r| r["reference_ade"] == r["shifted_ade"]));
+}
+
+#[test]
+fn a_bound_exceeded_at_any_horizon_exits_1_with_the_reason() {
+    let o = infer(&[
+        "check",
+        "transfer",
+        "--kitti-root",
+        KITTI,
+        "--model",
+        "markov",
+        "--train-domain",
+        "10hz",
+        "--test-domain",
+        "5hz",
+        "--max-ratio",
+        "1.0",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}{}", stdout(&o), stderr(&o));
+    assert!(stdout(&o).contains("FAIL: at 1 s ADE is"), "{}", stdout(&o));
+}
+
+#[test]
+fn unusable_requests_are_errors_not_verdicts() {
+    for (args, msg) in [
+        (vec!["--model", "cv", "--test-domain", "7hz", "--max-ratio", "1"], "no scene can be brought to 7hz"),
+        (vec!["--model", "cv"], "give a bound"),
+        (vec!["--model", "nope", "--max-ratio", "1"], "neither a baseline"),
+        (vec!["--model", "cv", "--test-domain", "sideways", "--max-ratio", "1"], "not a domain"),
+    ] {
+        let mut a = vec!["check", "transfer", "--kitti-root", KITTI];
+        a.extend(args);
+        let o = infer(&a);
+        assert_eq!(o.status.code(), Some(2), "{a:?}");
+        assert!(stderr(&o).contains(msg), "{a:?}: {}", stderr(&o));
+    }
+}
