@@ -242,7 +242,7 @@ pub fn poisson(rng: &mut impl Rng, mean: f64) -> usize {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::synth::traffic::{EdgeGeom, LaneGeom};
     use crate::{GridSpec, Pose2, Rasterizer, Scene};

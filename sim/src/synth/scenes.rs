@@ -239,3 +239,115 @@ fn crop_roads(mut roads: RoadGeometry, inside: &impl Fn(&Point2<f64>) -> bool) -
     roads.junctions.retain(|j| j.iter().any(inside));
     roads
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::layout::tests::crossroads;
+    use crate::synth::traffic::VehicleSample;
+    use crate::{AgentClass, Handedness, StaticChannel};
+    use rand::SeedableRng;
+
+    /// Two cars driving east on the crossroads for 12 s, the second 20 m ahead.
+    fn log() -> TrafficLog {
+        let steps = (0..=240)
+            .map(|k| {
+                let t = k as f64 * 0.05;
+                (0..2)
+                    .map(|v| VehicleSample {
+                        vehicle: v,
+                        class: AgentClass::Car,
+                        position: Point2::new(-90.0 + 20.0 * v as f64 + 8.0 * t, -1.6),
+                        heading: 0.0,
+                        speed: 8.0,
+                        length: 4.5,
+                        width: 1.8,
+                        edge: Some(0),
+                    })
+                    .collect()
+            })
+            .collect();
+        TrafficLog { step_s: 0.05, handedness: Handedness::Right, roads: crossroads(), steps, sumo_version: "t".into() }
+    }
+
+    fn scenario(extra: &str) -> Scenario {
+        let text = format!(
+            "name = \"t\"\nseed = 1\nhandedness = \"right\"\n[network]\nkind = \"grid\"\nlanes = 1\nspeed_limit_kmh = 50\n\
+             [demand]\nvehicles_per_hour = 100\n[simulation]\nwarmup_s = 0\nduration_s = 12\n\
+             [output]\nframe_rates_hz = [10]\nscene_length_s = 8\nscenes_per_shard = 1\nshards = 1\n{extra}"
+        );
+        Scenario::parse(&text, std::path::Path::new("t.toml")).unwrap()
+    }
+
+    fn build(extra: &str) -> Scene {
+        let (log, s) = (log(), scenario(extra));
+        let layout = Layout::place(&log.roads, &s.layout, &mut ChaCha8Rng::seed_from_u64(1));
+        let cuts = choose_cuts(&log, &s, &mut ChaCha8Rng::seed_from_u64(2));
+        assert_eq!(cuts.len(), 1);
+        let source = SceneSource { log: &log, layout: &layout, scenario: &s, shard: 0, seed: 1 };
+        source.build(&cuts[0], 0, 10.0, &mut ChaCha8Rng::seed_from_u64(3))
+    }
+
+    fn vector(scene: &Scene, c: StaticChannel) -> &VectorLayer {
+        scene
+            .map
+            .iter()
+            .find_map(|l| match l {
+                MapLayer::Vector(v) if v.channel == c => Some(v),
+                _ => None,
+            })
+            .unwrap()
+    }
+
+    #[test]
+    fn the_ego_is_a_vehicle_present_throughout_and_the_other_is_a_voi() {
+        let scene = build("[sensor]\nmode = \"oracle\"\n");
+        assert_eq!(scene.frames.len(), 80);
+        assert_eq!(scene.provenance.sequence, "t-s00000-c00-10hz");
+        // Car 0 is behind car 1, so only car 0 as ego sees a vehicle in its grid: it is chosen.
+        let f = &scene.frames[10];
+        assert_eq!(f.agents.len(), 1);
+        assert!((f.ego.to_local(f.agents[0].position).x - 20.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn randomisation_ranges_apply_per_scene() {
+        let none = "[sensor]\nmode = \"oracle\"\n[randomization]\nlane_dropout = [0, 0]\nobstacle_jitter_m = [0, 0]\nroad_edge_noise_m = [0, 0]\n";
+        let all = "[sensor]\nmode = \"oracle\"\n[randomization]\nlane_dropout = [1, 1]\nobstacle_jitter_m = [1, 1]\nroad_edge_noise_m = [0.5, 0.5]\n";
+        let (a, b) = (build(none), build(all));
+        assert!(!vector(&a, StaticChannel::Lane).polylines.is_empty());
+        assert!(vector(&b, StaticChannel::Lane).polylines.is_empty(), "dropout 1 removes every marking");
+        let (ra, rb) = (vector(&a, StaticChannel::Road), vector(&b, StaticChannel::Road));
+        assert_eq!(ra.polygons.len(), rb.polygons.len());
+        let moved: f64 = ra
+            .polygons
+            .iter()
+            .zip(&rb.polygons)
+            .flat_map(|(p, q)| p.vertices.iter().zip(&q.vertices))
+            .map(|(u, v)| (u - v).norm())
+            .sum::<f64>()
+            / ra.polygons.iter().map(|p| p.vertices.len()).sum::<usize>() as f64;
+        assert!((0.3..1.0).contains(&moved), "mean road-edge displacement {moved} for sigma 0.5 (expected about 0.63)");
+        let (oa, ob) = (vector(&a, StaticChannel::Obstacles), vector(&b, StaticChannel::Obstacles));
+        assert_eq!(oa.polygons.len(), ob.polygons.len());
+        assert_ne!(oa.polygons, ob.polygons, "jitter moves obstacles");
+    }
+
+    #[test]
+    fn the_rays_mode_map_is_one_raster_with_road_only_where_seen() {
+        let scene = build("");
+        assert_eq!(scene.map.len(), 1);
+        let MapLayer::Raster(r) = &scene.map[0] else { panic!("a raster map") };
+        let road = r.classes.data.iter().filter(|&&c| c == crate::synth::sensor::SEEN_ROAD).count();
+        assert!(road > 1000, "{road} road cells seen");
+        // The ego drives from x = -74 to -10 m: the east arm's far end is over 100 m away, unseen,
+        // while the road under the ego is seen.
+        let at = |x: f64, y: f64| {
+            let g = r.georef.at(0).apply(Point2::new(x, y));
+            r.classes.get(g.x.round() as i64, g.y.round() as i64)
+        };
+        assert_eq!(at(-40.0, -2.5), Some(crate::synth::sensor::SEEN_ROAD));
+        let g = r.georef.at(0).apply(Point2::new(95.0, 1.6));
+        assert_ne!(r.classes.get(g.x.round() as i64, g.y.round() as i64), Some(crate::synth::sensor::SEEN_ROAD));
+    }
+}
