@@ -228,3 +228,16 @@ fn infer_train_reads_a_synthetic_dataset_and_resume_refuses_other_data() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("was trained on synthetic town-grid-rht"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_relative_output_folder_works_from_any_working_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_infer"))
+        .args(["generate", scenario("roundabout-lht").to_str().unwrap(), "--out", "data/rel", "--shards", "1"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(dir.path().join("data/rel/shard-00000.json.gz").exists());
+    assert!(!dir.path().join("data/rel/.work-00000").exists(), "SUMO's scratch files are removed");
+}

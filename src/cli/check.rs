@@ -97,7 +97,7 @@ impl std::str::FromStr for Domain {
 }
 
 impl Domain {
-    fn name(&self) -> String {
+    pub fn name(&self) -> String {
         match self {
             Domain::Traffic(Handedness::Right) => "rht".into(),
             Domain::Traffic(Handedness::Left) => "lht".into(),
@@ -106,7 +106,7 @@ impl Domain {
     }
 
     /// The scenes of this domain made from `scenes`.
-    fn apply(&self, scenes: &[Scene]) -> anyhow::Result<Vec<Scene>> {
+    pub fn apply(&self, scenes: &[Scene]) -> anyhow::Result<Vec<Scene>> {
         let out: Vec<Scene> = match *self {
             Domain::Traffic(h) => {
                 scenes.iter().map(|s| if s.handedness == h { s.clone() } else { s.mirrored() }).collect()

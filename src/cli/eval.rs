@@ -67,12 +67,40 @@ pub struct EvalArgs {
     /// Networks: compute device.
     #[arg(long, value_enum, default_value_t = DeviceArg::Flex)]
     pub device: DeviceArg,
+    /// Bring every scene to this domain first: `rht` / `lht` (scenes of the other handedness
+    /// are mirrored) or a frame rate such as `5hz` (scenes thinned to it); repeatable.
+    #[arg(long, value_name = "rht|lht|RATEhz")]
+    pub domain: Vec<super::check::Domain>,
+    /// Test-time channel ablation: remove these static layers from every scene.
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "LAYER,...")]
+    pub drop: Vec<DropLayer>,
     /// Also write the report as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
     /// Also write the report as Markdown here.
     #[arg(long, value_name = "FILE")]
     pub markdown: Option<PathBuf>,
+}
+
+/// A static layer removed by `--drop`.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DropLayer {
+    /// The road surface.
+    Road,
+    /// Lane markings.
+    Lane,
+    /// Obstacles.
+    Obstacles,
+}
+
+impl DropLayer {
+    fn channel(self) -> infer_sim::StaticChannel {
+        match self {
+            DropLayer::Road => infer_sim::StaticChannel::Road,
+            DropLayer::Lane => infer_sim::StaticChannel::Lane,
+            DropLayer::Obstacles => infer_sim::StaticChannel::Obstacles,
+        }
+    }
 }
 
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -191,6 +219,24 @@ pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<(Vec<Scene>, String)> {
     if args.mirror {
         scenes = scenes.iter().map(Scene::mirrored).collect();
         name += " (mirrored)";
+    }
+    for d in &args.domain {
+        scenes = d.apply(&scenes)?;
+        name += &format!(" as {}", d.name());
+    }
+    if !args.drop.is_empty() {
+        let drop: Vec<infer_sim::StaticChannel> = args.drop.iter().map(|d| d.channel()).collect();
+        for s in &mut scenes {
+            s.map.retain_mut(|layer| match layer {
+                infer_sim::MapLayer::Vector(v) => !drop.contains(&v.channel),
+                infer_sim::MapLayer::Raster(r) => {
+                    r.class_channels.retain(|(_, c)| !drop.contains(c));
+                    !r.class_channels.is_empty()
+                }
+            });
+        }
+        let names: Vec<String> = args.drop.iter().map(|d| format!("{d:?}").to_lowercase()).collect();
+        name += &format!(" without {}", names.join(", "));
     }
     Ok((scenes, name))
 }

@@ -7,6 +7,7 @@ mod demo;
 mod device;
 mod eval;
 mod generate;
+mod sweep;
 mod train;
 
 use std::path::PathBuf;
@@ -40,6 +41,9 @@ enum Command {
     Generate(generate::GenerateArgs),
     #[command(hide = true)]
     GenerateShard(generate::ShardArgs),
+    /// Evaluate every model on every test set under every perturbation (cached cells in
+    /// parallel processes): results.json, results.md and a transfer matrix.
+    Sweep(sweep::SweepArgs),
     /// Gates for CI: exit 1 with the reason when a bound is exceeded.
     #[command(subcommand)]
     Check(check::CheckCommand),
@@ -110,6 +114,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Train(a) => train::run(a),
         Command::Generate(a) => generate::run(a),
         Command::GenerateShard(a) => generate::run_shard(a),
+        Command::Sweep(a) => sweep::run(a),
         Command::Check(c) => check::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),

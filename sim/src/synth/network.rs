@@ -298,6 +298,8 @@ pub fn prepare_traffic(
     work: &Path,
 ) -> Result<crate::synth::sumo::SimulationRequest> {
     std::fs::create_dir_all(work).map_err(io_err(work))?;
+    // SUMO's tools run inside `work`: hand them absolute paths.
+    let work = &std::fs::canonicalize(work).map_err(io_err(work))?;
     let sim = &scenario.simulation;
     let end_s = sim.warmup_s + sim.duration_s + sim.step_s;
     let net = build_network(install, scenario, work)?;

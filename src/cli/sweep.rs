@@ -1,0 +1,498 @@
+//! `infer sweep SWEEP.toml`: every model on every test set under every perturbation, one
+//! `infer eval` process per cell (`--jobs` at a time), each cell cached by the hash of what it
+//! depends on, so a rerun computes only what changed. Writes `results.json` and `results.md`
+//! with ADE per horizon, 95% intervals and N for every cell, and a transfer matrix.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use serde::{Deserialize, Serialize};
+
+use infer_sim::synth::shard::sha256_hex;
+
+use super::write_atomic;
+
+#[derive(Args, Debug)]
+pub struct SweepArgs {
+    /// Sweep file (TOML; see the README).
+    #[arg(value_name = "SWEEP.toml")]
+    sweep: PathBuf,
+    /// Output folder: results.json, results.md, cache/.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Cells evaluated at once (one process each).
+    #[arg(long, short, default_value_t = super::generate::default_jobs())]
+    jobs: usize,
+    /// Ignore the cache (after changing the code; the cache key covers the sweep settings,
+    /// the data manifests, the checkpoint files and the version, not the binary).
+    #[arg(long)]
+    recompute: bool,
+}
+
+/// A sweep file.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    /// Name of the sweep.
+    pub name: String,
+    /// `paper` or `strict`.
+    #[serde(default = "paper")]
+    pub protocol: String,
+    /// `paper` or `loose`.
+    #[serde(default = "paper")]
+    pub filter: String,
+    /// Folds of the trajectory split.
+    #[serde(default = "five")]
+    pub folds: usize,
+    /// Score only this fold (a checkpoint's held-out fold).
+    pub only_fold: Option<usize>,
+    /// Seed of folds and bootstrap.
+    #[serde(default)]
+    pub seed: u64,
+    /// Bootstrap resamples.
+    #[serde(default = "bootstrap")]
+    pub bootstrap: usize,
+    /// KITTI folder for test sets with `data = "kitti"`.
+    #[serde(default = "kitti_root")]
+    pub kitti_root: String,
+    /// Models.
+    #[serde(rename = "model")]
+    pub models: Vec<ModelEntry>,
+    /// Test sets.
+    #[serde(rename = "test_set")]
+    pub test_sets: Vec<TestSet>,
+    /// Perturbation axes.
+    #[serde(default)]
+    pub axes: Axes,
+}
+
+fn paper() -> String {
+    "paper".into()
+}
+fn five() -> usize {
+    5
+}
+fn bootstrap() -> usize {
+    200
+}
+fn kitti_root() -> String {
+    infer_eval::kitti::DEFAULT_ROOT.into()
+}
+
+/// A model of the sweep: a baseline or a checkpoint.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelEntry {
+    /// Row label.
+    pub name: String,
+    /// `cv`, `ctrv` or `markov`.
+    pub baseline: Option<String>,
+    /// Checkpoint folder (config.json + model.bpk).
+    pub checkpoint: Option<PathBuf>,
+    /// The domain it was trained on (`rht`, `lht`, `10hz`, ...): the transfer matrix's row.
+    #[serde(default = "any_domain")]
+    pub domain: String,
+}
+
+fn any_domain() -> String {
+    "-".into()
+}
+
+/// A test set.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TestSet {
+    /// Column label.
+    pub name: String,
+    /// `kitti` or a synthetic dataset folder.
+    pub data: String,
+}
+
+/// Perturbation axes; every combination is a cell.
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Axes {
+    /// Traffic handedness to bring the test data to (`rht`, `lht`); empty = as is.
+    #[serde(default)]
+    pub handedness: Vec<String>,
+    /// Test frame rates (`5`, `10`): scenes thinned to them; empty = as is.
+    #[serde(default)]
+    pub frame_rate_hz: Vec<f64>,
+    /// Channel ablations: `all`, `no-road`, `no-lane`, `no-obstacles`; empty = `all`.
+    #[serde(default)]
+    pub channels: Vec<String>,
+}
+
+/// One cell's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    /// Model label.
+    pub model: String,
+    /// Its training domain.
+    pub model_domain: String,
+    /// Test-set label.
+    pub test_set: String,
+    /// Handedness the test data was brought to (`as is` when not perturbed).
+    pub handedness: String,
+    /// Test frame rate (`as is` when not perturbed).
+    pub frame_rate: String,
+    /// Channel ablation.
+    pub channels: String,
+    /// The `infer eval` arguments.
+    pub args: Vec<String>,
+    /// Hash of everything the result depends on.
+    pub key: String,
+}
+
+/// One horizon of a cell's result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellHorizon {
+    /// Seconds.
+    pub horizon_s: f64,
+    /// Tracks scored.
+    pub n: u64,
+    /// Top-1 ADE, metres.
+    pub ade: f64,
+    /// 95% interval.
+    pub ci: (f64, f64),
+}
+
+/// A cell with its result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellResult {
+    /// What was run.
+    pub cell: Cell,
+    /// Whether the result came from the cache.
+    pub cached: bool,
+    /// Per horizon.
+    pub horizons: Vec<CellHorizon>,
+}
+
+/// `results.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SweepResults {
+    /// Sweep name.
+    pub name: String,
+    /// Protocol of every cell.
+    pub protocol: String,
+    /// Cells.
+    pub cells: Vec<CellResult>,
+    /// Transfer matrix: mean top-1 ADE at the longest common horizon, rows = train domains,
+    /// columns = test domains (`handedness` and rate of the test data).
+    pub transfer_matrix: TransferMatrix,
+}
+
+/// Train domain x test domain.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TransferMatrix {
+    /// Horizon of the entries, seconds.
+    pub horizon_s: f64,
+    /// Row labels.
+    pub train_domains: Vec<String>,
+    /// Column labels.
+    pub test_domains: Vec<String>,
+    /// `values[row][col]`, `None` where no cell exists.
+    pub values: Vec<Vec<Option<f64>>>,
+}
+
+pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
+    let text = std::fs::read_to_string(&args.sweep).with_context(|| format!("reading {}", args.sweep.display()))?;
+    let sweep: SweepFile = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", args.sweep.display(), e))?;
+    let cells = plan(&sweep, args.sweep.parent().unwrap_or(Path::new(".")))
+        .with_context(|| format!("{}", args.sweep.display()))?;
+    let cache = args.out.join("cache");
+    std::fs::create_dir_all(&cache).with_context(|| format!("creating {}", cache.display()))?;
+    let exe = std::env::current_exe().context("locating the infer executable")?;
+    let bar = indicatif::ProgressBar::new(cells.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("cells [{bar:30}] {pos}/{len} {msg} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let todo: Vec<&Cell> =
+        cells.iter().filter(|c| args.recompute || !cache.join(format!("{}.json", c.key)).exists()).collect();
+    bar.inc((cells.len() - todo.len()) as u64);
+    bar.set_message(format!("({} cached)", cells.len() - todo.len()));
+    for chunk in todo.chunks(args.jobs.max(1)) {
+        let children: Vec<_> = chunk
+            .iter()
+            .map(|c| {
+                let tmp = cache.join(format!("{}.json.tmp", c.key));
+                let child = Command::new(&exe)
+                    .arg("eval")
+                    .args(&c.args)
+                    .arg("--json")
+                    .arg(&tmp)
+                    .stdout(std::process::Stdio::null())
+                    .stderr(std::process::Stdio::piped())
+                    .spawn()
+                    .context("starting an eval process");
+                (c, tmp, child)
+            })
+            .collect();
+        for (c, tmp, child) in children {
+            let out = child?.wait_with_output()?;
+            if !out.status.success() {
+                bar.abandon();
+                bail!(
+                    "cell {} on {} ({}, {}, {}) failed: infer eval {}\n{}",
+                    c.model,
+                    c.test_set,
+                    c.handedness,
+                    c.frame_rate,
+                    c.channels,
+                    c.args.join(" "),
+                    String::from_utf8_lossy(&out.stderr).trim_end()
+                );
+            }
+            std::fs::rename(&tmp, cache.join(format!("{}.json", c.key)))?;
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let mut results = Vec::new();
+    for c in &cells {
+        let path = cache.join(format!("{}.json", c.key));
+        let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path)?)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let horizons = report["horizons"]
+            .as_array()
+            .context("a report without horizons")?
+            .iter()
+            .map(|h| CellHorizon {
+                horizon_s: h["horizon_s"].as_f64().unwrap_or(f64::NAN),
+                n: h["n_tracks"].as_u64().unwrap_or(0),
+                ade: h["ade"]["mean"].as_f64().unwrap_or(f64::NAN),
+                ci: (h["ade"]["ci_low"].as_f64().unwrap_or(f64::NAN), h["ade"]["ci_high"].as_f64().unwrap_or(f64::NAN)),
+            })
+            .collect();
+        results.push(CellResult { cell: c.clone(), cached: !todo.iter().any(|t| t.key == c.key), horizons });
+    }
+    let matrix = transfer_matrix(&results);
+    let out = SweepResults {
+        name: sweep.name.clone(),
+        protocol: sweep.protocol.clone(),
+        cells: results,
+        transfer_matrix: matrix,
+    };
+    write_atomic(&args.out.join("results.json"), &serde_json::to_string_pretty(&out)?)?;
+    let md = to_markdown(&out);
+    write_atomic(&args.out.join("results.md"), &md)?;
+    print!("{md}");
+    println!(
+        "\n{} cells ({} computed, {} cached); results: {}",
+        cells.len(),
+        todo.len(),
+        cells.len() - todo.len(),
+        args.out.join("results.json").display()
+    );
+    Ok(0)
+}
+
+/// Every cell of the sweep with its `infer eval` arguments and cache key.
+pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
+    anyhow::ensure!(!sweep.models.is_empty(), "`model`: a sweep needs at least one [[model]]");
+    anyhow::ensure!(!sweep.test_sets.is_empty(), "`test_set`: a sweep needs at least one [[test_set]]");
+    anyhow::ensure!(
+        ["paper", "strict"].contains(&sweep.protocol.as_str()),
+        "`protocol` = {:?}: paper or strict",
+        sweep.protocol
+    );
+    anyhow::ensure!(
+        ["paper", "loose"].contains(&sweep.filter.as_str()),
+        "`filter` = {:?}: paper or loose",
+        sweep.filter
+    );
+    let opt = |v: &[String]| if v.is_empty() { vec![None] } else { v.iter().cloned().map(Some).collect() };
+    let rates: Vec<Option<String>> = if sweep.axes.frame_rate_hz.is_empty() {
+        vec![None]
+    } else {
+        sweep.axes.frame_rate_hz.iter().map(|r| Some(format!("{}hz", infer_sim::synth::scenes::fmt_rate(*r)))).collect()
+    };
+    for h in &sweep.axes.handedness {
+        anyhow::ensure!(h == "rht" || h == "lht", "`axes.handedness`: {h:?} is not rht or lht");
+    }
+    let channels = if sweep.axes.channels.is_empty() { vec!["all".to_string()] } else { sweep.axes.channels.clone() };
+    for c in &channels {
+        anyhow::ensure!(
+            ["all", "no-road", "no-lane", "no-obstacles"].contains(&c.as_str()),
+            "`axes.channels`: {c:?} is not all, no-road, no-lane or no-obstacles"
+        );
+    }
+    let mut cells = Vec::new();
+    for m in &sweep.models {
+        let (model_args, model_hash) = match (&m.baseline, &m.checkpoint) {
+            (Some(b), None) => {
+                anyhow::ensure!(
+                    ["cv", "ctrv", "markov"].contains(&b.as_str()),
+                    "model {}: baseline {b:?} is not cv, ctrv or markov",
+                    m.name
+                );
+                (vec!["--predictor".to_string(), b.clone()], b.clone())
+            }
+            (None, Some(c)) => {
+                let dir = if c.is_absolute() { c.clone() } else { base.join(c) };
+                let cfg = std::fs::read(dir.join("config.json"))
+                    .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
+                let weights = std::fs::read(dir.join("model.bpk"))
+                    .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
+                let arch = serde_json::from_slice::<serde_json::Value>(&cfg)?["model"]["net"]["architecture"]
+                    .as_str()
+                    .map(|a| match a {
+                        "Infer" => "infer",
+                        "InferSkip" => "infer-skip",
+                        _ => "encoder-decoder",
+                    })
+                    .unwrap_or("infer-skip")
+                    .to_string();
+                let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
+                (args, sha256_hex(&[cfg, weights].concat()))
+            }
+            _ => bail!("model {}: give exactly one of `baseline` or `checkpoint`", m.name),
+        };
+        for t in &sweep.test_sets {
+            let (data_args, data_hash) = if t.data == "kitti" {
+                let root = if Path::new(&sweep.kitti_root).is_absolute() {
+                    PathBuf::from(&sweep.kitti_root)
+                } else {
+                    base.join(&sweep.kitti_root)
+                };
+                let root = root.display().to_string();
+                (vec!["--data".into(), "kitti".into(), "--kitti-root".into(), root.clone()], format!("kitti:{root}"))
+            } else {
+                let dir = if Path::new(&t.data).is_absolute() { PathBuf::from(&t.data) } else { base.join(&t.data) };
+                let manifest = std::fs::read(dir.join("manifest.json"))
+                    .with_context(|| format!("test set {}: {} is not a dataset folder", t.name, dir.display()))?;
+                (vec!["--data".into(), dir.display().to_string()], sha256_hex(&manifest))
+            };
+            for h in opt(&sweep.axes.handedness) {
+                for r in &rates {
+                    for c in &channels {
+                        let mut args = model_args.clone();
+                        args.extend(data_args.clone());
+                        for (k, v) in [
+                            ("--protocol", sweep.protocol.clone()),
+                            ("--filter", sweep.filter.clone()),
+                            ("--folds", sweep.folds.to_string()),
+                            ("--seed", sweep.seed.to_string()),
+                            ("--bootstrap", sweep.bootstrap.to_string()),
+                        ] {
+                            args.extend([k.to_string(), v]);
+                        }
+                        if let Some(f) = sweep.only_fold {
+                            args.extend(["--only-fold".into(), f.to_string()]);
+                        }
+                        if let Some(h) = &h {
+                            args.extend(["--domain".into(), h.clone()]);
+                        }
+                        if let Some(r) = r {
+                            args.extend(["--domain".into(), r.clone()]);
+                        }
+                        if let Some(layer) = c.strip_prefix("no-") {
+                            args.extend(["--drop".into(), layer.to_string()]);
+                        }
+                        let key = sha256_hex(
+                            format!("{}|{model_hash}|{data_hash}|{}", env!("CARGO_PKG_VERSION"), args.join(" "))
+                                .as_bytes(),
+                        )[..24]
+                            .to_string();
+                        cells.push(Cell {
+                            model: m.name.clone(),
+                            model_domain: m.domain.clone(),
+                            test_set: t.name.clone(),
+                            handedness: h.clone().unwrap_or_else(|| "as is".into()),
+                            frame_rate: r.clone().unwrap_or_else(|| "as is".into()),
+                            channels: c.clone(),
+                            args,
+                            key,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    Ok(cells)
+}
+
+/// Mean ADE at the longest horizon every cell reaches, by model domain and test domain (the
+/// test set with its handedness and rate), over the cells with all channels.
+fn transfer_matrix(cells: &[CellResult]) -> TransferMatrix {
+    let horizon = cells
+        .iter()
+        .filter_map(|c| c.horizons.iter().filter(|h| h.n > 0).map(|h| h.horizon_s).reduce(f64::max))
+        .reduce(f64::min)
+        .unwrap_or(0.0);
+    let mut acc: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+    for c in cells.iter().filter(|c| c.cell.channels == "all") {
+        let test = format!("{} {} {}", c.cell.test_set, c.cell.handedness, c.cell.frame_rate).replace(" as is", "");
+        if let Some(h) = c.horizons.iter().find(|h| h.horizon_s == horizon && h.n > 0) {
+            acc.entry((c.cell.model_domain.clone(), test)).or_default().push(h.ade);
+        }
+    }
+    let rows: Vec<String> =
+        acc.keys().map(|k| k.0.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+    let cols: Vec<String> =
+        acc.keys().map(|k| k.1.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+    let values = rows
+        .iter()
+        .map(|r| {
+            cols.iter()
+                .map(|c| acc.get(&(r.clone(), c.clone())).map(|v| v.iter().sum::<f64>() / v.len() as f64))
+                .collect()
+        })
+        .collect();
+    TransferMatrix { horizon_s: horizon, train_domains: rows, test_domains: cols, values }
+}
+
+/// The results as Markdown tables.
+pub fn to_markdown(r: &SweepResults) -> String {
+    let mut md = format!(
+        "# Sweep {} (protocol {})\n\nTop-1 ADE in metres [95% bootstrap interval] (N tracks).\n\n",
+        r.name, r.protocol
+    );
+    let horizons: Vec<f64> =
+        r.cells.first().map(|c| c.horizons.iter().map(|h| h.horizon_s).collect()).unwrap_or_default();
+    md += "| model | test set | handedness | rate | channels |";
+    for h in &horizons {
+        md += &format!(" {h} s |");
+    }
+    md += "\n|---|---|---|---|---|";
+    md += &"---|".repeat(horizons.len());
+    md.push('\n');
+    for c in &r.cells {
+        md += &format!(
+            "| {} | {} | {} | {} | {} |",
+            c.cell.model, c.cell.test_set, c.cell.handedness, c.cell.frame_rate, c.cell.channels
+        );
+        for h in &c.horizons {
+            md += &if h.n > 0 {
+                format!(" {:.2} [{:.2}, {:.2}] ({}) |", h.ade, h.ci.0, h.ci.1, h.n)
+            } else {
+                " - |".into()
+            };
+        }
+        md.push('\n');
+    }
+    let m = &r.transfer_matrix;
+    md += &format!(
+        "\n## Transfer matrix: ADE at {} s (rows: training domain, columns: test data)\n\n| train \\ test |",
+        m.horizon_s
+    );
+    for c in &m.test_domains {
+        md += &format!(" {c} |");
+    }
+    md += "\n|---|";
+    md += &"---|".repeat(m.test_domains.len());
+    md.push('\n');
+    for (row, vals) in m.train_domains.iter().zip(&m.values) {
+        md += &format!("| {row} |");
+        for v in vals {
+            md += &v.map_or(" - |".into(), |v| format!(" {v:.2} |"));
+        }
+        md.push('\n');
+    }
+    md
+}

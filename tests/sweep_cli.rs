@@ -1,0 +1,86 @@
+//! `infer sweep`: cells, results, the transfer matrix and the cache.
+
+mod common;
+
+use common::*;
+
+fn sweep_file(dir: &std::path::Path, bootstrap: usize) -> std::path::PathBuf {
+    let kitti = std::fs::canonicalize(KITTI).unwrap();
+    let text = format!(
+        r#"
+name = "t"
+bootstrap = {bootstrap}
+kitti_root = "{}"
+[[model]]
+name = "cv"
+baseline = "cv"
+domain = "rht"
+[[model]]
+name = "ctrv"
+baseline = "ctrv"
+domain = "rht"
+[[test_set]]
+name = "kitti"
+data = "kitti"
+[axes]
+handedness = ["rht", "lht"]
+frame_rate_hz = [10, 5]
+"#,
+        kitti.display()
+    );
+    let p = dir.join("s.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn a_sweep_scores_every_cell_builds_the_matrix_and_reruns_from_the_cache() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let file = sweep_file(dir.path(), 50);
+    let run = || infer(&["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "2"]);
+    let o = run();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("8 cells (8 computed, 0 cached)"), "{}", stdout(&o));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let cells = r["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 8);
+    for c in cells {
+        let h = c["horizons"].as_array().unwrap();
+        assert_eq!(h.len(), 4);
+        assert!(h[0]["n"].as_u64().unwrap() >= 90 && h[3]["ade"].as_f64().unwrap() > h[0]["ade"].as_f64().unwrap());
+    }
+    let m = &r["transfer_matrix"];
+    assert_eq!(m["train_domains"], serde_json::json!(["rht"]));
+    assert_eq!(m["test_domains"].as_array().unwrap().len(), 4);
+    // cv is mirror-invariant: kitti rht and lht columns agree.
+    let cols: Vec<&str> = m["test_domains"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    let at = |name: &str| m["values"][0][cols.iter().position(|c| *c == name).unwrap()].as_f64().unwrap();
+    assert!((at("kitti lht 10hz") - at("kitti rht 10hz")).abs() < 0.05);
+    assert!(std::fs::read_to_string(out.join("results.md")).unwrap().contains("| cv | kitti | lht | 5hz | all |"));
+
+    let o = run();
+    assert!(stdout(&o).contains("8 cells (0 computed, 8 cached)"), "{}", stdout(&o));
+    // Changing a setting recomputes.
+    sweep_file(dir.path(), 60);
+    let o = run();
+    assert!(stdout(&o).contains("8 cells (8 computed, 0 cached)"), "{}", stdout(&o));
+}
+
+#[test]
+fn a_bad_sweep_file_names_the_file_and_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.toml");
+    std::fs::write(
+        &p,
+        "name = \"x\"\n[[model]]\nname = \"m\"\nbaseline = \"lstm\"\n[[test_set]]\nname = \"k\"\ndata = \"kitti\"\n",
+    )
+    .unwrap();
+    let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("bad.toml") && stderr(&o).contains("baseline \"lstm\""), "{}", stderr(&o));
+    std::fs::write(&p, "name = \"x\"\nmodels = []\n").unwrap();
+    let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
+    assert!(stderr(&o).contains("unknown field `models`"), "{}", stderr(&o));
+}
