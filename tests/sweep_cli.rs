@@ -84,3 +84,59 @@ fn a_bad_sweep_file_names_the_file_and_the_problem() {
     let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
     assert!(stderr(&o).contains("unknown field `models`"), "{}", stderr(&o));
 }
+
+/// Chromium's flags for a headless run on a closed network (no background connections).
+const CHROMIUM_FLAGS: [&str; 8] = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+];
+
+#[test]
+fn the_report_page_renders_with_its_plots_in_headless_chromium() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let file = sweep_file(dir.path(), 20);
+    let o = infer(&["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = dir.path().join("report");
+    let o = infer(&["report", out.join("results.json").to_str().unwrap(), "--out", report.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in ["index.html", "ade_0.png", "errors_0.png", "transfer_matrix.png"] {
+        assert!(report.join(f).exists(), "{f}");
+    }
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    assert!(html.contains("<img src=\"ade_0.png\"") && html.contains("<td>cv</td>"));
+
+    let chromium = std::path::Path::new("/usr/bin/chromium");
+    if std::env::var_os("INFER_SKIP_BROWSER").is_some() {
+        eprintln!("INFER_SKIP_BROWSER is set: not checking the page in a browser");
+        return;
+    }
+    assert!(
+        chromium.exists(),
+        "the browser check needs Debian's chromium (`bash .ci/setup` installs it; INFER_SKIP_BROWSER=1 skips)"
+    );
+    let shot = dir.path().join("shot.png");
+    let profile = dir.path().join("profile");
+    let o = std::process::Command::new(chromium)
+        .args(CHROMIUM_FLAGS)
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg("--window-size=1000,1400")
+        .arg(format!("file://{}", report.join("index.html").display()))
+        .output()
+        .unwrap();
+    assert!(shot.exists(), "chromium wrote no screenshot: {}", String::from_utf8_lossy(&o.stderr));
+    let img = image::open(&shot).unwrap().to_rgb8();
+    // The first plot's series colour (and its legend) only appears if the PNGs loaded and drew.
+    let plot_blue = img.pixels().filter(|p| p.0 == [31, 119, 180]).count();
+    assert!(plot_blue > 200, "{plot_blue} pixels of the plot colour in the screenshot");
+    let dark = img.pixels().filter(|p| p.0.iter().all(|c| *c < 80)).count();
+    assert!(dark > 2000, "the page's text rendered ({dark} dark pixels)");
+}

@@ -83,6 +83,30 @@ pub struct AdeReport {
     pub fold_mean_ade: Vec<Option<f64>>,
     /// Mean over folds of the per-fold top-K ADE.
     pub fold_mean_ade_topk: Vec<Option<f64>>,
+    /// Top-1 errors of every scored future step up to the longest horizon (paper Fig. 4b).
+    pub step_errors: ErrorHistogram,
+}
+
+/// A histogram of per-step errors in bins of `bin_m` metres from 0; the last bin holds
+/// everything at or beyond `bin_m * (counts.len() - 1)`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ErrorHistogram {
+    /// Bin width, metres.
+    pub bin_m: f64,
+    /// Steps per bin.
+    pub counts: Vec<u64>,
+}
+
+impl ErrorHistogram {
+    /// Bins `errors` at `bin_m` metres into `bins` bins (the last one open-ended).
+    pub fn new(errors: impl IntoIterator<Item = f64>, bin_m: f64, bins: usize) -> Self {
+        let mut counts = vec![0; bins.max(1)];
+        for e in errors {
+            let i = ((e / bin_m).floor().max(0.0) as usize).min(counts.len() - 1);
+            counts[i] += 1;
+        }
+        ErrorHistogram { bin_m, counts }
+    }
 }
 
 fn fold_mean(rows: &[FoldRow], pick: fn(&FoldRow) -> &Vec<Option<f64>>, h: usize) -> Option<f64> {
@@ -119,6 +143,7 @@ impl AdeReport {
             fold_mean_ade_topk: (0..nh).map(|h| fold_mean(&per_fold, |r| &r.ade_topk, h)).collect(),
             horizons,
             per_fold,
+            step_errors: ErrorHistogram::new([], 0.25, 1),
         }
     }
 

@@ -12,7 +12,7 @@ use crate::error::{EvalError, Result};
 use crate::heatmap::Heatmap;
 use crate::metrics::{TrackErrors, TrackHorizon, bootstrap_mean, track_horizon};
 use crate::predictor::{Prediction, Predictor, Protocol, Query};
-use crate::report::{AdeReport, FoldRow, HorizonRow};
+use crate::report::{AdeReport, ErrorHistogram, FoldRow, HorizonRow};
 
 /// How a run of the suite is set up.
 #[derive(Clone, Debug)]
@@ -142,8 +142,15 @@ pub fn evaluate(
             FoldRow { fold: f, n_tracks: mine.len(), ade: per(|r| r.ade), ade_topk: per(|r| r.ade_topk) }
         })
         .collect();
+    let longest = cfg.horizons_s.iter().copied().fold(0.0, f64::max);
+    let steps = errors.iter().zip(episodes).flat_map(|(e, ep)| {
+        let n = (longest * scenes[ep.scene].frame_rate).round() as usize;
+        e.top1.iter().take(n).copied()
+    });
     let fps = scenes[episodes[0].scene].frame_rate;
-    Ok(AdeReport::new(name, cfg, data, episodes.len(), fps, horizons, fold_rows))
+    let mut report = AdeReport::new(name, cfg, data, episodes.len(), fps, horizons, fold_rows);
+    report.step_errors = ErrorHistogram::new(steps, 0.25, 41);
+    Ok(report)
 }
 
 /// Snaps a point to the centre of its scoring-grid cell (points off the grid stay as they are).

@@ -191,7 +191,14 @@ mod tests {
             per_fold: vec![],
             fold_mean_ade: vec![],
             fold_mean_ade_topk: vec![],
+            step_errors: crate::report::ErrorHistogram::new([], 0.25, 1),
         }
+    }
+
+    #[test]
+    fn histogram_bins_are_half_open_and_the_last_is_open_ended() {
+        let h = crate::report::ErrorHistogram::new([0.0, 0.24, 0.25, 0.6, 9.0], 0.25, 3);
+        assert_eq!(h.counts, vec![2, 1, 2]);
     }
 
     #[test]

@@ -7,6 +7,7 @@ mod demo;
 mod device;
 mod eval;
 mod generate;
+mod report;
 mod sweep;
 mod train;
 
@@ -44,6 +45,8 @@ enum Command {
     /// Evaluate every model on every test set under every perturbation (cached cells in
     /// parallel processes): results.json, results.md and a transfer matrix.
     Sweep(sweep::SweepArgs),
+    /// Write an HTML page with PNG plots of a sweep's results.json.
+    Report(report::ReportArgs),
     /// Gates for CI: exit 1 with the reason when a bound is exceeded.
     #[command(subcommand)]
     Check(check::CheckCommand),
@@ -115,6 +118,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Generate(a) => generate::run(a),
         Command::GenerateShard(a) => generate::run_shard(a),
         Command::Sweep(a) => sweep::run(a),
+        Command::Report(a) => report::run(a),
         Command::Check(c) => check::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),

@@ -169,6 +169,8 @@ pub struct CellResult {
     pub cached: bool,
     /// Per horizon.
     pub horizons: Vec<CellHorizon>,
+    /// Per-step top-1 errors: bin width (metres) and counts.
+    pub step_errors: (f64, Vec<u64>),
 }
 
 /// `results.json`.
@@ -269,7 +271,13 @@ pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
                 ci: (h["ade"]["ci_low"].as_f64().unwrap_or(f64::NAN), h["ade"]["ci_high"].as_f64().unwrap_or(f64::NAN)),
             })
             .collect();
-        results.push(CellResult { cell: c.clone(), cached: !todo.iter().any(|t| t.key == c.key), horizons });
+        let hist = &report["step_errors"];
+        let step_errors = (
+            hist["bin_m"].as_f64().unwrap_or(0.25),
+            hist["counts"].as_array().map(|v| v.iter().filter_map(|c| c.as_u64()).collect()).unwrap_or_default(),
+        );
+        let cached = !todo.iter().any(|t| t.key == c.key);
+        results.push(CellResult { cell: c.clone(), cached, horizons, step_errors });
     }
     let matrix = transfer_matrix(&results);
     let out = SweepResults {

@@ -1,0 +1,280 @@
+//! `infer report RESULTS --out DIR`: an HTML page with PNG plots of a sweep's results.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use plotters::prelude::*;
+
+use super::sweep::{CellResult, SweepResults};
+use super::write_atomic;
+
+#[derive(Args, Debug)]
+pub struct ReportArgs {
+    /// `results.json` written by `infer sweep`.
+    #[arg(value_name = "RESULTS")]
+    results: PathBuf,
+    /// Output folder: index.html and its PNGs.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// A TrueType font for the plots' text (default: DejaVu Sans from Debian's fonts-dejavu-core).
+    #[arg(long, value_name = "FILE", default_value = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf")]
+    font: PathBuf,
+}
+
+const W: u32 = 760;
+const H: u32 = 440;
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
+    let text = std::fs::read_to_string(&args.results).with_context(|| format!("reading {}", args.results.display()))?;
+    let results: SweepResults = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not the results.json of `infer sweep`", args.results.display()))?;
+    let font = std::fs::read(&args.font).with_context(|| {
+        format!("reading the font {} (install Debian's fonts-dejavu-core or pass --font FILE)", args.font.display())
+    })?;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(font.into_boxed_slice()))
+        .map_err(|_| anyhow::anyhow!("{}: not a TrueType font", args.font.display()))?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+
+    let mut sections = Vec::new();
+    let mut test_sets: Vec<&str> = Vec::new();
+    for c in &results.cells {
+        if !test_sets.contains(&c.cell.test_set.as_str()) {
+            test_sets.push(&c.cell.test_set);
+        }
+    }
+    for (i, t) in test_sets.iter().enumerate() {
+        let cells: Vec<&CellResult> =
+            results.cells.iter().filter(|c| c.cell.test_set == *t && c.cell.channels == "all").collect();
+        let file = format!("ade_{i}.png");
+        ade_plot(&cells, &format!("ADE vs horizon on {t}"), &args.out.join(&file))?;
+        sections.push((format!("ADE versus horizon: {t}"), file));
+        let file = format!("errors_{i}.png");
+        histogram_plot(&cells, &format!("Per-step error on {t} (all horizons)"), &args.out.join(&file))?;
+        sections.push((format!("Per-step error histogram: {t}"), file));
+    }
+    matrix_plot(&results, &args.out.join("transfer_matrix.png"))?;
+    sections.push(("Transfer matrix".into(), "transfer_matrix.png".into()));
+    let html = page(&results, &sections);
+    let index = args.out.join("index.html");
+    write_atomic(&index, &html)?;
+    println!("report: {}", index.display());
+    Ok(0)
+}
+
+/// Series label of a cell within one test set.
+fn label(c: &CellResult) -> String {
+    let mut s = c.cell.model.clone();
+    for part in [&c.cell.handedness, &c.cell.frame_rate] {
+        if part != "as is" {
+            s += &format!(" {part}");
+        }
+    }
+    s
+}
+
+/// Renders into an RGB buffer with plotters and writes it as PNG.
+fn save(
+    path: &Path,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let mut buf = vec![0u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        draw(&root)?;
+        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let img = image::RgbImage::from_raw(W, H, buf).expect("buffer of the right size");
+    infer_sim::render::save_png(&img, path).with_context(|| format!("writing {}", path.display()))
+}
+
+fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<()> {
+    let ymax =
+        cells.iter().flat_map(|c| c.horizons.iter().filter(|h| h.n > 0).map(|h| h.ci.1.max(h.ade))).fold(0.5, f64::max)
+            * 1.1;
+    let xmax = cells.iter().flat_map(|c| c.horizons.iter().map(|h| h.horizon_s)).fold(1.0, f64::max) + 0.5;
+    save(path, |root| {
+        let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("{e}");
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..xmax, 0.0..ymax)
+            .map_err(e)?;
+        chart.configure_mesh().x_desc("horizon (s)").y_desc("top-1 ADE (m)").draw().map_err(e)?;
+        for (i, c) in cells.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            // Small offsets keep the intervals of overlapping series apart.
+            let dx = (i as f64 - cells.len() as f64 / 2.0) * 0.03;
+            let pts: Vec<(f64, f64)> =
+                c.horizons.iter().filter(|h| h.n > 0).map(|h| (h.horizon_s + dx, h.ade)).collect();
+            chart
+                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
+                .map_err(e)?
+                .label(label(c))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            chart
+                .draw_series(
+                    c.horizons
+                        .iter()
+                        .filter(|h| h.n > 0)
+                        .map(|h| ErrorBar::new_vertical(h.horizon_s + dx, h.ci.0, h.ade, h.ci.1, color.filled(), 6)),
+                )
+                .map_err(e)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(e)?;
+        Ok(())
+    })
+}
+
+fn histogram_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<()> {
+    let bins = cells.iter().map(|c| c.step_errors.1.len()).max().unwrap_or(0);
+    if bins == 0 {
+        bail!("the results hold no per-step errors (rerun the sweep with this version: `infer sweep --recompute`)");
+    }
+    let bin = cells[0].step_errors.0;
+    let shares: Vec<Vec<f64>> = cells
+        .iter()
+        .map(|c| {
+            let total = c.step_errors.1.iter().sum::<u64>().max(1) as f64;
+            c.step_errors.1.iter().map(|n| *n as f64 / total).collect()
+        })
+        .collect();
+    let ymax = shares.iter().flatten().copied().fold(0.05, f64::max) * 1.1;
+    save(path, |root| {
+        let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("{e}");
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..bin * bins as f64, 0.0..ymax)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(format!("top-1 error per future step (m; last bin: >= {:.0} m)", bin * (bins - 1) as f64))
+            .y_desc("share of steps")
+            .draw()
+            .map_err(e)?;
+        for (i, (c, s)) in cells.iter().zip(&shares).enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            // A step outline per series, so several models stay readable on one plot.
+            let mut pts = Vec::new();
+            for (k, v) in s.iter().enumerate() {
+                pts.push((k as f64 * bin, *v));
+                pts.push(((k + 1) as f64 * bin, *v));
+            }
+            chart
+                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
+                .map_err(e)?
+                .label(label(c))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(e)?;
+        Ok(())
+    })
+}
+
+fn matrix_plot(results: &SweepResults, path: &Path) -> anyhow::Result<()> {
+    let m = &results.transfer_matrix;
+    let (rows, cols) = (m.train_domains.len().max(1), m.test_domains.len().max(1));
+    let vmax = m.values.iter().flatten().flatten().copied().fold(1e-9, f64::max);
+    save(path, |root| {
+        let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("{e}");
+        let title = format!("Transfer matrix: top-1 ADE at {} s (m)", m.horizon_s);
+        let (top, bottom) = root.split_vertically(40);
+        top.titled(&title, ("sans-serif", 20)).map_err(e)?;
+        // Row labels in the left 150 px, column labels in the bottom 120 px.
+        let (left, foot) = (150, 120);
+        let (w, h) = bottom.dim_in_pixel();
+        let cw = (w as i32 - left - 10) / cols as i32;
+        let rh = (h as i32 - foot - 10) / rows as i32;
+        for (r, name) in m.train_domains.iter().enumerate() {
+            let y = 10 + r as i32 * rh;
+            bottom.draw(&Text::new(format!("train {name}"), (10, y + rh / 2 - 8), ("sans-serif", 15))).map_err(e)?;
+            for (c, v) in m.values[r].iter().enumerate() {
+                let x = left + c as i32 * cw;
+                let shade = v.map_or(RGBColor(235, 235, 235), |v| {
+                    let t = (v / vmax).clamp(0.0, 1.0);
+                    RGBColor((255.0 - 40.0 * t) as u8, (255.0 - 190.0 * t) as u8, (255.0 - 200.0 * t) as u8)
+                });
+                bottom.draw(&Rectangle::new([(x, y), (x + cw - 2, y + rh - 2)], shade.filled())).map_err(e)?;
+                let txt = v.map_or("-".to_string(), |v| format!("{v:.2}"));
+                bottom.draw(&Text::new(txt, (x + cw / 2 - 16, y + rh / 2 - 8), ("sans-serif", 16))).map_err(e)?;
+            }
+        }
+        for (c, name) in m.test_domains.iter().enumerate() {
+            let style = TextStyle::from(("sans-serif", 13)).transform(FontTransform::Rotate90);
+            let at = (left + c as i32 * cw + cw / 2, 16 + rows as i32 * rh);
+            bottom.draw(&Text::new(name.clone(), at, style)).map_err(e)?;
+        }
+        Ok(())
+    })
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
+    let mut html = format!(
+        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer sweep {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntd:nth-child(-n+5), th:nth-child(-n+5) {{ text-align: left; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">Sweep {0}</h1>\n<p>Protocol {1}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
+        escape(&r.name),
+        escape(&r.protocol)
+    );
+    for (title, file) in sections {
+        html += &format!("<h2>{}</h2>\n<img src=\"{}\" alt=\"{}\">\n", escape(title), file, escape(title));
+    }
+    let horizons: Vec<f64> =
+        r.cells.first().map(|c| c.horizons.iter().map(|h| h.horizon_s).collect()).unwrap_or_default();
+    html += "<h2>All cells</h2>\n<table id=\"cells\">\n<tr><th>model</th><th>test set</th><th>handedness</th><th>rate</th><th>channels</th>";
+    for h in &horizons {
+        html += &format!("<th>{h} s</th>");
+    }
+    html += "</tr>\n";
+    for c in &r.cells {
+        html += &format!(
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>",
+            escape(&c.cell.model),
+            escape(&c.cell.test_set),
+            escape(&c.cell.handedness),
+            escape(&c.cell.frame_rate),
+            escape(&c.cell.channels)
+        );
+        for h in &c.horizons {
+            html += &if h.n > 0 {
+                format!("<td>{:.2} [{:.2}, {:.2}] N={}</td>", h.ade, h.ci.0, h.ci.1, h.n)
+            } else {
+                "<td>-</td>".into()
+            };
+        }
+        html += "</tr>\n";
+    }
+    html += "</table>\n</body>\n</html>\n";
+    html
+}
