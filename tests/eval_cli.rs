@@ -86,7 +86,10 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     let out = dir.path().join("demo");
     let o = infer(&["demo", "--kitti-root", KITTI, "--out", out.to_str().unwrap(), "--bootstrap", "20"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains(&format!("report: {}", out.join("baselines.md").display())));
+    assert!(stdout(&o).contains(&format!("report: {}", out.join("report").join("index.html").display())));
+    assert!(stdout(&o).contains("PASS: within the bounds at every horizon"), "the transfer gate ran");
+    assert!(out.join("sweep").join("results.json").exists());
+    assert!(std::fs::read_to_string(out.join("report").join("index.html")).unwrap().contains("transfer_matrix.png"));
     let tables = std::fs::read_to_string(out.join("baselines.md")).unwrap();
     for p in ["cv", "ctrv", "markov"] {
         for protocol in ["paper", "strict"] {

@@ -73,8 +73,67 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
         all += &synthetic(&args, &base, &raster)?;
     }
     write_atomic(&args.out.join("baselines.md"), &all)?;
-    println!("\nreport: {}", args.out.join("baselines.md").display());
-    Ok(0)
+
+    // The gate and the report, as a user would run them: the left/right transfer gate on
+    // KITTI, then a sweep of the baselines over KITTI and the synthetic sets in both
+    // handednesses at 10 and 5 Hz, and its HTML report.
+    println!();
+    let kitti_root = args.kitti.kitti_root.display().to_string();
+    let gate = run_cli(&[
+        "check",
+        "transfer",
+        "--kitti-root",
+        &kitti_root,
+        "--model",
+        "cv",
+        "--train-domain",
+        "rht",
+        "--test-domain",
+        "lht",
+        "--max-ratio",
+        "1.05",
+        "--max-gap",
+        "0.05",
+    ])?;
+    let sweep_file = args.out.join("sweep.toml");
+    write_atomic(&sweep_file, &sweep_toml(&args))?;
+    let sweep_out = args.out.join("sweep");
+    let (sweep_s, sweep_out_s) = (sweep_file.display().to_string(), sweep_out.display().to_string());
+    run_cli(&["sweep", &sweep_s, "--out", &sweep_out_s])?;
+    let report = args.out.join("report");
+    let (results, report_s) = (sweep_out.join("results.json").display().to_string(), report.display().to_string());
+    run_cli(&["report", &results, "--out", &report_s])?;
+    println!("\nbaseline tables: {}", args.out.join("baselines.md").display());
+    println!("report: {}", report.join("index.html").display());
+    Ok(gate)
+}
+
+/// Runs an `infer` subcommand in this process, as if from the command line.
+fn run_cli(argv: &[&str]) -> anyhow::Result<i32> {
+    let cli = super::Cli::try_parse_from(std::iter::once("infer").chain(argv.iter().copied()))?;
+    super::run(cli)
+}
+
+/// The demo's sweep: the baselines on KITTI and, unless skipped, the synthetic sets.
+fn sweep_toml(args: &DemoArgs) -> String {
+    let abs = |p: &std::path::Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string();
+    let mut t = format!(
+        "# Written by `infer demo`.\nname = \"demo\"\nfilter = \"loose\"\nbootstrap = {}\nkitti_root = {:?}\n",
+        args.bootstrap.min(500),
+        abs(&args.kitti.kitti_root)
+    );
+    for m in ["cv", "ctrv", "markov"] {
+        t += &format!("\n[[model]]\nname = \"{m}\"\nbaseline = \"{m}\"\ndomain = \"rht\"\n");
+    }
+    t += "\n[[test_set]]\nname = \"kitti\"\ndata = \"kitti\"\n";
+    if !args.no_synthetic {
+        for name in ["town-grid-rht", "town-grid-lht"] {
+            let dir = abs(&args.out.join("synthetic").join(name));
+            t += &format!("\n[[test_set]]\nname = \"{name}\"\ndata = {dir:?}\n");
+        }
+    }
+    t += "\n[axes]\nhandedness = [\"rht\", \"lht\"]\nframe_rate_hz = [10, 5]\n";
+    t
 }
 
 /// Small right- and left-hand synthetic sets from the shipped town-grid scenarios: generated

@@ -63,7 +63,7 @@ enum Command {
 pub struct KittiArgs {
     /// Folder with the KITTI layout (tracking/training/{label_02,poses,...}, raw/trajectories.json, raw/maps).
     #[arg(long, value_name = "DIR", default_value = infer_eval::kitti::DEFAULT_ROOT)]
-    kitti_root: PathBuf,
+    pub kitti_root: PathBuf,
     /// Leave out the raw drives that have no tracking labels (ego = track_0).
     #[arg(long)]
     no_raw_drives: bool,
