@@ -106,3 +106,20 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     }
     assert!(std::fs::read_to_string(out.join("summary.txt")).unwrap().contains("Lane channel: empty"));
 }
+
+#[test]
+fn tracking_association_on_real_detections_scores_the_predictor_beside_constant_velocity() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("t.json");
+    let o = infer(&["track", "--kitti-root", KITTI, "--predictor", "ctrv", "--json", json.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("det_02_pointrcnn"));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let names: Vec<&str> = r.as_array().unwrap().iter().map(|x| x["predictor"].as_str().unwrap()).collect();
+    assert_eq!(names, ["cv", "ctrv"]);
+    for x in r.as_array().unwrap() {
+        let acc = x["accuracy"].as_f64().unwrap();
+        assert!((0.8..=1.0).contains(&acc), "{acc}");
+        assert!(x["frames"].as_u64().unwrap() > 300 && x["undetected"].as_u64().unwrap() > 0);
+    }
+}

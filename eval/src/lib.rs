@@ -13,6 +13,7 @@ pub mod metrics;
 pub mod predictor;
 pub mod report;
 pub mod suite;
+pub mod tracking;
 pub mod transfer;
 
 pub use episodes::{Episode, EpisodeFilter, SplitKind, assign_folds, select_episodes};

@@ -9,6 +9,7 @@ mod eval;
 mod generate;
 mod report;
 mod sweep;
+mod track;
 mod train;
 
 use std::path::PathBuf;
@@ -45,6 +46,9 @@ enum Command {
     /// Evaluate every model on every test set under every perturbation (cached cells in
     /// parallel processes): results.json, results.md and a transfer matrix.
     Sweep(sweep::SweepArgs),
+    /// Multi-object-tracking use (paper Table V): associate each VoI's predicted position with
+    /// the real detections of the next frames, scored against label_02, beside constant velocity.
+    Track(track::TrackArgs),
     /// Write an HTML page with PNG plots of a sweep's results.json.
     Report(report::ReportArgs),
     /// Gates for CI: exit 1 with the reason when a bound is exceeded.
@@ -118,6 +122,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Generate(a) => generate::run(a),
         Command::GenerateShard(a) => generate::run_shard(a),
         Command::Sweep(a) => sweep::run(a),
+        Command::Track(a) => track::run(a),
         Command::Report(a) => report::run(a),
         Command::Check(c) => check::run(c),
         Command::Bench(c) => bench::run(c),

@@ -106,6 +106,9 @@ pub struct KittiDataset {
     pub scenes: Vec<Scene>,
     /// One entry per scene, same order.
     pub info: Vec<SequenceInfo>,
+    /// Car detections (`det_02_pointrcnn`, type 2) per scene and frame: footprint centres in
+    /// the scene's world frame; `None` for scenes without a detection file.
+    pub detections: Vec<Option<Vec<Vec<Point2<f64>>>>>,
 }
 
 struct Paths {
@@ -141,6 +144,7 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
     let mut used_drives = std::collections::BTreeSet::new();
     let mut scenes = Vec::new();
     let mut info = Vec::new();
+    let mut all_detections = Vec::new();
     for name in &sequences {
         let labels = files::parse_labels(&paths.labels.join(format!("{name}.txt")))?;
         let pose_path = paths.poses.join(format!("{name}.txt"));
@@ -154,7 +158,17 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
         }
         let mut scene = tracking_scene(name, &labels, &poses);
         let det_path = paths.detections.join(format!("{name}.txt"));
-        let detections = if det_path.exists() { Some(files::parse_detections(&det_path)?.len()) } else { None };
+        let (detections, cars) = if det_path.exists() {
+            let rows = files::parse_detections(&det_path)?;
+            let mut per_frame = vec![Vec::new(); poses.len()];
+            for r in rows.iter().filter(|r| r.class_code == 2 && r.frame < poses.len()) {
+                per_frame[r.frame].push(ground_point(&poses[r.frame], r.xyz));
+            }
+            (Some(rows.len()), Some(per_frame))
+        } else {
+            (None, None)
+        };
+        all_detections.push(cars);
         let mut registration = None;
         if let Some((drive, reg)) = pair_with_drive(&scene, &labels, &drives, opts) {
             let map_path = paths.maps.join(format!("{drive}_map.png"));
@@ -202,9 +216,10 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
                 detections: None,
             });
             scenes.push(scene);
+            all_detections.push(None);
         }
     }
-    Ok(KittiDataset { scenes, info })
+    Ok(KittiDataset { scenes, info, detections: all_detections })
 }
 
 fn list_sequences(dir: &Path) -> Result<Vec<String>> {
