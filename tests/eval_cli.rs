@@ -89,6 +89,12 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     assert!(stdout(&o).contains(&format!("report: {}", out.join("report").join("index.html").display())));
     assert!(stdout(&o).contains("PASS: within the bounds at every horizon"), "the transfer gate ran");
     assert!(out.join("sweep").join("results.json").exists());
+    // The committed checkpoint, fine-tuned on the synthetic set and scored on KITTI's fold 0.
+    assert!(out.join("finetune").join("best").join("model.bpk").exists());
+    let ft: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("finetuned_kitti_fold0.json")).unwrap()).unwrap();
+    assert_eq!(ft["predictor"], "infer-skip");
+    assert_eq!(ft["n_tracks"], 20);
     assert!(std::fs::read_to_string(out.join("report").join("index.html")).unwrap().contains("transfer_matrix.png"));
     let tables = std::fs::read_to_string(out.join("baselines.md")).unwrap();
     for p in ["cv", "ctrv", "markov"] {

@@ -24,6 +24,9 @@ pub struct DemoArgs {
     /// Skip the synthetic part (no SUMO needed).
     #[arg(long)]
     no_synthetic: bool,
+    /// The committed INFER-Skip checkpoint, fine-tuned briefly on the right-hand synthetic set.
+    #[arg(long, value_name = "DIR", default_value = "models/infer-skip-kitti-64")]
+    checkpoint: PathBuf,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
@@ -103,6 +106,9 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     let report = args.out.join("report");
     let (results, report_s) = (sweep_out.join("results.json").display().to_string(), report.display().to_string());
     run_cli(&["report", &results, "--out", &report_s])?;
+    if !args.no_synthetic {
+        finetune(&args, &kitti_root)?;
+    }
     println!("\nbaseline tables: {}", args.out.join("baselines.md").display());
     println!("report: {}", report.join("index.html").display());
     Ok(gate)
@@ -166,4 +172,83 @@ fn synthetic(args: &DemoArgs, base: &EvalArgs, raster: &infer_sim::Rasterizer) -
         md += &format!("\n# Constant velocity on synthetic {name}\n\n{}", report.to_markdown());
     }
     Ok(md)
+}
+
+/// Fine-tunes the committed checkpoint for one epoch on the right-hand synthetic set, scores it
+/// on the KITTI fold it was trained without, and shows its left/right transfer (informational:
+/// the demo's verdict is the baseline gate above).
+fn finetune(args: &DemoArgs, kitti_root: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let cfg = infer_model::checkpoint::load_config(&args.checkpoint)
+        .with_context(|| format!("reading the committed checkpoint {}", args.checkpoint.display()))?;
+    let m = &cfg.model;
+    let data = args.out.join("synthetic").join("town-grid-rht").display().to_string();
+    let run = args.out.join("finetune");
+    let (ckpt, run_s) = (args.checkpoint.display().to_string(), run.display().to_string());
+    let (size, res, sigma) = (m.grid_size.to_string(), m.resolution.to_string(), m.target_sigma.to_string());
+    println!("\nfine-tuning {ckpt} for one epoch on {data}");
+    run_cli(&[
+        "train",
+        "--init",
+        &ckpt,
+        "--data",
+        &data,
+        "--out",
+        &run_s,
+        "--epochs",
+        "1",
+        "--curriculum-epochs",
+        "0",
+        "--grid-size",
+        &size,
+        "--resolution",
+        &res,
+        "--target-sigma",
+        &sigma,
+        "--batch-size",
+        "4",
+        "--lr",
+        "1e-4",
+        "--filter",
+        "loose",
+        "--folds",
+        "3",
+        "--val-fold",
+        "1",
+        "--test-fold",
+        "0",
+    ])?;
+    let best = run.join("best").display().to_string();
+    let json = args.out.join("finetuned_kitti_fold0.json").display().to_string();
+    println!();
+    run_cli(&[
+        "eval",
+        "--kitti-root",
+        kitti_root,
+        "--predictor",
+        "infer-skip",
+        "--checkpoint",
+        &best,
+        "--only-fold",
+        "0",
+        "--bootstrap",
+        "200",
+        "--json",
+        &json,
+    ])?;
+    println!();
+    let verdict = run_cli(&[
+        "check",
+        "transfer",
+        "--kitti-root",
+        kitti_root,
+        "--model",
+        &best,
+        "--only-fold",
+        "0",
+        "--max-ratio",
+        "1.25",
+    ])?;
+    println!("(fine-tuned network's gate: exit {verdict}; informational)");
+    Ok(())
 }
