@@ -1,4 +1,4 @@
-//! `infer demo`: the main job on the KITTI folder.
+//! `infer demo`: the main job, end to end on the KITTI folder and small synthetic sets.
 
 use std::path::PathBuf;
 

@@ -57,8 +57,9 @@ enum Command {
     /// Print speed figures (rasterised frames per second, ...).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
-    /// Run the main job end to end on the KITTI folder: summary, renderings, and the
-    /// baseline tables under both protocols, written to one folder.
+    /// Run the main job end to end: KITTI summary, renderings and baseline tables, small
+    /// left- and right-hand synthetic sets, the transfer gate, a sweep with its HTML report,
+    /// and a brief fine-tune of the committed checkpoint; prints where the report is.
     Demo(demo::DemoArgs),
 }
 
