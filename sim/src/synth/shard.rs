@@ -327,12 +327,15 @@ pub fn load_dataset(dir: &Path) -> Result<(Manifest, Vec<Scene>)> {
     Ok((manifest, scenes))
 }
 
-/// Removes temporary files a killed run left behind.
+/// Removes what a killed run left behind: temporary files and SUMO's `.work-*` folders.
 pub fn remove_temporaries(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut removed = Vec::new();
     for e in std::fs::read_dir(dir).map_err(io_err(dir))?.flatten() {
         let p = e.path();
-        if p.extension().and_then(|x| x.to_str()).is_some_and(|x| x.starts_with("tmp")) {
+        if p.is_dir() && e.file_name().to_string_lossy().starts_with(".work-") {
+            std::fs::remove_dir_all(&p).map_err(io_err(&p))?;
+            removed.push(p);
+        } else if p.extension().and_then(|x| x.to_str()).is_some_and(|x| x.starts_with("tmp")) {
             std::fs::remove_file(&p).map_err(io_err(&p))?;
             removed.push(p);
         }
@@ -387,6 +390,11 @@ mod tests {
         let e = read_shard(&path, Some(&entry.sha256)).unwrap_err().to_string();
         assert!(e.contains("shard-00003.json.gz") && e.contains("differs from the manifest"), "{e}");
         assert!(remove_temporaries(dir.path()).unwrap().is_empty());
+        std::fs::create_dir(dir.path().join(".work-00003")).unwrap();
+        std::fs::write(dir.path().join(".work-00003/net.net.xml"), b"x").unwrap();
+        std::fs::write(dir.path().join("manifest.tmp77"), b"{").unwrap();
+        assert_eq!(remove_temporaries(dir.path()).unwrap().len(), 2);
+        assert!(path.exists(), "shards stay");
     }
 
     #[test]
