@@ -107,7 +107,9 @@ fn the_report_page_renders_with_its_plots_in_headless_chromium() {
     let report = dir.path().join("report");
     let o = infer(&["report", out.join("results.json").to_str().unwrap(), "--out", report.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    for f in ["index.html", "ade_0.png", "errors_0.png", "transfer_matrix.png"] {
+    for f in
+        ["index.html", "ade_0.png", "errors_0.png", "transfer_matrix.png", "trajectory_0_0.png", "trajectory_1_1.png"]
+    {
         assert!(report.join(f).exists(), "{f}");
     }
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();

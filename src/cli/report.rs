@@ -65,6 +65,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
     }
     matrix_plot(&results, &args.out.join("transfer_matrix.png"))?;
     sections.push(("Transfer matrix".into(), "transfer_matrix.png".into()));
+    sections.extend(trajectory_figures(&results, &args.out)?);
     let html = page(&results, &sections);
     let index = args.out.join("index.html");
     write_atomic(&index, &html)?;
@@ -235,6 +236,96 @@ fn matrix_plot(results: &SweepResults, path: &Path) -> anyhow::Result<()> {
         }
         Ok(())
     })
+}
+
+/// Paper-Fig.-3-style figures: for each model, the two test-set tracks that move farthest, drawn
+/// on the grid of their last observed frame (paper grid, 0.25 m cells): past positions white,
+/// the ground-truth future green, the top-K predicted trajectories in colour (top-1 thickest),
+/// and a 10 m scale bar. Predictions are re-run from each model's first cell.
+fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<(String, String)>> {
+    use clap::Parser;
+    use infer_eval::{Protocol, Query, select_episodes};
+    use infer_sim::{GridSpec, Rasterizer};
+    #[derive(Parser)]
+    struct EvalCli {
+        #[command(flatten)]
+        eval: super::eval::EvalArgs,
+    }
+    let spec = GridSpec::PAPER;
+    let raster = Rasterizer::new(spec);
+    let mut sections = Vec::new();
+    let mut seen = Vec::new();
+    for c in results.cells.iter().filter(|c| c.cell.channels == "all") {
+        if seen.contains(&c.cell.model) {
+            continue;
+        }
+        seen.push(c.cell.model.clone());
+        let argv = std::iter::once("eval".to_string()).chain(c.cell.args.iter().cloned());
+        let eval = EvalCli::try_parse_from(argv).context("re-reading a cell's arguments")?.eval;
+        let (scenes, dataset) = super::eval::load_scenes(&eval)?;
+        let predictor = super::eval::build_predictor(&eval)?;
+        let mut episodes = select_episodes(&scenes, &super::eval::filter_of(eval.filter), &spec);
+        let travel = |e: &infer_eval::Episode| {
+            let s = &scenes[e.scene];
+            let at = |f: usize| s.frames[f].agent(e.voi).map(|a| a.position);
+            match (at(e.last_observed()), at(e.future_frame(e.future - 1))) {
+                (Some(a), Some(b)) => (b - a).norm(),
+                _ => 0.0,
+            }
+        };
+        episodes.sort_by(|a, b| travel(b).total_cmp(&travel(a)));
+        for (n, ep) in episodes.iter().take(2).enumerate() {
+            let scene = &scenes[ep.scene];
+            let query = Query::new(scene, ep, Protocol::Strict);
+            let pred = predictor.predict(&query)?;
+            let last = ep.last_observed();
+            let ego = scene.frames[last].ego;
+            let mut img = infer_sim::render::to_rgb(&raster.render(scene, last, Some(ep.voi)));
+            let (w, h) = img.dimensions();
+            let px = |local: nalgebra::Point2<f64>| {
+                let (u, v) = spec.local_to_cell_coords(local);
+                (u as i32, v as i32)
+            };
+            let world_px = |p: nalgebra::Point2<f64>| px(ego.to_local(p));
+            {
+                let root = BitMapBackend::with_buffer(img.as_mut(), (w, h)).into_drawing_area();
+                let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("{e}");
+                let past: Vec<(i32, i32)> = (ep.first_frame..=last)
+                    .filter_map(|f| scene.frames[f].agent(ep.voi).map(|a| world_px(a.position)))
+                    .collect();
+                let truth: Vec<(i32, i32)> = (0..ep.future)
+                    .filter_map(|k| scene.frames[ep.future_frame(k)].agent(ep.voi).map(|a| world_px(a.position)))
+                    .collect();
+                for (j, t) in pred.trajectories.iter().enumerate().rev() {
+                    let color = PALETTE[j % PALETTE.len()];
+                    let pts: Vec<(i32, i32)> = t.iter().map(|p| px(*p)).collect();
+                    root.draw(&PathElement::new(pts, color.stroke_width(if j == 0 { 3 } else { 1 }))).map_err(e)?;
+                }
+                root.draw(&PathElement::new(truth.clone(), RGBColor(60, 230, 60).stroke_width(3))).map_err(e)?;
+                for p in past {
+                    root.draw(&Circle::new(p, 2, WHITE.filled())).map_err(e)?;
+                }
+                // A 10 m scale bar in the lower left.
+                let bar = (10.0 / spec.resolution) as i32;
+                let y = h as i32 - 20;
+                root.draw(&PathElement::new(vec![(15, y), (15 + bar, y)], WHITE.stroke_width(3))).map_err(e)?;
+                root.draw(&Text::new("10 m", (15, y - 18), ("sans-serif", 14).into_font().color(&WHITE))).map_err(e)?;
+                let label = format!("{} on {} (track {} of {})", c.cell.model, dataset, ep.voi.0, ep.sequence);
+                root.draw(&Text::new(label, (10, 8), ("sans-serif", 14).into_font().color(&WHITE))).map_err(e)?;
+                root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+            }
+            let file = format!("trajectory_{}_{n}.png", seen.len() - 1);
+            infer_sim::render::save_png(&img, &out.join(&file))?;
+            sections.push((
+                format!(
+                    "Trajectories: {} (white: observed, green: ground truth, colours: top-K, thickest = top-1)",
+                    c.cell.model
+                ),
+                file,
+            ));
+        }
+    }
+    Ok(sections)
 }
 
 fn escape(s: &str) -> String {
