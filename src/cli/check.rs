@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Subcommand};
 
 use infer_eval::{Predictor, TransferBounds, TransferCheck};
 use infer_sim::{Handedness, Scene};
@@ -157,12 +157,7 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     let reference = args.train_domain.apply(&scenes).context("the reference domain")?;
     let shifted = args.test_domain.apply(&test_scenes).context("the shifted domain")?;
 
-    #[derive(Parser)]
-    struct Defaults {
-        #[command(flatten)]
-        eval: EvalArgs,
-    }
-    let mut eval = Defaults::parse_from(["eval"]).eval;
+    let mut eval = EvalArgs::defaults();
     eval.protocol = args.protocol;
     eval.filter = args.filter;
     eval.folds = args.folds;

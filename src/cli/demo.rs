@@ -50,13 +50,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
         }
     }
 
-    // The defaults of `infer eval`, taken from its own argument definitions.
-    #[derive(Parser)]
-    struct Defaults {
-        #[command(flatten)]
-        eval: EvalArgs,
-    }
-    let base = Defaults::parse_from(["eval"]).eval;
+    let base = EvalArgs::defaults();
     let scenes = data.scenes;
     let mut all = String::from("# Baselines on the KITTI folder\n\n");
     for protocol in [ProtocolArg::Paper, ProtocolArg::Strict] {

@@ -243,14 +243,8 @@ fn matrix_plot(results: &SweepResults, path: &Path) -> anyhow::Result<()> {
 /// the ground-truth future green, the top-K predicted trajectories in colour (top-1 thickest),
 /// and a 10 m scale bar. Predictions are re-run from each model's first cell.
 fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<(String, String)>> {
-    use clap::Parser;
     use infer_eval::{Protocol, Query, select_episodes};
     use infer_sim::{GridSpec, Rasterizer};
-    #[derive(Parser)]
-    struct EvalCli {
-        #[command(flatten)]
-        eval: super::eval::EvalArgs,
-    }
     let spec = GridSpec::PAPER;
     let raster = Rasterizer::new(spec);
     let mut sections = Vec::new();
@@ -260,8 +254,7 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
             continue;
         }
         seen.push(c.cell.model.clone());
-        let argv = std::iter::once("eval".to_string()).chain(c.cell.args.iter().cloned());
-        let eval = EvalCli::try_parse_from(argv).context("re-reading a cell's arguments")?.eval;
+        let eval = super::eval::EvalArgs::from_argv(&c.cell.args).context("re-reading a cell's arguments")?;
         let (scenes, dataset) = super::eval::load_scenes(&eval)?;
         let predictor = super::eval::build_predictor(&eval)?;
         let mut episodes = select_episodes(&scenes, &super::eval::filter_of(eval.filter), &spec);

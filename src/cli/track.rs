@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser};
+use clap::Args;
 
 use infer_eval::tracking::{AssociationConfig, AssociationReport, association};
 use infer_eval::{EpisodeFilter, select_episodes};
@@ -55,18 +55,13 @@ pub fn run(args: TrackArgs) -> anyhow::Result<i32> {
         truth_match_m: args.truth_match,
         ..Default::default()
     };
-    #[derive(Parser)]
-    struct Defaults {
-        #[command(flatten)]
-        eval: EvalArgs,
-    }
     let mut names = vec![PredictorName::Cv];
     if args.predictor != PredictorName::Cv {
         names.push(args.predictor);
     }
     let mut reports: Vec<AssociationReport> = Vec::new();
     for name in names {
-        let mut e = Defaults::parse_from(["eval"]).eval;
+        let mut e = EvalArgs::defaults();
         e.predictor = name;
         e.checkpoint = if name == args.predictor { args.checkpoint.clone() } else { None };
         let predictor = build_predictor(&e)?;
