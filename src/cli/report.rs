@@ -106,44 +106,20 @@ fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<(
             * 1.1;
     let xmax = cells.iter().flat_map(|c| c.horizons.iter().map(|h| h.horizon_s)).fold(1.0, f64::max) + 0.5;
     save(path, |root| {
-        let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("{e}");
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..xmax, 0.0..ymax)
-            .map_err(e)?;
-        chart.configure_mesh().x_desc("horizon (s)").y_desc("top-1 ADE (m)").draw().map_err(e)?;
+        let mut chart = xy_chart(root, title, 0.0..xmax, 0.0..ymax, "horizon (s)", "top-1 ADE (m)")?;
         for (i, c) in cells.iter().enumerate() {
-            let color = PALETTE[i % PALETTE.len()];
             // Small offsets keep the intervals of overlapping series apart.
             let dx = (i as f64 - cells.len() as f64 / 2.0) * 0.03;
-            let pts: Vec<(f64, f64)> =
-                c.horizons.iter().filter(|h| h.n > 0).map(|h| (h.horizon_s + dx, h.ade)).collect();
-            chart
-                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
-                .map_err(e)?
-                .label(label(c))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            let scored = || c.horizons.iter().filter(|h| h.n > 0);
+            let color = add_line(&mut chart, i, label(c), scored().map(|h| (h.horizon_s + dx, h.ade)).collect())?;
             chart
                 .draw_series(
-                    c.horizons
-                        .iter()
-                        .filter(|h| h.n > 0)
+                    scored()
                         .map(|h| ErrorBar::new_vertical(h.horizon_s + dx, h.ci.0, h.ade, h.ci.1, color.filled(), 6)),
                 )
-                .map_err(e)?;
+                .map_err(plot_err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(e)?;
-        Ok(())
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)
     })
 }
 
@@ -162,43 +138,67 @@ fn histogram_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Re
         .collect();
     let ymax = shares.iter().flatten().copied().fold(0.05, f64::max) * 1.1;
     save(path, |root| {
-        let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("{e}");
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(0.0..bin * bins as f64, 0.0..ymax)
-            .map_err(e)?;
-        chart
-            .configure_mesh()
-            .x_desc(format!("top-1 error per future step (m; last bin: >= {:.0} m)", bin * (bins - 1) as f64))
-            .y_desc("share of steps")
-            .draw()
-            .map_err(e)?;
+        let x_desc = format!("top-1 error per future step (m; last bin: >= {:.0} m)", bin * (bins - 1) as f64);
+        let mut chart = xy_chart(root, title, 0.0..bin * bins as f64, 0.0..ymax, &x_desc, "share of steps")?;
         for (i, (c, s)) in cells.iter().zip(&shares).enumerate() {
-            let color = PALETTE[i % PALETTE.len()];
             // A step outline per series, so several models stay readable on one plot.
-            let mut pts = Vec::new();
-            for (k, v) in s.iter().enumerate() {
-                pts.push((k as f64 * bin, *v));
-                pts.push(((k + 1) as f64 * bin, *v));
-            }
-            chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-                .map_err(e)?
-                .label(label(c))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            let pts = s.iter().enumerate().flat_map(|(k, v)| [(k as f64 * bin, *v), ((k + 1) as f64 * bin, *v)]);
+            add_line(&mut chart, i, label(c), pts.collect())?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(e)?;
-        Ok(())
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
     })
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
+/// A titled x/y chart with a mesh and axis descriptions.
+fn xy_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+    x_desc: &str,
+    y_desc: &str,
+) -> anyhow::Result<Chart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x, y)
+        .map_err(plot_err)?;
+    chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).draw().map_err(plot_err)?;
+    Ok(chart)
+}
+
+/// Series `i` as a line with a legend entry.
+fn add_line(chart: &mut Chart<'_, '_>, i: usize, name: String, pts: Vec<(f64, f64)>) -> anyhow::Result<RGBColor> {
+    let color = PALETTE[i % PALETTE.len()];
+    chart
+        .draw_series(LineSeries::new(pts, color.stroke_width(2)))
+        .map_err(plot_err)?
+        .label(name)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    Ok(color)
+}
+
+fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, position: SeriesLabelPosition) -> anyhow::Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(plot_err)
 }
 
 fn matrix_plot(results: &SweepResults, path: &Path) -> anyhow::Result<()> {

@@ -108,14 +108,10 @@ impl Layout {
                     continue;
                 }
                 let d = b - a;
-                let seg = LayoutObject {
-                    kind: ObjectKind::Kerb,
-                    centre: a + d / 2.0,
-                    angle: d.y.atan2(d.x),
-                    half: (len / 2.0, lane.width / 2.0),
-                    round: false,
-                };
-                world.insert_collider(seg.collider(0.0).user_data(ROAD), None);
+                let road = ColliderBuilder::cuboid((len / 2.0) as f32, (lane.width / 2.0) as f32)
+                    .position(pose(a + d / 2.0, d.y.atan2(d.x)))
+                    .user_data(ROAD);
+                world.insert_collider(road, None);
             }
         }
         for j in roads.junctions.iter().filter(|j| j.len() >= 3) {

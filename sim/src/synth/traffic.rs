@@ -170,21 +170,34 @@ impl RoadGeometry {
         VectorLayer { channel: StaticChannel::Road, polygons, polylines: Vec::new() }
     }
 
+    /// An edge's drawable lanes by SUMO index, and the side (+1 left, -1 right of lane 0's
+    /// direction) on which the next index lies. SUMO numbers lanes from the traffic-side edge,
+    /// so that is "left" in right-hand nets and "right" in left-hand ones.
+    fn edge_lanes(&self, edge: &EdgeGeom) -> Option<(Vec<&LaneGeom>, f64)> {
+        let lanes: Vec<&LaneGeom> = edge.lanes.iter().map(|&i| &self.lanes[i]).filter(|l| l.shape.len() >= 2).collect();
+        let first = lanes.first()?;
+        let side = if lanes.len() > 1 { side_of(&first.shape, lanes[1].shape[0]) } else { 1.0 };
+        Some((lanes, side))
+    }
+
+    /// An edge's two outer boundaries (kerb side, then centre side), each with the side of
+    /// its lane it lies on.
+    fn outer_boundaries(lanes: &[&LaneGeom], side: f64) -> [(Vec<Point2<f64>>, f64); 2] {
+        let (first, last) = (lanes[0], lanes[lanes.len() - 1]);
+        [
+            (offset_polyline(&first.shape, -side * first.width / 2.0), -side),
+            (offset_polyline(&last.shape, side * last.width / 2.0), side),
+        ]
+    }
+
     /// Lane markings from lane boundaries: dashed between lanes of one direction, solid at the
     /// edges of each directed road (its kerb side and its centre side).
     pub fn lane_layer(&self) -> VectorLayer {
         let mut polylines = Vec::new();
         for edge in &self.edges {
-            let lanes: Vec<&LaneGeom> =
-                edge.lanes.iter().map(|&i| &self.lanes[i]).filter(|l| l.shape.len() >= 2).collect();
-            if lanes.is_empty() {
-                continue;
-            }
-            // Which side the next lane index lies on; SUMO numbers lanes from the traffic-side
-            // edge, so this is "left" in right-hand nets and "right" in left-hand ones.
-            let side = if lanes.len() > 1 { side_of(&lanes[0].shape, lanes[1].shape[0]) } else { 1.0 };
-            let solid = |points| Polyline { points, width: MARKING_WIDTH, dash: None };
-            polylines.push(solid(offset_polyline(&lanes[0].shape, -side * lanes[0].width / 2.0)));
+            let Some((lanes, side)) = self.edge_lanes(edge) else { continue };
+            let [kerb, centre] = Self::outer_boundaries(&lanes, side);
+            polylines.push(Polyline { points: kerb.0, width: MARKING_WIDTH, dash: None });
             for l in &lanes[..lanes.len() - 1] {
                 polylines.push(Polyline {
                     points: offset_polyline(&l.shape, side * l.width / 2.0),
@@ -192,26 +205,19 @@ impl RoadGeometry {
                     dash: Some(DASH),
                 });
             }
-            let last = lanes[lanes.len() - 1];
-            polylines.push(solid(offset_polyline(&last.shape, side * last.width / 2.0)));
+            polylines.push(Polyline { points: centre.0, width: MARKING_WIDTH, dash: None });
         }
         VectorLayer { channel: StaticChannel::Lane, polygons: Vec::new(), polylines }
     }
 
-    /// The outer road boundaries (kerb lines): for each edge, the boundary of its lane 0 away
-    /// from the other lanes, with the outward normal side (+1 left, -1 right of the lane).
+    /// The outer road boundaries (kerb lines): for each edge, the boundary of its lanes on each
+    /// side, with the outward normal side (+1 left, -1 right of the lane).
     pub fn kerb_lines(&self) -> Vec<(Vec<Point2<f64>>, f64)> {
-        let mut out = Vec::new();
-        for edge in &self.edges {
-            let lanes: Vec<&LaneGeom> =
-                edge.lanes.iter().map(|&i| &self.lanes[i]).filter(|l| l.shape.len() >= 2).collect();
-            let Some(first) = lanes.first() else { continue };
-            let side = if lanes.len() > 1 { side_of(&first.shape, lanes[1].shape[0]) } else { 1.0 };
-            out.push((offset_polyline(&first.shape, -side * first.width / 2.0), -side));
-            let last = lanes[lanes.len() - 1];
-            out.push((offset_polyline(&last.shape, side * last.width / 2.0), side));
-        }
-        out
+        self.edges
+            .iter()
+            .filter_map(|e| self.edge_lanes(e))
+            .flat_map(|(lanes, side)| Self::outer_boundaries(&lanes, side))
+            .collect()
     }
 
     /// Axis-aligned bounds of all geometry: `(min, max)`.
