@@ -42,54 +42,16 @@ impl Architecture {
     }
 }
 
-/// A 3x3 (stride 1, padding 1) or 1x1 convolution, computed the fastest way for the mode.
-///
-/// When the weights take gradients (training), the convolution is one matrix product over
-/// im2col patches ([`conv_as_matmul`]): burn's CPU backend computes a convolution's weight
-/// gradient as a convolution whose kernel is the whole output-gradient plane, which dominated
-/// training time in profiles. Without gradients (inference) its direct convolution is faster.
-/// Both give the same result (tested).
+/// A 3x3 (stride 1, padding 1) or 1x1 convolution with bias. On the `flex` CPU backend it runs
+/// the hand-written kernels of [`crate::fused`] (patches built once, backward as three
+/// contiguous matrix products: burn's own convolution backward dominated CPU training time);
+/// GPU backends keep burn's convolution. Same result (tested).
 pub fn conv(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    if conv.weight.val().is_require_grad() { conv_as_matmul(conv, x) } else { conv.forward(x) }
-}
-
-/// A 3x3 convolution (stride 1, padding 1) or a 1x1 convolution as one matrix product over
-/// im2col patches, `y = W · patches(x)`: with the patches built from nine shifted slices,
-/// every backward pass is a matrix product or a cheap scatter. Weights keep PyTorch's
-/// `[out, in, kh, kw]` layout, so imports and checkpoints are unchanged.
-///
-/// # Shapes
-/// - `x`: `[batch, in, height, width]`; output `[batch, out, height, width]`
-pub fn conv_as_matmul(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    matmul_conv(conv.weight.val(), conv.bias.as_ref().map(|b| b.val()), x)
-}
-
-/// [`conv_as_matmul`] on plain tensors: `weight` `[out, in, kh, kw]` with `kh = kw` 1 or 3.
-pub fn matmul_conv(weight: Tensor<4>, bias: Option<Tensor<1>>, x: Tensor<4>) -> Tensor<4> {
-    let [b, c, h, w] = x.dims();
-    let [o, _, kh, kw] = weight.dims();
-    let patches = if kh == 1 && kw == 1 {
-        x.reshape([b, c, h * w])
-    } else {
-        debug_assert_eq!((kh, kw), (3, 3), "only 1x1 and 3x3 kernels");
-        let padded = x.pad([(1, 1), (1, 1)], burn::tensor::ops::PadMode::Constant(0.0));
-        let mut shifted = Vec::with_capacity(9);
-        for dy in 0..3 {
-            for dx in 0..3 {
-                shifted.push(padded.clone().slice([0..b, 0..c, dy..dy + h, dx..dx + w]));
-            }
-        }
-        // Channel index of the patch tensor: (dy * 3 + dx) * c + input channel.
-        Tensor::cat(shifted, 1).reshape([b, 9 * c, h * w])
-    };
-    // [out, in, kh, kw] -> [out, kh, kw, in] -> [out, kh * kw * in], matching the patch order.
-    let weight = weight.swap_dims(1, 2).swap_dims(2, 3).reshape([1, o, kh * kw * c]);
-    let y = weight.matmul(patches);
-    let y = match bias {
-        Some(bias) => y + bias.reshape([1, o, 1]),
-        None => y,
-    };
-    y.reshape([b, o, h, w])
+    let weight = conv.weight.val();
+    match &conv.bias {
+        Some(bias) if crate::fused::supported(&weight.device()) => crate::fused::conv_same(x, weight, bias.val()),
+        _ => conv.forward(x),
+    }
 }
 
 /// The decoder's transposed convolution, computed the fastest way for the mode: as matrix
@@ -135,7 +97,8 @@ pub fn deconv_as_matmul(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
 
 /// A convolutional LSTM cell: one 3x3 convolution over `concat(x, h)` gives the gates
 /// `i, f, o, g` (in that order, as PyTorch's official cell); `c' = σ(f)·c + σ(i)·tanh(g)`,
-/// `h' = σ(o)·tanh(c')`.
+/// `h' = σ(o)·tanh(c')`. On the `flex` backend the state update is one fused kernel with its
+/// own backward ([`crate::fused::lstm_cell`]) instead of a dozen element-wise tensor passes.
 #[derive(Module, Debug)]
 pub struct ConvLstm {
     /// The gate convolution, `[4 * hidden, input + hidden, 3, 3]`.
@@ -179,6 +142,10 @@ impl ConvLstm {
     /// - state and output: `[batch, hidden, height, width]`
     pub fn forward(&self, x: Tensor<4>, state: &LstmState) -> LstmState {
         let gates = conv(&self.conv, Tensor::cat(vec![x, state.h.clone()], 1));
+        if crate::fused::supported(&gates.device()) {
+            let (h, c) = crate::fused::lstm_cell(gates, state.c.clone());
+            return LstmState { h, c };
+        }
         let mut g = gates.chunk(4, 1).into_iter();
         let (i, f, o, g) = (g.next().unwrap(), g.next().unwrap(), g.next().unwrap(), g.next().unwrap());
         let c = sigmoid(f) * state.c.clone() + sigmoid(i) * tanh(g);
@@ -435,20 +402,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_matmul_convolution_equals_burns_convolution() {
-        let device = Device::flex();
-        let mut init = Init { rng: ChaCha8Rng::seed_from_u64(3), device: &device };
-        for (cin, cout, k) in [(5, 16, 3), (48, 128, 3), (16, 16, 1)] {
-            let mut c = init.conv(cin, cout, k);
-            c.bias =
-                Some(Param::from_tensor(Tensor::<1>::random([cout], burn::tensor::Distribution::Default, &device)));
-            let x = Tensor::<4>::random([2, cin, 12, 10], burn::tensor::Distribution::Default, &device);
-            let diff: f32 = (conv_as_matmul(&c, x.clone()) - c.forward(x)).abs().max().into_scalar();
-            assert!(diff < 1e-4, "{cin}->{cout} k{k}: {diff}");
-        }
-    }
-
-    #[test]
     fn the_matmul_transposed_convolution_equals_burns() {
         let device = Device::flex();
         let mut init = Init { rng: ChaCha8Rng::seed_from_u64(4), device: &device };
@@ -463,7 +416,7 @@ mod tests {
     }
 
     #[test]
-    fn inference_modules_take_the_direct_convolution() {
+    fn inference_modules_take_the_direct_transposed_convolution() {
         let plain = InferNetConfig::new(Architecture::InferSkip).init(0, &Device::flex());
         assert!(!plain.valid().conv1.weight.val().is_require_grad());
         let trained = InferNetConfig::new(Architecture::InferSkip).init(0, &Device::flex().autodiff());

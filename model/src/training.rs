@@ -70,10 +70,34 @@ pub struct DataRecord {
     pub split: SplitKind,
     /// Seed of the fold assignment.
     pub fold_seed: u64,
+    /// Share of the training folds' tracks used (a seeded subset for learning curves: the
+    /// tracks are shuffled with `fold_seed` and a prefix kept, so smaller shares are subsets of
+    /// larger ones).
+    #[serde(default = "full_share")]
+    pub train_fraction: f64,
     /// Training tracks.
     pub train_tracks: usize,
     /// Validation tracks.
     pub val_tracks: usize,
+}
+
+fn full_share() -> f64 {
+    1.0
+}
+
+impl DataRecord {
+    /// The training subset of `train` this record selects (all of it at `train_fraction` 1).
+    pub fn training_subset<T: Clone>(&self, train: &[T]) -> Vec<T> {
+        if self.train_fraction >= 1.0 {
+            return train.to_vec();
+        }
+        let mut order: Vec<usize> = (0..train.len()).collect();
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(self.fold_seed ^ 0x7472_6169_6e5f_7375));
+        let keep = ((self.train_fraction * train.len() as f64).ceil() as usize).clamp(1, train.len().max(1));
+        let mut kept: Vec<usize> = order.into_iter().take(keep).collect();
+        kept.sort_unstable();
+        kept.into_iter().map(|i| train[i].clone()).collect()
+    }
 }
 
 /// Every knob of a training run; saved as `config.json` in each checkpoint.
@@ -506,5 +530,46 @@ impl Trainer {
         checkpoint::save(&last, &self.config, &self.net, Some(&self.optim), Some(&self.progress))?;
         on_event(Event::Saved(last));
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(fraction: f64) -> DataRecord {
+        DataRecord {
+            dataset: "kitti".into(),
+            filter: EpisodeFilter::PAPER,
+            folds: 5,
+            val_fold: Some(1),
+            test_fold: Some(0),
+            split: SplitKind::Trajectories,
+            fold_seed: 7,
+            train_fraction: fraction,
+            train_tracks: 0,
+            val_tracks: 0,
+        }
+    }
+
+    #[test]
+    fn training_subsets_are_seeded_sized_and_nested() {
+        let tracks: Vec<u32> = (0..40).collect();
+        assert_eq!(record(1.0).training_subset(&tracks), tracks);
+        let quarter = record(0.25).training_subset(&tracks);
+        let half = record(0.5).training_subset(&tracks);
+        assert_eq!((quarter.len(), half.len()), (10, 20));
+        assert!(quarter.iter().all(|t| half.contains(t)), "smaller shares are subsets of larger ones");
+        assert_eq!(quarter, record(0.25).training_subset(&tracks), "same seed, same subset");
+        assert_ne!(quarter, (0..10).collect::<Vec<_>>(), "a shuffled subset, not the first tracks");
+        assert_eq!(record(0.01).training_subset(&tracks).len(), 1, "never empty");
+    }
+
+    #[test]
+    fn records_without_a_share_read_as_the_full_set() {
+        let mut json = serde_json::to_value(record(0.5)).unwrap();
+        json.as_object_mut().unwrap().remove("train_fraction");
+        let back: DataRecord = serde_json::from_value(json).unwrap();
+        assert_eq!(back.train_fraction, 1.0);
     }
 }

@@ -122,6 +122,10 @@ pub struct TrainArgs {
     /// Seed of the fold assignment.
     #[arg(long, default_value_t = 0)]
     fold_seed: u64,
+    /// Train on this share (0-1] of the training folds' tracks: a subset seeded by
+    /// --fold-seed, smaller shares nested in larger ones (learning curves at equal data).
+    #[arg(long, default_value_t = 1.0)]
+    train_fraction: f64,
     /// Start from this checkpoint's weights (fine-tuning).
     #[arg(long, value_name = "CHECKPOINT")]
     init: Option<PathBuf>,
@@ -161,7 +165,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         episodes.iter().zip(&folds).filter(|(_, f)| keep(**f)).map(|(e, _)| e.clone()).collect()
     };
     let (val_fold, test_fold) = (rec.val_fold, rec.test_fold);
-    let train = pick(&|f| Some(f) != val_fold && Some(f) != test_fold);
+    let train = rec.training_subset(&pick(&|f| Some(f) != val_fold && Some(f) != test_fold));
     let val = pick(&|f| Some(f) == val_fold);
     if !args.resume {
         let d = trainer.config.data.as_mut().expect("set by config()");
@@ -251,6 +255,11 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
         args.folds
     );
     anyhow::ensure!(args.val_fold != args.test_fold, "--val-fold and --test-fold must differ");
+    anyhow::ensure!(
+        args.train_fraction > 0.0 && args.train_fraction <= 1.0,
+        "--train-fraction must be in (0, 1], got {}",
+        args.train_fraction
+    );
     let augment = AugmentConfig::new()
         .with_mirror(args.mirror_prob)
         .with_rotation_deg(args.rotate_deg)
@@ -276,6 +285,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
             test_fold: Some(args.test_fold),
             split: split_of(args.split),
             fold_seed: args.fold_seed,
+            train_fraction: args.train_fraction,
             train_tracks: 0,
             val_tracks: 0,
         })))
