@@ -58,7 +58,7 @@ fn a_bound_exceeded_at_any_horizon_exits_1_with_the_reason() {
 #[test]
 fn unusable_requests_are_errors_not_verdicts() {
     for (args, msg) in [
-        (vec!["--model", "cv", "--test-domain", "7hz", "--max-ratio", "1"], "no scene can be brought to 7hz"),
+        (vec!["--model", "cv", "--test-domain", "0hz", "--max-ratio", "1"], "not a domain"),
         (vec!["--model", "cv"], "give a bound"),
         (vec!["--model", "nope", "--max-ratio", "1"], "neither a baseline"),
         (vec!["--model", "cv", "--test-domain", "sideways", "--max-ratio", "1"], "not a domain"),

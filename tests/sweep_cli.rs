@@ -69,6 +69,37 @@ fn a_sweep_scores_every_cell_builds_the_matrix_and_reruns_from_the_cache() {
 }
 
 #[test]
+fn the_inputs_axis_degrades_what_the_predictor_sees_not_what_it_is_scored_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let kitti = std::fs::canonicalize(KITTI).unwrap();
+    let file = dir.path().join("inputs.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "name = \"i\"\nbootstrap = 20\nkitti_root = \"{}\"\n[[model]]\nname = \"cv\"\nbaseline = \"cv\"\ndomain = \"rht\"\n\
+             [[test_set]]\nname = \"kitti\"\ndata = \"kitti\"\n[axes]\ninputs = [\"labels\", \"detections\", \"noise-0.3\"]\n",
+            kitti.display()
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = infer(&["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let ade = |inputs: &str| {
+        let c = r["cells"].as_array().unwrap().iter().find(|c| c["cell"]["inputs"] == inputs).unwrap();
+        (c["horizons"][0]["n"].as_u64().unwrap(), c["horizons"][0]["ade"].as_f64().unwrap())
+    };
+    let (labels, detections, noisy) = (ade("labels"), ade("detections"), ade("noise-0.3"));
+    // The same tracks are scored (against the labels) in every cell; what the predictor saw
+    // only makes it worse.
+    assert!(labels.0 == detections.0 && labels.0 == noisy.0, "{labels:?} {detections:?} {noisy:?}");
+    assert!(detections.1 > labels.1 && noisy.1 > detections.1, "{labels:?} {detections:?} {noisy:?}");
+    assert!(std::fs::read_to_string(out.join("results.md")).unwrap().contains("| all | detections |"));
+}
+
+#[test]
 fn a_bad_sweep_file_names_the_file_and_the_problem() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.toml");
@@ -80,6 +111,13 @@ fn a_bad_sweep_file_names_the_file_and_the_problem() {
     let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("bad.toml") && stderr(&o).contains("baseline \"lstm\""), "{}", stderr(&o));
+    std::fs::write(
+        &p,
+        "name = \"x\"\n[[model]]\nname = \"m\"\nbaseline = \"cv\"\ndomain = \"rht\"\n[[test_set]]\nname = \"k\"\ndata = \"kitti\"\n[axes]\ninputs = [\"radar\"]\n",
+    )
+    .unwrap();
+    let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
+    assert!(stderr(&o).contains("`axes.inputs`: \"radar\""), "{}", stderr(&o));
     std::fs::write(&p, "name = \"x\"\nmodels = []\n").unwrap();
     let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
     assert!(stderr(&o).contains("unknown field `models`"), "{}", stderr(&o));

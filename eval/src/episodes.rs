@@ -158,6 +158,46 @@ pub fn assign_folds(episodes: &[Episode], folds: usize, kind: SplitKind, seed: u
     Ok(fold)
 }
 
+/// Folds for `episodes` of `scenes` (a shifted domain: resampled, mirrored) carried over from
+/// the fold assignment of the same trajectories in the unshifted data, so "fold F" names the
+/// same vehicles in every domain (a checkpoint's held-out fold stays held out at 5 Hz).
+///
+/// Scenes correspond by index. An episode takes the fold of the reference episode of the same
+/// scene and vehicle that starts nearest in time; a trajectory the reference did not select
+/// (it qualifies only at the other rate) gets a fold from a hash of its identity.
+pub fn carry_folds(
+    reference_scenes: &[Scene],
+    reference: &[Episode],
+    reference_folds: &[usize],
+    scenes: &[Scene],
+    episodes: &[Episode],
+    folds: usize,
+) -> Vec<usize> {
+    let start = |scenes: &[Scene], e: &Episode| scenes[e.scene].frames[e.first_frame].time;
+    episodes
+        .iter()
+        .map(|e| {
+            let t = start(scenes, e);
+            reference
+                .iter()
+                .zip(reference_folds)
+                .filter(|(r, _)| r.scene == e.scene && r.voi == e.voi)
+                .min_by(|(a, _), (b, _)| {
+                    (start(reference_scenes, a) - t).abs().total_cmp(&(start(reference_scenes, b) - t).abs())
+                })
+                .map(|(_, f)| *f)
+                .unwrap_or_else(|| {
+                    // FNV-1a over the sequence name and the vehicle id: stable across runs.
+                    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+                    for b in e.sequence.bytes().chain(e.voi.0.to_le_bytes()) {
+                        h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+                    }
+                    (h % folds.max(1) as u64) as usize
+                })
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -213,6 +253,36 @@ mod tests {
         assert_eq!(e[0].first_frame, 40);
         let p = scene(10.0, 100, |_| true, AgentClass::Pedestrian);
         assert!(select_episodes(&[p], &EpisodeFilter::LOOSE, &GridSpec::PAPER).is_empty());
+    }
+
+    #[test]
+    fn carried_folds_follow_the_trajectories_not_their_positions_in_the_list() {
+        // Six scenes at 10 Hz, one car each; the same data at 5 Hz loses scene 2's car (too
+        // short at 5 Hz) and adds nothing. Every remaining car keeps its 10 Hz fold, although
+        // a fresh assignment over the shorter list would reshuffle them.
+        let reference: Vec<Scene> =
+            (0..6).map(|i| scene(10.0, if i == 2 { 60 } else { 100 }, |_| true, AgentClass::Car)).collect();
+        let ref_eps = select_episodes(&reference, &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        let ref_folds = assign_folds(&ref_eps, 3, SplitKind::Trajectories, 4).unwrap();
+        let shifted: Vec<Scene> = reference
+            .iter()
+            .enumerate()
+            .map(|(i, s)| if i == 2 { scene(5.0, 29, |_| true, AgentClass::Car) } else { s.subsampled(2) })
+            .collect();
+        let eps = select_episodes(&shifted, &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        assert_eq!(eps.len(), 5);
+        let carried = carry_folds(&reference, &ref_eps, &ref_folds, &shifted, &eps, 3);
+        for (e, f) in eps.iter().zip(&carried) {
+            let r = ref_eps.iter().position(|r| r.scene == e.scene).unwrap();
+            assert_eq!(*f, ref_folds[r], "scene {}", e.scene);
+        }
+        // A trajectory unknown to the reference gets a stable fold of its own.
+        let unknown =
+            Episode { scene: 0, sequence: "s".into(), voi: AgentId(99), first_frame: 0, observed: 10, future: 20 };
+        let a = carry_folds(&reference, &ref_eps, &ref_folds, &shifted, std::slice::from_ref(&unknown), 3);
+        let b = carry_folds(&reference, &ref_eps, &ref_folds, &shifted, std::slice::from_ref(&unknown), 3);
+        assert_eq!(a, b);
+        assert!(a[0] < 3);
     }
 
     #[test]

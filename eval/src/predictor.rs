@@ -47,6 +47,8 @@ impl Protocol {
 /// allows. It exposes no future agent state, so a predictor cannot peek at the answer.
 pub struct Query<'a> {
     scene: &'a Scene,
+    /// What the predictor sees of the observed frames (the scene itself, or a degraded copy).
+    observed: &'a Scene,
     episode: &'a Episode,
     protocol: Protocol,
 }
@@ -54,7 +56,14 @@ pub struct Query<'a> {
 impl<'a> Query<'a> {
     /// The query for `episode` of `scene` under `protocol`.
     pub fn new(scene: &'a Scene, episode: &'a Episode, protocol: Protocol) -> Self {
-        Self { scene, episode, protocol }
+        Self { scene, observed: scene, episode, protocol }
+    }
+
+    /// The query for `episode` of `scene` when the predictor observes `observed` (the same
+    /// frames with other agent states: detections, noise) instead of the labels. Future static
+    /// layers and scoring frames still come from `scene`.
+    pub fn observing(scene: &'a Scene, observed: &'a Scene, episode: &'a Episode, protocol: Protocol) -> Self {
+        Self { scene, observed, episode, protocol }
     }
 
     /// The protocol in force.
@@ -85,7 +94,7 @@ impl<'a> Query<'a> {
     /// Observed frame `i` (0 = first observed): ego pose and every agent, world coordinates.
     pub fn observed_frame(&self, i: usize) -> &'a Frame {
         assert!(i < self.episode.observed, "observed frame {i} out of {}", self.episode.observed);
-        &self.scene.frames[self.episode.first_frame + i]
+        &self.observed.frames[self.episode.first_frame + i]
     }
 
     /// The VoI's observed states, oldest first, world coordinates.
@@ -125,7 +134,7 @@ impl<'a> Query<'a> {
     /// under `strict`, say): observed information only.
     pub fn observed_grid_from(&self, i: usize, view: &Pose2, rasterizer: &Rasterizer) -> Grid {
         let mut g = Grid::zeros(rasterizer.spec);
-        rasterizer.render_from(&mut g, self.scene, self.episode.first_frame + i, Some(self.episode.voi), view);
+        rasterizer.render_from(&mut g, self.observed, self.episode.first_frame + i, Some(self.episode.voi), view);
         g
     }
 

@@ -73,6 +73,25 @@ pub fn evaluate(
     cfg: &SuiteConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<AdeReport> {
+    evaluate_observed(predictor, scenes, scenes, episodes, folds, data, cfg, progress)
+}
+
+/// [`evaluate`] where the predictor observes `observed[i]` (a degraded copy of `scenes[i]`, see
+/// [`crate::observation`]) while it is scored against `scenes[i]`.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_observed(
+    predictor: &dyn Predictor,
+    scenes: &[Scene],
+    observed: &[Scene],
+    episodes: &[Episode],
+    folds: &[usize],
+    data: &DataDescription,
+    cfg: &SuiteConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Result<AdeReport> {
+    if observed.len() != scenes.len() || observed.iter().zip(scenes).any(|(o, s)| o.frames.len() != s.frames.len()) {
+        return Err(EvalError::Request("observed scenes must match the scored scenes frame for frame".into()));
+    }
     if episodes.is_empty() {
         return Err(EvalError::Request(
             "no trajectories to score (check the data folder and the episode filter)".into(),
@@ -86,7 +105,7 @@ pub fn evaluate(
         .par_iter()
         .map(|ep| {
             let scene = &scenes[ep.scene];
-            let query = Query::new(scene, ep, cfg.protocol);
+            let query = Query::observing(scene, &observed[ep.scene], ep, cfg.protocol);
             let pred = predictor.predict(&query)?;
             pred.validate(&query, &name)?;
             let e = score(&query, scene, ep, &pred, cfg);

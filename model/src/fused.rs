@@ -1,5 +1,7 @@
-//! Hand-written CPU kernels for the network's convolutions on burn's `flex` backend, with their
-//! own backward pass (a burn backend extension).
+//! Hand-written CPU kernels for the network's hot operations on burn's `flex` backend, each
+//! with its own backward pass (a burn backend extension): the 3x3 and 1x1 convolutions, the
+//! ConvLSTM state update and the encoder's ReLU + 2x2 max-pooling. Other backends (`cuda`,
+//! `wgpu`) keep burn's own operations ([`supported`] decides).
 //!
 //! Why: composed from burn's tensor operations, a 3x3 convolution as im2col + matmul spent most
 //! of a training step outside the multiplications. The nine shifted slices and their `cat` are
@@ -7,7 +9,8 @@
 //! by a lazily transposed patch matrix, which gemm packs element by element (5x slower than the
 //! same product on contiguous operands, measured). Here the forward builds the patch matrix in
 //! one pass and keeps it, and the backward is three gemm calls on contiguous operands plus one
-//! col2im pass. Other backends (`cuda`, `wgpu`) keep burn's own convolution.
+//! col2im pass. The cell and the pooling replace a dozen element-wise passes (and burn's
+//! pooling with indices) by one pass each way. The README's speed section has the profile.
 //!
 //! Layouts are PyTorch's: activations `[batch, channels, height, width]`, weights
 //! `[out, in, k, k]`, so the weight is already the `[out, in * k * k]` matrix that multiplies
@@ -32,10 +35,11 @@ pub trait InferOps: Backend {
     /// The ConvLSTM state update from the gate pre-activations `[b, 4h, H, W]` (order i, f, o,
     /// g) and the cell state `[b, h, H, W]`: `[h', c']` stacked along channels, `[b, 2h, H, W]`.
     fn lstm_cell(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// `max_pool_2x2(relu(x))` for `x` `[b, c, H, W]` with even `H` and `W`: `[b, c, H/2, W/2]`.
+    fn relu_max_pool2(x: FloatTensor<Self>) -> FloatTensor<Self>;
 }
 
-/// Whether [`conv_same`] runs the fused kernels: tensors on the `flex` device, with or without
-/// autodiff.
+/// Whether the kernels here apply: tensors on the `flex` device, with or without autodiff.
 pub fn supported(device: &Device) -> bool {
     *device == Device::flex() || *device == Device::flex().autodiff()
 }
@@ -47,6 +51,13 @@ pub fn lstm_cell(gates: Tensor<4>, c: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
     let out = <burn::backend::Dispatch as InferOps>::lstm_cell(gates.into_dispatch(), c.into_dispatch());
     let out = Tensor::<4>::from_dispatch(out);
     (out.clone().slice([0..b, 0..h, 0..height, 0..width]), out.slice([0..b, h..2 * h, 0..height, 0..width]))
+}
+
+/// [`InferOps::relu_max_pool2`] on high-level tensors: the encoder's `pool(relu(conv))` in one
+/// pass (ReLU and max commute), its backward routing each gradient to the window's first
+/// maximum as burn's and PyTorch's pooling do. Only for [`supported`] devices.
+pub fn relu_max_pool2(x: Tensor<4>) -> Tensor<4> {
+    Tensor::from_dispatch(<burn::backend::Dispatch as InferOps>::relu_max_pool2(x.into_dispatch()))
 }
 
 /// [`InferOps::conv_same`] on high-level tensors (`x` `[b, c, h, w]`, `weight` `[o, c, k, k]`
@@ -67,6 +78,10 @@ impl InferOps for Flex {
 
     fn lstm_cell(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self> {
         lstm_forward(&gates, &c).0
+    }
+
+    fn relu_max_pool2(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        pool_forward(&x)
     }
 }
 
@@ -130,6 +145,15 @@ impl<C: CheckpointStrategy> InferOps for Autodiff<Flex, C> {
         }
     }
 
+    fn relu_max_pool2(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        let prep = PoolBackward.prepare::<C>([x.node()]).compute_bound().stateful();
+        let out = pool_forward(x.primitive());
+        match prep {
+            OpsKind::Tracked(prep) => prep.finish(x.primitive().clone(), out),
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        }
+    }
+
     fn lstm_cell(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self> {
         let prep = LstmBackward.prepare::<C>([gates.node(), c.node()]).compute_bound().stateful();
         let (out, state) = lstm_forward(gates.primitive(), c.primitive());
@@ -138,6 +162,71 @@ impl<C: CheckpointStrategy> InferOps for Autodiff<Flex, C> {
             OpsKind::UnTracked(prep) => prep.finish(out),
         }
     }
+}
+
+#[derive(Debug)]
+struct PoolBackward;
+
+impl Backward<Flex, 1> for PoolBackward {
+    /// The pooled input (a reference to the convolution's output, not a copy).
+    type State = FlexTensor;
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        if let [Some(node)] = ops.parents {
+            grads.register::<Flex>(node.id, pool_backward(&ops.state, &grad));
+        }
+    }
+}
+
+/// The window's first maximum as (offset in the 2x2 window: 0 top-left .. 3 bottom-right, value).
+#[inline(always)]
+fn window_max(plane: &[f32], w: usize, i: usize, j: usize) -> (usize, f32) {
+    let (r0, r1) = (2 * i * w + 2 * j, (2 * i + 1) * w + 2 * j);
+    let cand = [plane[r0], plane[r0 + 1], plane[r1], plane[r1 + 1]];
+    let mut best = (0, cand[0]);
+    for (k, v) in cand.into_iter().enumerate().skip(1) {
+        if v > best.1 {
+            best = (k, v);
+        }
+    }
+    best
+}
+
+fn pool_forward(x: &FlexTensor) -> FlexTensor {
+    let [b, c, h, w] = dims4(x);
+    assert!(h % 2 == 0 && w % 2 == 0, "relu_max_pool2: even height and width, got {h} x {w}");
+    let (oh, ow) = (h / 2, w / 2);
+    let data = f32_data(x);
+    let mut out = zeroed(b * c * oh * ow);
+    out.par_chunks_mut(oh * ow).zip(data.par_chunks(h * w)).for_each(|(o, plane)| {
+        for i in 0..oh {
+            for j in 0..ow {
+                o[i * ow + j] = window_max(plane, w, i, j).1.max(0.0);
+            }
+        }
+    });
+    tensor(out, [b, c, oh, ow])
+}
+
+fn pool_backward(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
+    let [b, c, h, w] = dims4(x);
+    let (oh, ow) = (h / 2, w / 2);
+    let data = f32_data(x);
+    let g = f32_data(grad);
+    let mut dx = zeroed(b * c * h * w);
+    dx.par_chunks_mut(h * w).zip(data.par_chunks(h * w)).zip(g.par_chunks(oh * ow)).for_each(|((d, plane), g)| {
+        for i in 0..oh {
+            for j in 0..ow {
+                let (k, v) = window_max(plane, w, i, j);
+                // ReLU passes no gradient where the window's maximum is not positive.
+                if v > 0.0 {
+                    d[(2 * i + k / 2) * w + 2 * j + k % 2] = g[i * ow + j];
+                }
+            }
+        }
+    });
+    tensor(dx, [b, c, h, w])
 }
 
 /// What the cell's backward pass needs: the activated gates `[b, 4h, H, W]` (σi, σf, σo,
@@ -168,53 +257,89 @@ impl Backward<Flex, 2> for LstmBackward {
     }
 }
 
-fn sigmoid(x: f32) -> f32 {
-    // As burn's: no overflow of exp for large |x|.
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
-    }
+/// `e^x` to within 2.5e-7 relative for |x| < 87 (clamped beyond), branch-free so that loops
+/// over slices vectorise: `e^x = 2^n · e^r` with `n` the nearest integer of `x log2 e`,
+/// `r = x - n ln 2` computed in two parts (Cody and Waite: `ln 2` split so that `n · LN2_HI`
+/// is exact), `e^r` (|r| <= ln 2 / 2) from its degree-7 Taylor polynomial and `2^n` built in
+/// the exponent bits. libm's scalar `expf`/`tanhf` calls were a tenth of a training step.
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let x = x.clamp(-87.0, 88.0);
+    // Round to nearest by the 1.5 * 2^23 trick: `f32::round` is a libm call on baseline x86-64
+    // and would keep the loop scalar.
+    const ROUND: f32 = 12_582_912.0;
+    let n = (x * std::f32::consts::LOG2_E + ROUND) - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (1.0 / 2.0
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
 }
 
-/// One pass over every (batch, hidden channel) plane: activations, `c'`, `h'`.
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+}
+
+/// Elements per parallel task of the element-wise kernels (big enough to amortise rayon's
+/// hand-off, small enough to split one image's planes across both cores).
+const CHUNK: usize = 8192;
+
+/// Activations, `c'`, `h'` and `tanh(c')`, in parallel over chunks of each image's planes.
 fn lstm_forward(gates: &FlexTensor, c: &FlexTensor) -> (FlexTensor, LstmState) {
     let [batch, hidden, height, width] = dims4(c);
-    let n = height * width;
+    let m = hidden * height * width;
     assert_eq!(dims4(gates), [batch, 4 * hidden, height, width], "lstm_cell: gates must be [b, 4h, H, W]");
     let g = f32_data(gates);
     let c_prev = f32_data(c);
-    let mut activated = vec![0.0f32; batch * 4 * hidden * n];
-    let mut out = vec![0.0f32; batch * 2 * hidden * n];
-    let mut tanh_c = vec![0.0f32; batch * hidden * n];
-    activated
-        .par_chunks_mut(4 * hidden * n)
-        .zip(out.par_chunks_mut(2 * hidden * n))
-        .zip(tanh_c.par_chunks_mut(hidden * n))
-        .enumerate()
-        .for_each(|(b, ((act, hc), tc))| {
-            let gb = &g[b * 4 * hidden * n..(b + 1) * 4 * hidden * n];
-            let cb = &c_prev[b * hidden * n..(b + 1) * hidden * n];
-            for (k, (a, x)) in act.chunks_mut(hidden * n).zip(gb.chunks(hidden * n)).enumerate() {
-                if k == 3 {
-                    a.iter_mut().zip(x).for_each(|(a, x)| *a = x.tanh());
-                } else {
-                    a.iter_mut().zip(x).for_each(|(a, x)| *a = sigmoid(*x));
+    let mut activated = zeroed(batch * 4 * m);
+    let mut out = zeroed(batch * 2 * m);
+    let mut tanh_c = zeroed(batch * m);
+    for b in 0..batch {
+        let gb = &g[b * 4 * m..(b + 1) * 4 * m];
+        let cb = &c_prev[b * m..(b + 1) * m];
+        let act = &mut activated[b * 4 * m..(b + 1) * 4 * m];
+        let (si, rest) = act.split_at_mut(m);
+        let (sf, rest) = rest.split_at_mut(m);
+        let (so, tg) = rest.split_at_mut(m);
+        let (h_out, c_out) = out[b * 2 * m..(b + 1) * 2 * m].split_at_mut(m);
+        let tc = &mut tanh_c[b * m..(b + 1) * m];
+        (
+            si.par_chunks_mut(CHUNK),
+            sf.par_chunks_mut(CHUNK),
+            so.par_chunks_mut(CHUNK),
+            tg.par_chunks_mut(CHUNK),
+            h_out.par_chunks_mut(CHUNK),
+            c_out.par_chunks_mut(CHUNK),
+            tc.par_chunks_mut(CHUNK),
+        )
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(k, (si, sf, so, tg, h, cn, tc))| {
+                let at = |gate: usize| &gb[gate * m + k * CHUNK..gate * m + k * CHUNK + si.len()];
+                let (xi, xf, xo, xg) = (at(0), at(1), at(2), at(3));
+                let cp = &cb[k * CHUNK..k * CHUNK + si.len()];
+                for j in 0..si.len() {
+                    si[j] = sigmoid(xi[j]);
+                    sf[j] = sigmoid(xf[j]);
+                    so[j] = sigmoid(xo[j]);
+                    tg[j] = tanh(xg[j]);
+                    let c_new = sf[j] * cp[j] + si[j] * tg[j];
+                    let t = tanh(c_new);
+                    cn[j] = c_new;
+                    tc[j] = t;
+                    h[j] = so[j] * t;
                 }
-            }
-            let (si, rest) = act.split_at(hidden * n);
-            let (sf, rest) = rest.split_at(hidden * n);
-            let (so, tg) = rest.split_at(hidden * n);
-            let (h_out, c_out) = hc.split_at_mut(hidden * n);
-            for j in 0..hidden * n {
-                let c_new = sf[j] * cb[j] + si[j] * tg[j];
-                let t = c_new.tanh();
-                c_out[j] = c_new;
-                tc[j] = t;
-                h_out[j] = so[j] * t;
-            }
-        });
+            });
+    }
     let state = LstmState {
         activated: tensor(activated, [batch, 4 * hidden, height, width]),
         c: c.to_contiguous(),
@@ -232,30 +357,42 @@ fn lstm_backward(state: &LstmState, grad: &FlexTensor, want_c: bool) -> (FlexTen
     let c_prev = f32_data(&state.c);
     let tanh_c = f32_data(&state.tanh_c);
     let grad = f32_data(grad);
-    let mut d_gates = vec![0.0f32; batch * 4 * m];
-    let mut d_c = vec![0.0f32; if want_c { batch * m } else { 0 }];
-    let rows: Vec<(usize, &mut [f32])> = d_gates.chunks_mut(4 * m).enumerate().collect();
-    let mut dc_rows: Vec<Option<&mut [f32]>> =
-        if want_c { d_c.chunks_mut(m).map(Some).collect() } else { (0..batch).map(|_| None).collect() };
-    rows.into_par_iter().zip(dc_rows.par_iter_mut()).for_each(|((b, dg), dc)| {
+    let mut d_gates = zeroed(batch * 4 * m);
+    // Without a cell-state gradient, the kernel writes into a scratch buffer that is dropped.
+    let mut d_c = zeroed(batch * m);
+    for b in 0..batch {
         let a = &act[b * 4 * m..(b + 1) * 4 * m];
         let (si, sf, so, tg) = (&a[..m], &a[m..2 * m], &a[2 * m..3 * m], &a[3 * m..]);
         let (dh, dcn) = (&grad[b * 2 * m..b * 2 * m + m], &grad[b * 2 * m + m..(b + 1) * 2 * m]);
         let (cb, tc) = (&c_prev[b * m..(b + 1) * m], &tanh_c[b * m..(b + 1) * m]);
+        let dg = &mut d_gates[b * 4 * m..(b + 1) * 4 * m];
         let (di, rest) = dg.split_at_mut(m);
         let (df, rest) = rest.split_at_mut(m);
         let (d_o, dgg) = rest.split_at_mut(m);
-        for j in 0..m {
-            let dc_total = dcn[j] + dh[j] * so[j] * (1.0 - tc[j] * tc[j]);
-            d_o[j] = dh[j] * tc[j] * so[j] * (1.0 - so[j]);
-            di[j] = dc_total * tg[j] * si[j] * (1.0 - si[j]);
-            dgg[j] = dc_total * si[j] * (1.0 - tg[j] * tg[j]);
-            df[j] = dc_total * cb[j] * sf[j] * (1.0 - sf[j]);
-            if let Some(dc) = dc.as_deref_mut() {
-                dc[j] = dc_total * sf[j];
-            }
-        }
-    });
+        let dc = &mut d_c[b * m..(b + 1) * m];
+        (
+            di.par_chunks_mut(CHUNK),
+            df.par_chunks_mut(CHUNK),
+            d_o.par_chunks_mut(CHUNK),
+            dgg.par_chunks_mut(CHUNK),
+            dc.par_chunks_mut(CHUNK),
+        )
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(k, (di, df, d_o, dgg, dc))| {
+                let r = k * CHUNK..k * CHUNK + di.len();
+                let (si, sf, so, tg) = (&si[r.clone()], &sf[r.clone()], &so[r.clone()], &tg[r.clone()]);
+                let (dh, dcn, cb, tc) = (&dh[r.clone()], &dcn[r.clone()], &cb[r.clone()], &tc[r]);
+                for j in 0..di.len() {
+                    let dc_total = dcn[j] + dh[j] * so[j] * (1.0 - tc[j] * tc[j]);
+                    d_o[j] = dh[j] * tc[j] * so[j] * (1.0 - so[j]);
+                    di[j] = dc_total * tg[j] * si[j] * (1.0 - si[j]);
+                    dgg[j] = dc_total * si[j] * (1.0 - tg[j] * tg[j]);
+                    df[j] = dc_total * cb[j] * sf[j] * (1.0 - sf[j]);
+                    dc[j] = dc_total * sf[j];
+                }
+            });
+    }
     let d_c = want_c.then(|| tensor(d_c, [batch, hidden, height, width]));
     (tensor(d_gates, [batch, 4 * hidden, height, width]), d_c)
 }
@@ -265,6 +402,16 @@ fn f32_data(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
         Some(s) => std::borrow::Cow::Borrowed(s),
         None => std::borrow::Cow::Owned(t.to_contiguous().as_slice::<f32>().expect("contiguous f32").to_vec()),
     }
+}
+
+/// A zero-filled buffer, written by the program rather than requested zeroed from the
+/// allocator: `vec![0.0; n]` becomes `calloc`, which for buffers this large maps fresh pages
+/// that the kernel must fault in and clear on every step (the top item of a profile), where a
+/// plain allocation reuses memory that a previous step freed.
+fn zeroed(len: usize) -> Vec<f32> {
+    let mut v = Vec::with_capacity(len);
+    v.resize(len, 0.0);
+    v
 }
 
 fn tensor(values: Vec<f32>, shape: impl Into<Vec<usize>>) -> FlexTensor {
@@ -344,7 +491,7 @@ fn conv_forward(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor) -> (Flex
         x.to_contiguous().reshape([batch, rows, n].into())
     } else {
         let x_data = f32_data(x);
-        let mut p = vec![0.0f32; batch * rows * n];
+        let mut p = zeroed(batch * rows * n);
         for (xb, pb) in x_data.chunks(cin * n).zip(p.chunks_mut(rows * n)) {
             im2col3(xb, cin, height, width, pb);
         }
@@ -390,7 +537,7 @@ fn conv_backward(
             return dp.reshape([s.batch, s.cin, s.height, s.width].into());
         }
         let dp_data = f32_data(&dp);
-        let mut dx = vec![0.0f32; s.batch * s.cin * n];
+        let mut dx = zeroed(s.batch * s.cin * n);
         for (dpb, dxb) in dp_data.chunks(rows * n).zip(dx.chunks_mut(s.cin * n)) {
             col2im3(dpb, s.cin, s.height, s.width, dxb);
         }
@@ -408,6 +555,41 @@ mod tests {
 
     fn max_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
         (a - b).abs().max().into_scalar()
+    }
+
+    #[test]
+    fn the_fused_relu_pooling_and_its_gradient_equal_burns() {
+        use burn::nn::pool::MaxPool2dConfig;
+        use burn::tensor::activation::relu;
+        let device = Device::flex().autodiff();
+        // Integer-valued inputs make ties (and all-negative windows) common.
+        let x = (Tensor::<4>::random([2, 3, 6, 8], Distribution::Default, &device) * 6.0 - 3.0).round().require_grad();
+        let w = Tensor::<4>::random([2, 3, 3, 4], Distribution::Default, &device);
+        let ours = relu_max_pool2(x.clone());
+        let theirs = MaxPool2dConfig::new([2, 2]).init().forward(relu(x.clone()));
+        assert_eq!(max_diff(ours.clone(), theirs.clone()), 0.0);
+        let g1 = (ours * w.clone()).sum().backward();
+        let g2 = (theirs * w).sum().backward();
+        let grad = |g| Tensor::<4>::from_inner(x.grad(g).unwrap());
+        assert_eq!(max_diff(grad(&g1), grad(&g2)), 0.0);
+    }
+
+    #[test]
+    fn the_fast_exponential_and_activations_are_accurate() {
+        let (mut worst_exp, mut worst_act) = (0.0f64, 0.0f64);
+        for i in -200_000..=200_000 {
+            let x = i as f32 * 4.3e-4; // -86 .. 86
+            let want = (x as f64).exp();
+            worst_exp = worst_exp.max(((exp(x) as f64) - want).abs() / want);
+            let x = x / 8.0; // activations over -10.75 .. 10.75
+            let s = 1.0 / (1.0 + (-(x as f64)).exp());
+            worst_act = worst_act.max((sigmoid(x) as f64 - s).abs()).max((tanh(x) as f64 - (x as f64).tanh()).abs());
+        }
+        assert!(worst_exp < 3e-7, "exp relative error {worst_exp}");
+        assert!(worst_act < 3e-7, "activation absolute error {worst_act}");
+        // Saturation without overflow or NaN far outside the range.
+        assert!(sigmoid(-1e4) < 1e-37);
+        assert_eq!((sigmoid(1e4), tanh(-1e4), tanh(1e4)), (1.0, -1.0, 1.0));
     }
 
     #[test]

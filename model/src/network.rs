@@ -325,9 +325,9 @@ impl InferNet {
     /// - `x`: `[batch, in_channels, height, width]`, height and width divisible by 8
     /// - output: `[batch, 1, height, width]`
     pub fn forward(&self, x: Tensor<4>, state: &NetState) -> (Tensor<4>, NetState) {
-        let a1 = self.pool.forward(relu(conv(&self.conv1, x)));
-        let a2 = self.pool.forward(relu(conv(&self.conv2, a1.clone())));
-        let a3 = self.pool.forward(relu(conv(&self.conv3, a2.clone())));
+        let a1 = self.relu_pool(conv(&self.conv1, x));
+        let a2 = self.relu_pool(conv(&self.conv2, a1.clone()));
+        let a3 = self.relu_pool(conv(&self.conv3, a2.clone()));
         let (mid, mid_state) = match (&self.lstm, &state.mid) {
             (Some(cell), Some(s)) => {
                 let s = cell.forward(a3, s);
@@ -341,6 +341,11 @@ impl InferNet {
         let d = relu(deconv(&self.deconv2, d)) + s1;
         let d = relu(deconv(&self.deconv1, d));
         (conv(&self.classifier, d), NetState { mid: mid_state, skip1: skip1_state, skip2: skip2_state })
+    }
+
+    /// `pool(relu(x))`: one fused pass on the `flex` backend.
+    fn relu_pool(&self, x: Tensor<4>) -> Tensor<4> {
+        if crate::fused::supported(&x.device()) { crate::fused::relu_max_pool2(x) } else { self.pool.forward(relu(x)) }
     }
 
     /// A skip path's contribution `relu(skip(x))` and its next state.

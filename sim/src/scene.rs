@@ -449,6 +449,71 @@ impl Scene {
         s
     }
 
+    /// The same scene at another frame rate (faster or slower, any ratio), by linear
+    /// interpolation between the two recorded frames around each new time `j / rate`: ego pose
+    /// and every agent present in both (heading along the shorter arc; footprint of the
+    /// earlier frame). At a recorded time the frame is kept exactly; between frames an agent
+    /// seen in only one of them is left out. A per-frame map georeference takes the nearer
+    /// recorded frame's. This is the paper's frame-rate ablation (Fig. 5b: 60-150% of 10 Hz).
+    pub fn resampled(&self, rate: f64) -> Scene {
+        assert!(rate > 0.0 && rate.is_finite(), "a frame rate is positive");
+        let k = self.frame_rate / rate;
+        if (k - k.round()).abs() < 1e-9 && k.round() >= 1.0 {
+            return self.subsampled(k.round() as usize);
+        }
+        let mut s = self.clone();
+        let (Some(first), Some(last)) = (self.frames.first(), self.frames.last()) else {
+            s.frame_rate = rate;
+            return s;
+        };
+        let span = last.time - first.time;
+        let count = (span * rate + 1e-9).floor() as usize + 1;
+        let mut nearest = Vec::with_capacity(count);
+        let mut frames = Vec::with_capacity(count);
+        let mut i = 0;
+        for j in 0..count {
+            let t = first.time + j as f64 / rate;
+            while i + 1 < self.frames.len() && self.frames[i + 1].time <= t + 1e-9 {
+                i += 1;
+            }
+            let a = &self.frames[i];
+            let Some(b) = self.frames.get(i + 1).filter(|_| t > a.time + 1e-9) else {
+                nearest.push(i);
+                frames.push(Frame { time: t, ..a.clone() });
+                continue;
+            };
+            let w = (t - a.time) / (b.time - a.time);
+            nearest.push(if w < 0.5 { i } else { i + 1 });
+            let lerp = |p: Point2<f64>, q: Point2<f64>| p + (q - p) * w;
+            let angle = |x: f64, y: f64| wrap_angle(x + wrap_angle(y - x) * w);
+            let agents = a
+                .agents
+                .iter()
+                .filter_map(|x| {
+                    let y = b.agent(x.id)?;
+                    Some(AgentState {
+                        position: lerp(x.position, y.position),
+                        heading: angle(x.heading, y.heading),
+                        speed: x.speed.zip(y.speed).map(|(u, v)| u + (v - u) * w),
+                        ..*x
+                    })
+                })
+                .collect();
+            let ego =
+                Pose2 { position: lerp(a.ego.position, b.ego.position), heading: angle(a.ego.heading, b.ego.heading) };
+            frames.push(Frame { time: t, ego, agents });
+        }
+        s.frames = frames;
+        s.frame_rate = rate;
+        for layer in &mut s.map {
+            if let MapLayer::Raster(RasterLayer { georef: Georef::PerFrame(v), .. }) = layer {
+                *v = nearest.iter().map(|&i| v[i.min(v.len() - 1)]).collect();
+            }
+        }
+        s.provenance.transforms.push(format!("resampled to {rate} Hz"));
+        s
+    }
+
     /// The mirror image of the scene: a right-hand scene becomes a geometrically valid
     /// left-hand one.
     ///
@@ -464,26 +529,80 @@ impl Scene {
 mod tests {
     use super::*;
 
-    #[test]
-    fn subsampling_keeps_every_kth_frame_its_time_and_its_georeference() {
-        let frames: Vec<Frame> = (0..7)
-            .map(|i| Frame { time: i as f64 / 10.0, ego: Pose2::new(i as f64, 0.0, 0.0), agents: vec![] })
-            .collect();
-        let georefs =
-            (0..7).map(|i| Affine2 { translation: nalgebra::Vector2::new(i as f64, 0.0), ..Affine2::identity() });
+    /// A 10 Hz scene of `frames` with a one-pixel map whose georeference of frame `i` is a
+    /// translation by `i` (so tests can see which frame's georeference a frame got).
+    fn with_per_frame_map(frames: Vec<Frame>) -> Scene {
+        let georefs = (0..frames.len())
+            .map(|i| Affine2 { translation: nalgebra::Vector2::new(i as f64, 0.0), ..Affine2::identity() });
         let raster = RasterLayer {
             classes: Arc::new(ClassRaster { width: 1, height: 1, data: vec![1] }),
             class_channels: vec![(1, StaticChannel::Road)],
             georef: Georef::PerFrame(georefs.collect()),
             interpolation: Interpolation::Nearest,
         };
-        let scene = Scene {
+        Scene {
             provenance: Provenance::new("t", "t"),
             frame_rate: 10.0,
             handedness: Handedness::Right,
             frames,
             map: vec![MapLayer::Raster(raster)],
+        }
+    }
+
+    #[test]
+    fn resampling_interpolates_poses_and_agents_at_the_new_times() {
+        // Ego along +x at 10 m/s, one agent turning from heading 170 deg to -170 deg (across
+        // the wrap), another seen only in the first two frames; recorded at 10 Hz.
+        let agent = |id: u32, x: f64, heading_deg: f64| AgentState {
+            id: AgentId(id),
+            class: AgentClass::Car,
+            position: Point2::new(x, 5.0),
+            heading: heading_deg.to_radians(),
+            length: 4.0,
+            width: 1.8,
+            speed: Some(x),
         };
+        let frames: Vec<Frame> = (0..5)
+            .map(|i| {
+                let mut agents = vec![agent(1, i as f64, 170.0 + 5.0 * i as f64)];
+                if i < 2 {
+                    agents.push(agent(2, 0.0, 0.0));
+                }
+                Frame { time: i as f64 / 10.0, ego: Pose2::new(i as f64, 0.0, 0.0), agents }
+            })
+            .collect();
+        let scene = with_per_frame_map(frames);
+
+        let fast = scene.resampled(25.0);
+        assert_eq!(fast.frame_rate, 25.0);
+        assert_eq!(fast.frames.len(), 11); // 0 .. 0.4 s every 0.04 s
+        let f = &fast.frames[3]; // t = 0.12 s: 20% of the way from frame 1 to frame 2
+        assert!((f.time - 0.12).abs() < 1e-12);
+        assert!((f.ego.position.x - 1.2).abs() < 1e-9);
+        let a = f.agent(AgentId(1)).unwrap();
+        assert!((a.position.x - 1.2).abs() < 1e-9 && (a.speed.unwrap() - 1.2).abs() < 1e-9);
+        assert!((a.heading.to_degrees() - 176.0).abs() < 1e-9, "{}", a.heading.to_degrees());
+        assert!(f.agent(AgentId(2)).is_none(), "seen in frame 1 only: not interpolated");
+        assert!(fast.frames[0].agent(AgentId(2)).is_some(), "recorded times keep every agent");
+        // Across the wrap: frame 2 -> 3 goes 180 -> 185 (= -175) deg the short way.
+        let across = fast.frames[6].agent(AgentId(1)).unwrap().heading.to_degrees(); // t = 0.24 s
+        assert!((wrap_angle((across - 182.0).to_radians())).abs() < 1e-9, "{across}");
+
+        let slow = scene.resampled(7.5);
+        assert_eq!(slow.frames.len(), 4); // 0, 0.133, 0.267, 0.4 s
+        assert!((slow.frames[1].ego.position.x - 4.0 / 3.0).abs() < 1e-9);
+        let MapLayer::Raster(r) = &slow.map[0] else { unreachable!() };
+        let nearest: Vec<f64> = (0..4).map(|j| r.georef.at(j).translation.x).collect();
+        assert_eq!(nearest, vec![0.0, 1.0, 3.0, 4.0], "each frame takes the nearer recorded georeference");
+        assert_eq!(scene.resampled(5.0), scene.subsampled(2), "integer factors thin exactly");
+    }
+
+    #[test]
+    fn subsampling_keeps_every_kth_frame_its_time_and_its_georeference() {
+        let frames: Vec<Frame> = (0..7)
+            .map(|i| Frame { time: i as f64 / 10.0, ego: Pose2::new(i as f64, 0.0, 0.0), agents: vec![] })
+            .collect();
+        let scene = with_per_frame_map(frames);
         let s = scene.subsampled(3);
         assert_eq!(s.frame_rate, 10.0 / 3.0);
         let times: Vec<f64> = s.frames.iter().map(|f| f.time).collect();

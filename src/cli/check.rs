@@ -18,8 +18,8 @@ pub enum CheckCommand {
     /// rate) degrades beyond a ratio or a gap, at any horizon, relative to its reference domain.
     ///
     /// Domains: `rht` / `lht` (the data as right- or left-hand traffic: scenes of the other
-    /// handedness are mirrored) or a frame rate such as `5hz` (scenes at that rate, or at an
-    /// integer multiple of it thinned to it). `--test-data` takes the shifted domain from
+    /// handedness are mirrored) or a frame rate such as `5hz` or `15hz` (scenes resampled to
+    /// it: thinned for integer factors, interpolated otherwise). `--test-data` takes the shifted domain from
     /// another dataset (for instance a synthetic set generated at 15 Hz).
     ///
     /// Example for CI: `infer check transfer --model runs/a/best --train-domain rht
@@ -111,28 +111,11 @@ impl Domain {
             Domain::Traffic(h) => {
                 scenes.iter().map(|s| if s.handedness == h { s.clone() } else { s.mirrored() }).collect()
             }
-            Domain::Rate(r) => scenes
-                .iter()
-                .filter_map(|s| {
-                    let k = s.frame_rate / r;
-                    if (k - 1.0).abs() < 1e-9 {
-                        Some(s.clone())
-                    } else if k > 1.5 && (k - k.round()).abs() < 1e-9 {
-                        Some(s.subsampled(k.round() as usize))
-                    } else {
-                        None
-                    }
-                })
-                .collect(),
+            // Integer factors thin exactly; any other rate (faster too) interpolates.
+            Domain::Rate(r) => scenes.iter().map(|s| s.resampled(r)).collect(),
         };
         if out.is_empty() {
-            let rates: std::collections::BTreeSet<String> =
-                scenes.iter().map(|s| infer_sim::synth::scenes::fmt_rate(s.frame_rate)).collect();
-            bail!(
-                "no scene can be brought to {} (the data has rates {:?} Hz; a rate domain needs that rate or an integer multiple)",
-                self.name(),
-                rates
-            );
+            bail!("no scene to bring to {}", self.name());
         }
         Ok(out)
     }
@@ -166,8 +149,10 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     eval.bootstrap = 200;
     let predictor = model(&args.model, &mut eval)?;
     let (ref_name, shift_name) = (args.train_domain.name(), args.test_domain.name());
-    let a = score(&eval, &format!("{name} as {ref_name}"), &reference, predictor.as_ref())?;
-    let b = score(&eval, &format!("{test_name} as {shift_name}"), &shifted, predictor.as_ref())?;
+    // Folds come from the data before either shift, so `--only-fold` is the same vehicles in both.
+    let a = score(&eval, &format!("{name} as {ref_name}"), &reference, Some(&scenes), None, predictor.as_ref())?;
+    let b =
+        score(&eval, &format!("{test_name} as {shift_name}"), &shifted, Some(&test_scenes), None, predictor.as_ref())?;
     let bounds = TransferBounds { max_ratio: args.max_ratio, max_gap_m: args.max_gap };
     let check = TransferCheck::new(&a, &b, &ref_name, &shift_name, bounds);
     print!("{}", check.to_table());

@@ -8,8 +8,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, MarkovFilter};
 use infer_eval::{
-    AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, assign_folds, evaluate,
-    select_episodes,
+    AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, assign_folds, carry_folds,
+    evaluate_observed, select_episodes,
 };
 use infer_sim::{GridSpec, Scene};
 
@@ -68,12 +68,23 @@ pub struct EvalArgs {
     #[arg(long, value_enum, default_value_t = DeviceArg::Flex)]
     pub device: DeviceArg,
     /// Bring every scene to this domain first: `rht` / `lht` (scenes of the other handedness
-    /// are mirrored) or a frame rate such as `5hz` (scenes thinned to it); repeatable.
+    /// are mirrored) or a frame rate such as `5hz` or `7.5hz` (scenes resampled to it);
+    /// repeatable.
     #[arg(long, value_name = "rht|lht|RATEhz")]
     pub domain: Vec<super::check::Domain>,
     /// Test-time channel ablation: remove these static layers from every scene.
     #[arg(long, value_enum, value_delimiter = ',', value_name = "LAYER,...")]
     pub drop: Vec<DropLayer>,
+    /// What the predictor observes (it is always scored against the labels): `labels`, or
+    /// `detections`: KITTI's det_02_pointrcnn boxes, each labelled vehicle associated with its
+    /// nearest detection within 2 m (missed ones coast on their label; unmatched detections
+    /// are extra vehicles; raw drives, which have no detections, keep their labels).
+    #[arg(long, value_enum, default_value_t = InputsArg::Labels)]
+    pub inputs: InputsArg,
+    /// Sensor noise: Gaussian noise of this many metres on every observed agent position
+    /// (and a quarter of it, in radians, on headings), per frame, seeded by --seed.
+    #[arg(long, default_value_t = 0.0, value_name = "METRES")]
+    pub position_noise: f64,
     /// Also write the report as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -81,6 +92,19 @@ pub struct EvalArgs {
     #[arg(long, value_name = "FILE")]
     pub markdown: Option<PathBuf>,
 }
+
+/// What `--inputs` shows the predictor.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputsArg {
+    /// The labelled boxes.
+    Labels,
+    /// KITTI's det_02_pointrcnn boxes.
+    Detections,
+}
+
+/// Gate of the nearest-detection association behind `--inputs detections`, metres (as `infer
+/// track`'s).
+const DETECTION_GATE_M: f64 = 2.0;
 
 /// A static layer removed by `--drop`.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -225,28 +249,86 @@ impl From<ProtocolArg> for Protocol {
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
-    let (scenes, name) = load_scenes(&args)?;
+    let loaded = load_scenes(&args)?;
     let predictor = build_predictor(&args)?;
-    let report = score(&args, &name, &scenes, predictor.as_ref())?;
+    let report = score(
+        &args,
+        &loaded.name,
+        &loaded.scenes,
+        loaded.fold_reference.as_deref(),
+        loaded.observed.as_deref(),
+        predictor.as_ref(),
+    )?;
     print!("{}", report.to_table());
     write_outputs(&args, &report)?;
     Ok(0)
 }
 
+/// Scenes ready to score.
+pub struct LoadedScenes {
+    /// The scenes `--data` names, mirrored, shifted to `--domain`s and stripped of `--drop`
+    /// layers as asked.
+    pub scenes: Vec<Scene>,
+    /// The dataset's name, with what was done to it.
+    pub name: String,
+    /// The scenes before `--domain` shifts, when there were any: folds are assigned on them
+    /// and carried over ([`infer_eval::carry_folds`]), so a fold is the same vehicles in every
+    /// domain.
+    pub fold_reference: Option<Vec<Scene>>,
+    /// What the predictor observes instead of `scenes` (`--inputs detections`,
+    /// `--position-noise`), transformed like them.
+    pub observed: Option<Vec<Scene>>,
+}
+
 /// The scenes `--data` names (mirrored with `--mirror`) and the dataset's name.
-pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<(Vec<Scene>, String)> {
-    let (mut scenes, mut name) = args.data.load()?;
+pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<LoadedScenes> {
+    anyhow::ensure!(
+        args.position_noise.is_finite() && args.position_noise >= 0.0,
+        "--position-noise must be a distance in metres, got {}",
+        args.position_noise
+    );
+    let (mut scenes, mut name, mut observed) = match args.inputs {
+        InputsArg::Labels => {
+            let (scenes, name) = args.data.load()?;
+            (scenes, name, None)
+        }
+        InputsArg::Detections => {
+            anyhow::ensure!(args.data.is_kitti(), "--inputs detections needs the KITTI data (det_02_pointrcnn)");
+            let data = args.data.kitti.load()?;
+            let observed = data
+                .scenes
+                .iter()
+                .zip(&data.detection_boxes)
+                .map(|(s, b)| match b {
+                    Some(b) => infer_eval::observation::detector_scene(s, b, DETECTION_GATE_M),
+                    None => s.clone(),
+                })
+                .collect();
+            (data.scenes, "kitti observed through det_02_pointrcnn".to_string(), Some(observed))
+        }
+    };
+    if args.position_noise > 0.0 {
+        let base = observed.as_ref().unwrap_or(&scenes);
+        observed = Some(
+            base.iter().map(|s| infer_eval::observation::noisy_scene(s, args.position_noise, args.seed)).collect(),
+        );
+        name += &format!(" with {} m position noise", args.position_noise);
+    }
+    // Every transform below is applied to the observed copy too, so both stay frame for frame.
     if args.mirror {
         scenes = scenes.iter().map(Scene::mirrored).collect();
+        observed = observed.map(|o| o.iter().map(Scene::mirrored).collect());
         name += " (mirrored)";
     }
+    let fold_reference = (!args.domain.is_empty()).then(|| scenes.clone());
     for d in &args.domain {
         scenes = d.apply(&scenes)?;
+        observed = observed.map(|o| d.apply(&o)).transpose()?;
         name += &format!(" as {}", d.name());
     }
     if !args.drop.is_empty() {
         let drop: Vec<infer_sim::StaticChannel> = args.drop.iter().map(|d| d.channel()).collect();
-        for s in &mut scenes {
+        let strip = |s: &mut Scene| {
             s.map.retain_mut(|layer| match layer {
                 infer_sim::MapLayer::Vector(v) => !drop.contains(&v.channel),
                 infer_sim::MapLayer::Raster(r) => {
@@ -254,18 +336,38 @@ pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<(Vec<Scene>, String)> {
                     !r.class_channels.is_empty()
                 }
             });
+        };
+        scenes.iter_mut().for_each(strip);
+        if let Some(o) = observed.as_mut() {
+            o.iter_mut().for_each(strip);
         }
         let names: Vec<String> = args.drop.iter().map(|d| format!("{d:?}").to_lowercase()).collect();
         name += &format!(" without {}", names.join(", "));
     }
-    Ok((scenes, name))
+    Ok(LoadedScenes { scenes, name, fold_reference, observed })
 }
 
-/// Runs the suite for one predictor on already loaded scenes.
-pub fn score(args: &EvalArgs, dataset: &str, scenes: &[Scene], predictor: &dyn Predictor) -> anyhow::Result<AdeReport> {
+/// Runs the suite for one predictor on already loaded scenes. With `fold_reference` (the same
+/// scenes before a domain shift) folds are assigned there and carried over.
+pub fn score(
+    args: &EvalArgs,
+    dataset: &str,
+    scenes: &[Scene],
+    fold_reference: Option<&[Scene]>,
+    observed: Option<&[Scene]>,
+    predictor: &dyn Predictor,
+) -> anyhow::Result<AdeReport> {
     let (filter, split) = (filter_of(args.filter), split_of(args.split));
     let mut episodes = select_episodes(scenes, &filter, &GridSpec::PAPER);
-    let mut folds = assign_folds(&episodes, args.folds, split, args.seed)?;
+    // Sequence-wise folds depend only on the sequences, which no domain shift changes.
+    let mut folds = match fold_reference.filter(|_| split == SplitKind::Trajectories) {
+        Some(reference) => {
+            let ref_episodes = select_episodes(reference, &filter, &GridSpec::PAPER);
+            let ref_folds = assign_folds(&ref_episodes, args.folds, split, args.seed)?;
+            carry_folds(reference, &ref_episodes, &ref_folds, scenes, &episodes, args.folds)
+        }
+        None => assign_folds(&episodes, args.folds, split, args.seed)?,
+    };
     if let Some(only) = args.only_fold {
         anyhow::ensure!(only < args.folds, "--only-fold {only} must be below --folds {}", args.folds);
         let keep: Vec<bool> = folds.iter().map(|f| *f == only).collect();
@@ -287,7 +389,8 @@ pub fn score(args: &EvalArgs, dataset: &str, scenes: &[Scene], predictor: &dyn P
             .expect("valid template")
             .progress_chars("=> "),
     );
-    let report = evaluate(predictor, scenes, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
+    let observed = observed.unwrap_or(scenes);
+    let report = evaluate_observed(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
     bar.finish_and_clear();
     Ok(report)
 }

@@ -76,8 +76,8 @@ pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
 /// Series label of a cell within one test set.
 fn label(c: &CellResult) -> String {
     let mut s = c.cell.model.clone();
-    for part in [&c.cell.handedness, &c.cell.frame_rate] {
-        if part != "as is" {
+    for part in [&c.cell.handedness, &c.cell.frame_rate, &c.cell.inputs] {
+        if part != "as is" && part != "labels" {
             s += &format!(" {part}");
         }
     }
@@ -255,7 +255,7 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
         }
         seen.push(c.cell.model.clone());
         let eval = super::eval::EvalArgs::from_argv(&c.cell.args).context("re-reading a cell's arguments")?;
-        let (scenes, dataset) = super::eval::load_scenes(&eval)?;
+        let super::eval::LoadedScenes { scenes, name: dataset, .. } = super::eval::load_scenes(&eval)?;
         let predictor = super::eval::build_predictor(&eval)?;
         let mut episodes = select_episodes(&scenes, &super::eval::filter_of(eval.filter), &spec);
         let travel = |e: &infer_eval::Episode| {
@@ -336,19 +336,20 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
     }
     let horizons: Vec<f64> =
         r.cells.first().map(|c| c.horizons.iter().map(|h| h.horizon_s).collect()).unwrap_or_default();
-    html += "<h2>All cells</h2>\n<table id=\"cells\">\n<tr><th>model</th><th>test set</th><th>handedness</th><th>rate</th><th>channels</th>";
+    html += "<h2>All cells</h2>\n<table id=\"cells\">\n<tr><th>model</th><th>test set</th><th>handedness</th><th>rate</th><th>channels</th><th>inputs</th>";
     for h in &horizons {
         html += &format!("<th>{h} s</th>");
     }
     html += "</tr>\n";
     for c in &r.cells {
         html += &format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>",
             escape(&c.cell.model),
             escape(&c.cell.test_set),
             escape(&c.cell.handedness),
             escape(&c.cell.frame_rate),
-            escape(&c.cell.channels)
+            escape(&c.cell.channels),
+            escape(&c.cell.inputs)
         );
         for h in &c.horizons {
             html += &if h.n > 0 {

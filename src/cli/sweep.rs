@@ -118,12 +118,34 @@ pub struct Axes {
     /// Traffic handedness to bring the test data to (`rht`, `lht`); empty = as is.
     #[serde(default)]
     pub handedness: Vec<String>,
-    /// Test frame rates (`5`, `10`): scenes thinned to them; empty = as is.
+    /// Test frame rates (`5`, `7.5`, `15`): scenes resampled to them; empty = as is.
     #[serde(default)]
     pub frame_rate_hz: Vec<f64>,
     /// Channel ablations: `all`, `no-road`, `no-lane`, `no-obstacles`; empty = `all`.
     #[serde(default)]
     pub channels: Vec<String>,
+    /// What the predictor observes: `labels`, `detections` (KITTI's det_02_pointrcnn boxes),
+    /// `noise-<metres>` (labels with that much position noise: a sensor noise level), or
+    /// `detections+noise-<metres>`; empty = `labels`.
+    #[serde(default)]
+    pub inputs: Vec<String>,
+}
+
+/// The `infer eval` flags of one `axes.inputs` value.
+fn inputs_args(value: &str) -> anyhow::Result<Vec<String>> {
+    let mut args = Vec::new();
+    for part in value.split('+') {
+        if part == "labels" {
+            continue;
+        } else if part == "detections" {
+            args.extend(["--inputs".to_string(), "detections".to_string()]);
+        } else if let Some(m) = part.strip_prefix("noise-").and_then(|m| m.parse::<f64>().ok()).filter(|m| *m >= 0.0) {
+            args.extend(["--position-noise".to_string(), m.to_string()]);
+        } else {
+            bail!("`axes.inputs`: {value:?} is not labels, detections, noise-<metres> or detections+noise-<metres>");
+        }
+    }
+    Ok(args)
 }
 
 /// One cell's settings.
@@ -141,6 +163,9 @@ pub struct Cell {
     pub frame_rate: String,
     /// Channel ablation.
     pub channels: String,
+    /// What the predictor observed (`labels`, `detections`, `noise-0.3`).
+    #[serde(default = "labelled")]
+    pub inputs: String,
     /// The `infer eval` arguments.
     pub args: Vec<String>,
     /// Hash of everything the result depends on.
@@ -300,6 +325,10 @@ pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
+fn labelled() -> String {
+    "labels".into()
+}
+
 /// Every cell of the sweep with its `infer eval` arguments and cache key.
 pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
     anyhow::ensure!(!sweep.models.is_empty(), "`model`: a sweep needs at least one [[model]]");
@@ -330,6 +359,9 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
             "`axes.channels`: {c:?} is not all, no-road, no-lane or no-obstacles"
         );
     }
+    let inputs = if sweep.axes.inputs.is_empty() { vec!["labels".to_string()] } else { sweep.axes.inputs.clone() };
+    let inputs: Vec<(String, Vec<String>)> =
+        inputs.into_iter().map(|v| inputs_args(&v).map(|a| (v, a))).collect::<anyhow::Result<_>>()?;
     let mut cells = Vec::new();
     for m in &sweep.models {
         let (model_args, model_hash) = match (&m.baseline, &m.checkpoint) {
@@ -378,7 +410,7 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
             };
             for h in opt(&sweep.axes.handedness) {
                 for r in &rates {
-                    for c in &channels {
+                    for (c, (input, input_args)) in channels.iter().flat_map(|c| inputs.iter().map(move |i| (c, i))) {
                         let mut args = model_args.clone();
                         args.extend(data_args.clone());
                         for (k, v) in [
@@ -402,6 +434,7 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
                         if let Some(layer) = c.strip_prefix("no-") {
                             args.extend(["--drop".into(), layer.to_string()]);
                         }
+                        args.extend(input_args.iter().cloned());
                         let key = sha256_hex(
                             format!("{}|{model_hash}|{data_hash}|{}", env!("CARGO_PKG_VERSION"), args.join(" "))
                                 .as_bytes(),
@@ -414,6 +447,7 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
                             handedness: h.clone().unwrap_or_else(|| "as is".into()),
                             frame_rate: r.clone().unwrap_or_else(|| "as is".into()),
                             channels: c.clone(),
+                            inputs: input.clone(),
                             args,
                             key,
                         });
@@ -435,7 +469,9 @@ fn transfer_matrix(cells: &[CellResult]) -> TransferMatrix {
         .unwrap_or(0.0);
     let mut acc: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
     for c in cells.iter().filter(|c| c.cell.channels == "all") {
-        let test = format!("{} {} {}", c.cell.test_set, c.cell.handedness, c.cell.frame_rate).replace(" as is", "");
+        let test = format!("{} {} {} {}", c.cell.test_set, c.cell.handedness, c.cell.frame_rate, c.cell.inputs)
+            .replace(" as is", "")
+            .replace(" labels", "");
         if let Some(h) = c.horizons.iter().find(|h| h.horizon_s == horizon && h.n > 0) {
             acc.entry((c.cell.model_domain.clone(), test)).or_default().push(h.ade);
         }
@@ -463,17 +499,17 @@ pub fn to_markdown(r: &SweepResults) -> String {
     );
     let horizons: Vec<f64> =
         r.cells.first().map(|c| c.horizons.iter().map(|h| h.horizon_s).collect()).unwrap_or_default();
-    md += "| model | test set | handedness | rate | channels |";
+    md += "| model | test set | handedness | rate | channels | inputs |";
     for h in &horizons {
         md += &format!(" {h} s |");
     }
-    md += "\n|---|---|---|---|---|";
+    md += "\n|---|---|---|---|---|---|";
     md += &"---|".repeat(horizons.len());
     md.push('\n');
     for c in &r.cells {
         md += &format!(
-            "| {} | {} | {} | {} | {} |",
-            c.cell.model, c.cell.test_set, c.cell.handedness, c.cell.frame_rate, c.cell.channels
+            "| {} | {} | {} | {} | {} | {} |",
+            c.cell.model, c.cell.test_set, c.cell.handedness, c.cell.frame_rate, c.cell.channels, c.cell.inputs
         );
         for h in &c.horizons {
             md += &if h.n > 0 {

@@ -109,6 +109,9 @@ pub struct KittiDataset {
     /// Car detections (`det_02_pointrcnn`, type 2) per scene and frame: footprint centres in
     /// the scene's world frame; `None` for scenes without a detection file.
     pub detections: Vec<Option<Vec<Vec<Point2<f64>>>>>,
+    /// The same detections as boxes (centre, heading, length, width; class Car, id 0): what a
+    /// detector gives a predictor instead of labelled boxes ([`crate::observation`]).
+    pub detection_boxes: Vec<Option<Vec<Vec<AgentState>>>>,
 }
 
 struct Paths {
@@ -145,6 +148,7 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
     let mut scenes = Vec::new();
     let mut info = Vec::new();
     let mut all_detections = Vec::new();
+    let mut all_boxes = Vec::new();
     for name in &sequences {
         let labels = files::parse_labels(&paths.labels.join(format!("{name}.txt")))?;
         let pose_path = paths.poses.join(format!("{name}.txt"));
@@ -158,17 +162,29 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
         }
         let mut scene = tracking_scene(name, &labels, &poses);
         let det_path = paths.detections.join(format!("{name}.txt"));
-        let (detections, cars) = if det_path.exists() {
+        let (detections, cars, boxes) = if det_path.exists() {
             let rows = files::parse_detections(&det_path)?;
             let mut per_frame = vec![Vec::new(); poses.len()];
+            let mut boxes = vec![Vec::new(); poses.len()];
             for r in rows.iter().filter(|r| r.class_code == 2 && r.frame < poses.len()) {
-                per_frame[r.frame].push(ground_point(&poses[r.frame], r.xyz));
+                let m = &poses[r.frame];
+                per_frame[r.frame].push(ground_point(m, r.xyz));
+                boxes[r.frame].push(AgentState {
+                    id: AgentId(0),
+                    class: AgentClass::Car,
+                    position: ground_point(m, r.xyz),
+                    heading: ground_heading(m, r.ry),
+                    length: r.hwl[2] as f32,
+                    width: r.hwl[1] as f32,
+                    speed: None,
+                });
             }
-            (Some(rows.len()), Some(per_frame))
+            (Some(rows.len()), Some(per_frame), Some(boxes))
         } else {
-            (None, None)
+            (None, None, None)
         };
         all_detections.push(cars);
+        all_boxes.push(boxes);
         let mut registration = None;
         if let Some((drive, reg)) = pair_with_drive(&scene, &labels, &drives, opts) {
             let map_path = paths.maps.join(format!("{drive}_map.png"));
@@ -217,9 +233,10 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
             });
             scenes.push(scene);
             all_detections.push(None);
+            all_boxes.push(None);
         }
     }
-    Ok(KittiDataset { scenes, info, detections: all_detections })
+    Ok(KittiDataset { scenes, info, detections: all_detections, detection_boxes: all_boxes })
 }
 
 fn list_sequences(dir: &Path) -> Result<Vec<String>> {
