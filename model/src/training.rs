@@ -5,6 +5,8 @@
 //!   ground-truth inputs; afterwards, from the first future step on, the network's previous
 //!   output, min-max normalised (and detached: no gradient through the feedback), replaces
 //!   the target channel, with vehicles frozen and static layers as the protocol allows.
+//!   Optionally (`rollout_ramp_epochs`) the rollout is phased in step by step at random
+//!   (scheduled sampling) instead of all at once.
 //! * Truncated backpropagation through time every `tbptt` steps; loss = MSE to the label map
 //!   plus `safety_weight` x mean(|prediction| on obstacle cells); Adam; global gradient-norm
 //!   clipping as PyTorch's `clip_grad_norm_`.
@@ -114,6 +116,12 @@ pub struct TrainingConfig {
     /// Epochs of one-step prediction from ground truth before autoregressive rollout.
     #[config(default = 10)]
     pub curriculum_epochs: usize,
+    /// Epochs over which the rollout phase is phased in after the curriculum (scheduled
+    /// sampling): in the `k`-th rollout epoch each future step feeds back the network's output
+    /// with probability `(k + 1) / (rollout_ramp_epochs + 1)`, the ground truth otherwise.
+    /// None or 0 is the paper: full rollout from the first epoch after the curriculum (an
+    /// `Option` so that checkpoints from before this knob still load).
+    pub rollout_ramp_epochs: Option<usize>,
     /// Tracks per batch.
     #[config(default = 1)]
     pub batch_size: usize,
@@ -218,6 +226,15 @@ pub(crate) fn clip_global_norm(net: &InferNet, grads: &mut GradientsParams, max:
         net.visit(&mut Scale { grads, factor: (max / (norm + 1e-6)) as f32 });
     }
     norm
+}
+
+/// Probability that a future step of `epoch` feeds back the network's own output: 0 during the
+/// curriculum, then `(k + 1) / (ramp + 1)` in the `k`-th rollout epoch, capped at 1.
+fn feedback_probability(epoch: usize, curriculum: usize, ramp: usize) -> f64 {
+    match epoch.checked_sub(curriculum) {
+        None => 0.0,
+        Some(k) => ((k + 1) as f64 / (ramp + 1) as f64).min(1.0),
+    }
 }
 
 /// One training track, ready to step through.
@@ -337,8 +354,9 @@ impl Trainer {
         Tensor::from_data(TensorData::new(values, [batch, channels, n, n]), &self.device)
     }
 
-    /// Trains on one batch of tracks; returns (mean loss, frame-samples).
-    fn train_batch(&mut self, tracks: &[Track], teacher: bool) -> (f64, usize) {
+    /// Trains on one batch of tracks, each future step feeding back the previous output with
+    /// probability `feedback` (the ground truth otherwise); returns (mean loss, frame-samples).
+    fn train_batch(&mut self, tracks: &[Track], feedback: f64, rng: &mut ChaCha8Rng) -> (f64, usize) {
         let n = self.config.model.grid_size;
         let cells = n * n;
         let channels = self.config.model.channels.len();
@@ -368,7 +386,9 @@ impl Trainer {
                         None => ctx.resize(ctx.len() + (channels - 1) * cells, 0.0),
                     }
                 }
-                let target = if teacher || prev.is_none() {
+                // Draw every step (even at 0 or 1) so the stream does not depend on `feedback`.
+                let fed_back = rng.random::<f64>() < feedback;
+                let target = if !fed_back || prev.is_none() {
                     let mut v = Vec::with_capacity(b * cells);
                     for t in tracks {
                         match t.targets.future_targets.get(k) {
@@ -465,7 +485,11 @@ impl Trainer {
             let epoch = self.progress.epoch;
             let started = Instant::now();
             let order = self.order(epoch, data.train.len());
-            let teacher = epoch < self.config.curriculum_epochs;
+            let feedback = feedback_probability(
+                epoch,
+                self.config.curriculum_epochs,
+                self.config.rollout_ramp_epochs.unwrap_or(0),
+            );
             let mut losses = Vec::new();
             for batch in self.progress.batch..batches {
                 let t0 = Instant::now();
@@ -482,7 +506,7 @@ impl Trainer {
                             .into(),
                     ));
                 }
-                let (loss, frames) = self.train_batch(&tracks, teacher);
+                let (loss, frames) = self.train_batch(&tracks, feedback, &mut self.rng(epoch, batch, 3));
                 losses.push(loss);
                 self.progress.batch = batch + 1;
                 self.progress.steps += 1;
@@ -563,6 +587,13 @@ mod tests {
         assert_eq!(quarter, record(0.25).training_subset(&tracks), "same seed, same subset");
         assert_ne!(quarter, (0..10).collect::<Vec<_>>(), "a shuffled subset, not the first tracks");
         assert_eq!(record(0.01).training_subset(&tracks).len(), 1, "never empty");
+    }
+
+    #[test]
+    fn the_rollout_is_phased_in_after_the_curriculum() {
+        let p = |epoch, ramp| feedback_probability(epoch, 3, ramp);
+        assert_eq!([p(0, 0), p(2, 0), p(3, 0), p(9, 0)], [0.0, 0.0, 1.0, 1.0], "the paper: all at once");
+        assert_eq!([p(2, 3), p(3, 3), p(4, 3), p(5, 3), p(6, 3), p(7, 3)], [0.0, 0.25, 0.5, 0.75, 1.0, 1.0]);
     }
 
     #[test]

@@ -77,6 +77,10 @@ pub struct TrainArgs {
     /// Epochs of one-step prediction before autoregressive rollout.
     #[arg(long, default_value_t = 10)]
     curriculum_epochs: usize,
+    /// Phase the rollout in over this many epochs after the curriculum (scheduled sampling: a
+    /// future step feeds back the output with probability rising to 1); 0 = the paper.
+    #[arg(long, default_value_t = 0)]
+    rollout_ramp_epochs: usize,
     /// Tracks per batch (1 = the paper).
     #[arg(long, default_value_t = 1)]
     batch_size: usize,
@@ -269,6 +273,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
         .with_protocol(args.protocol.into())
         .with_epochs(args.epochs)
         .with_curriculum_epochs(args.curriculum_epochs)
+        .with_rollout_ramp_epochs(Some(args.rollout_ramp_epochs))
         .with_batch_size(args.batch_size)
         .with_tbptt(args.tbptt)
         .with_learning_rate(args.lr)
