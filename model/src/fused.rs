@@ -85,6 +85,24 @@ impl InferOps for Flex {
     }
 }
 
+/// The output of an extension operation, with its backward `state` kept when a parent takes
+/// gradients.
+fn record<BO, S, C, const N: usize>(
+    kind: OpsKind<BO, Flex, S, C, N>,
+    state: S,
+    out: FlexTensor,
+) -> FloatTensor<Autodiff<Flex, C>>
+where
+    BO: Backward<Flex, N, State = S>,
+    S: Clone + Send + std::fmt::Debug + 'static,
+    C: CheckpointStrategy,
+{
+    match kind {
+        OpsKind::Tracked(prep) => prep.finish(state, out),
+        OpsKind::UnTracked(prep) => prep.finish(out),
+    }
+}
+
 /// What the backward pass needs: the patch matrices, the weight and the shapes.
 #[derive(Clone, Debug)]
 struct ConvState {
@@ -139,28 +157,19 @@ impl<C: CheckpointStrategy> InferOps for Autodiff<Flex, C> {
     fn conv_same(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self> {
         let prep = ConvBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful();
         let (out, state) = conv_forward(x.primitive(), weight.primitive(), bias.primitive());
-        match prep {
-            OpsKind::Tracked(prep) => prep.finish(state, out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        }
+        record(prep, state, out)
     }
 
     fn relu_max_pool2(x: FloatTensor<Self>) -> FloatTensor<Self> {
         let prep = PoolBackward.prepare::<C>([x.node()]).compute_bound().stateful();
         let out = pool_forward(x.primitive());
-        match prep {
-            OpsKind::Tracked(prep) => prep.finish(x.primitive().clone(), out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        }
+        record(prep, x.primitive().clone(), out)
     }
 
     fn lstm_cell(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self> {
         let prep = LstmBackward.prepare::<C>([gates.node(), c.node()]).compute_bound().stateful();
         let (out, state) = lstm_forward(gates.primitive(), c.primitive());
-        match prep {
-            OpsKind::Tracked(prep) => prep.finish(state, out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        }
+        record(prep, state, out)
     }
 }
 
@@ -198,7 +207,7 @@ fn pool_forward(x: &FlexTensor) -> FlexTensor {
     assert!(h % 2 == 0 && w % 2 == 0, "relu_max_pool2: even height and width, got {h} x {w}");
     let (oh, ow) = (h / 2, w / 2);
     let data = f32_data(x);
-    let mut out = zeroed(b * c * oh * ow);
+    let mut out = vec![0.0f32; b * c * oh * ow];
     out.par_chunks_mut(oh * ow).zip(data.par_chunks(h * w)).for_each(|(o, plane)| {
         for i in 0..oh {
             for j in 0..ow {
@@ -214,7 +223,7 @@ fn pool_backward(x: &FlexTensor, grad: &FlexTensor) -> FlexTensor {
     let (oh, ow) = (h / 2, w / 2);
     let data = f32_data(x);
     let g = f32_data(grad);
-    let mut dx = zeroed(b * c * h * w);
+    let mut dx = vec![0.0f32; b * c * h * w];
     dx.par_chunks_mut(h * w).zip(data.par_chunks(h * w)).zip(g.par_chunks(oh * ow)).for_each(|((d, plane), g)| {
         for i in 0..oh {
             for j in 0..ow {
@@ -300,9 +309,9 @@ fn lstm_forward(gates: &FlexTensor, c: &FlexTensor) -> (FlexTensor, LstmState) {
     assert_eq!(dims4(gates), [batch, 4 * hidden, height, width], "lstm_cell: gates must be [b, 4h, H, W]");
     let g = f32_data(gates);
     let c_prev = f32_data(c);
-    let mut activated = zeroed(batch * 4 * m);
-    let mut out = zeroed(batch * 2 * m);
-    let mut tanh_c = zeroed(batch * m);
+    let mut activated = vec![0.0f32; batch * 4 * m];
+    let mut out = vec![0.0f32; batch * 2 * m];
+    let mut tanh_c = vec![0.0f32; batch * m];
     for b in 0..batch {
         let gb = &g[b * 4 * m..(b + 1) * 4 * m];
         let cb = &c_prev[b * m..(b + 1) * m];
@@ -357,9 +366,9 @@ fn lstm_backward(state: &LstmState, grad: &FlexTensor, want_c: bool) -> (FlexTen
     let c_prev = f32_data(&state.c);
     let tanh_c = f32_data(&state.tanh_c);
     let grad = f32_data(grad);
-    let mut d_gates = zeroed(batch * 4 * m);
+    let mut d_gates = vec![0.0f32; batch * 4 * m];
     // Without a cell-state gradient, the kernel writes into a scratch buffer that is dropped.
-    let mut d_c = zeroed(batch * m);
+    let mut d_c = vec![0.0f32; batch * m];
     for b in 0..batch {
         let a = &act[b * 4 * m..(b + 1) * 4 * m];
         let (si, sf, so, tg) = (&a[..m], &a[m..2 * m], &a[2 * m..3 * m], &a[3 * m..]);
@@ -402,16 +411,6 @@ fn f32_data(t: &FlexTensor) -> std::borrow::Cow<'_, [f32]> {
         Some(s) => std::borrow::Cow::Borrowed(s),
         None => std::borrow::Cow::Owned(t.to_contiguous().as_slice::<f32>().expect("contiguous f32").to_vec()),
     }
-}
-
-/// A zero-filled buffer, written by the program rather than requested zeroed from the
-/// allocator: `vec![0.0; n]` becomes `calloc`, which for buffers this large maps fresh pages
-/// that the kernel must fault in and clear on every step (the top item of a profile), where a
-/// plain allocation reuses memory that a previous step freed.
-fn zeroed(len: usize) -> Vec<f32> {
-    let mut v = Vec::with_capacity(len);
-    v.resize(len, 0.0);
-    v
 }
 
 fn tensor(values: Vec<f32>, shape: impl Into<Vec<usize>>) -> FlexTensor {
@@ -491,7 +490,7 @@ fn conv_forward(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor) -> (Flex
         x.to_contiguous().reshape([batch, rows, n].into())
     } else {
         let x_data = f32_data(x);
-        let mut p = zeroed(batch * rows * n);
+        let mut p = vec![0.0f32; batch * rows * n];
         for (xb, pb) in x_data.chunks(cin * n).zip(p.chunks_mut(rows * n)) {
             im2col3(xb, cin, height, width, pb);
         }
@@ -537,7 +536,7 @@ fn conv_backward(
             return dp.reshape([s.batch, s.cin, s.height, s.width].into());
         }
         let dp_data = f32_data(&dp);
-        let mut dx = zeroed(s.batch * s.cin * n);
+        let mut dx = vec![0.0f32; s.batch * s.cin * n];
         for (dpb, dxb) in dp_data.chunks(rows * n).zip(dx.chunks_mut(s.cin * n)) {
             col2im3(dpb, s.cin, s.height, s.width, dxb);
         }

@@ -102,10 +102,6 @@ pub enum InputsArg {
     Detections,
 }
 
-/// Gate of the nearest-detection association behind `--inputs detections`, metres (as `infer
-/// track`'s).
-const DETECTION_GATE_M: f64 = 2.0;
-
 /// A static layer removed by `--drop`.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DropLayer {
@@ -300,7 +296,12 @@ pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<LoadedScenes> {
                 .iter()
                 .zip(&data.detection_boxes)
                 .map(|(s, b)| match b {
-                    Some(b) => infer_eval::observation::detector_scene(s, b, DETECTION_GATE_M),
+                    // The association gate of `infer track`.
+                    Some(b) => infer_eval::observation::detector_scene(
+                        s,
+                        b,
+                        infer_eval::tracking::AssociationConfig::default().gate_m,
+                    ),
                     None => s.clone(),
                 })
                 .collect();

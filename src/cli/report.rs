@@ -6,7 +6,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use plotters::prelude::*;
 
-use super::sweep::{CellResult, SweepResults};
+use super::sweep::{Cell, CellResult, SweepResults};
 use super::write_atomic;
 
 #[derive(Args, Debug)]
@@ -327,30 +327,28 @@ fn escape(s: &str) -> String {
 
 fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
     let mut html = format!(
-        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer sweep {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntd:nth-child(-n+5), th:nth-child(-n+5) {{ text-align: left; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">Sweep {0}</h1>\n<p>Protocol {1}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
+        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer sweep {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntd:nth-child(-n+{2}), th:nth-child(-n+{2}) {{ text-align: left; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">Sweep {0}</h1>\n<p>Protocol {1}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
         escape(&r.name),
-        escape(&r.protocol)
+        escape(&r.protocol),
+        Cell::COLUMNS.len()
     );
     for (title, file) in sections {
         html += &format!("<h2>{}</h2>\n<img src=\"{}\" alt=\"{}\">\n", escape(title), file, escape(title));
     }
-    let horizons: Vec<f64> =
-        r.cells.first().map(|c| c.horizons.iter().map(|h| h.horizon_s).collect()).unwrap_or_default();
-    html += "<h2>All cells</h2>\n<table id=\"cells\">\n<tr><th>model</th><th>test set</th><th>handedness</th><th>rate</th><th>channels</th><th>inputs</th>";
+    let horizons = r.horizons();
+    html += "<h2>All cells</h2>\n<table id=\"cells\">\n<tr>";
+    for name in Cell::COLUMNS {
+        html += &format!("<th>{name}</th>");
+    }
     for h in &horizons {
         html += &format!("<th>{h} s</th>");
     }
     html += "</tr>\n";
     for c in &r.cells {
-        html += &format!(
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>",
-            escape(&c.cell.model),
-            escape(&c.cell.test_set),
-            escape(&c.cell.handedness),
-            escape(&c.cell.frame_rate),
-            escape(&c.cell.channels),
-            escape(&c.cell.inputs)
-        );
+        html += "<tr>";
+        for label in c.cell.labels() {
+            html += &format!("<td>{}</td>", escape(label));
+        }
         for h in &c.horizons {
             html += &if h.n > 0 {
                 format!("<td>{:.2} [{:.2}, {:.2}] N={}</td>", h.ade, h.ci.0, h.ci.1, h.n)

@@ -172,6 +172,23 @@ pub struct Cell {
     pub key: String,
 }
 
+impl Cell {
+    /// Column names of a cell's settings in the result tables.
+    pub const COLUMNS: [&'static str; 6] = ["model", "test set", "handedness", "rate", "channels", "inputs"];
+
+    /// The cell's settings in [`Cell::COLUMNS`] order.
+    pub fn labels(&self) -> [&str; 6] {
+        [&self.model, &self.test_set, &self.handedness, &self.frame_rate, &self.channels, &self.inputs]
+    }
+}
+
+impl SweepResults {
+    /// The horizons every cell reports, seconds.
+    pub fn horizons(&self) -> Vec<f64> {
+        self.cells.first().map(|c| c.horizons.iter().map(|h| h.horizon_s).collect()).unwrap_or_default()
+    }
+}
+
 /// One horizon of a cell's result.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CellHorizon {
@@ -497,20 +514,16 @@ pub fn to_markdown(r: &SweepResults) -> String {
         "# Sweep {} (protocol {})\n\nTop-1 ADE in metres [95% bootstrap interval] (N tracks).\n\n",
         r.name, r.protocol
     );
-    let horizons: Vec<f64> =
-        r.cells.first().map(|c| c.horizons.iter().map(|h| h.horizon_s).collect()).unwrap_or_default();
-    md += "| model | test set | handedness | rate | channels | inputs |";
+    let horizons = r.horizons();
+    md += &format!("| {} |", Cell::COLUMNS.join(" | "));
     for h in &horizons {
         md += &format!(" {h} s |");
     }
-    md += "\n|---|---|---|---|---|---|";
-    md += &"---|".repeat(horizons.len());
+    md += "\n|";
+    md += &"---|".repeat(Cell::COLUMNS.len() + horizons.len());
     md.push('\n');
     for c in &r.cells {
-        md += &format!(
-            "| {} | {} | {} | {} | {} | {} |",
-            c.cell.model, c.cell.test_set, c.cell.handedness, c.cell.frame_rate, c.cell.channels, c.cell.inputs
-        );
+        md += &format!("| {} |", c.cell.labels().join(" | "));
         for h in &c.horizons {
             md += &if h.n > 0 {
                 format!(" {:.2} [{:.2}, {:.2}] ({}) |", h.ade, h.ci.0, h.ci.1, h.n)
