@@ -14,7 +14,11 @@ OUT=${OUT:-out/pretraining}
 EPOCHS=${EPOCHS:-5}
 cargo build --release --quiet
 INFER=./target/release/infer
-RECIPE=(--grid-size 64 --resolution 2 --target-sigma 2 --batch-size 4 --lr 3e-4
+# The network these tables were made with, before the cv-prior recipe became the default:
+# the paper's five channels and MSE on plain labels, Adam epsilon 1e-5, safety loss 0.1, one
+# window per run of the scored tracks.
+LEGACY=(--recipe paper --label-scale 1 --adam-epsilon 1e-5 --safety-weight 0.1 --train-filter paper --window-stride-s 0)
+RECIPE=("${LEGACY[@]}" --grid-size 64 --resolution 2 --target-sigma 2 --batch-size 4 --lr 3e-4
         --epochs "$EPOCHS" --curriculum-epochs 3 --mirror-prob 0.5 --rotate-deg 5 --shift-m 2
         --val-fold 1 --test-fold 0 --checkpoint-every 1000)
 

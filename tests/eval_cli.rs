@@ -97,7 +97,7 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     assert_eq!(ft["n_tracks"], 20);
     assert!(std::fs::read_to_string(out.join("report").join("index.html")).unwrap().contains("transfer_matrix.png"));
     let tables = std::fs::read_to_string(out.join("baselines.md")).unwrap();
-    for p in ["cv", "ctrv", "markov"] {
+    for p in ["cv", "ctrv", "markov", "frozen"] {
         for protocol in ["paper", "strict"] {
             assert!(out.join(format!("{p}_{protocol}.json")).exists(), "{p} {protocol}");
             assert!(tables.contains(&format!("{p} on kitti")) && tables.contains(&format!("protocol {protocol}")));

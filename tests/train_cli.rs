@@ -33,7 +33,8 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     let o = infer(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("done: 2 epochs"), "{}", stdout(&o));
-    assert!(stderr(&o).contains("training infer-skip on 2 tracks"), "{}", stderr(&o));
+    // The default recipe trains on windows every 2 s of each run of the two training vehicles.
+    assert!(stderr(&o).contains("windows of 2 vehicles"), "{}", stderr(&o));
     for f in ["best/config.json", "best/model.bpk", "last/optim.bpk", "last/progress.json"] {
         assert!(out.join(f).exists(), "{f}");
     }

@@ -63,6 +63,18 @@ impl Episode {
     pub fn future_frame(&self, k: usize) -> usize {
         self.first_frame + self.observed + k
     }
+
+    /// How far the vehicle travels from its last observed to its last scored position, metres
+    /// (`scenes` as given to [`select_episodes`]): the tracks where copying and extrapolating
+    /// differ most, which figures draw first.
+    pub fn travel(&self, scenes: &[Scene]) -> f64 {
+        let s = &scenes[self.scene];
+        let at = |f: usize| s.frames[f].agent(self.voi).map(|a| a.position);
+        match (at(self.last_observed()), at(self.future_frame(self.future - 1))) {
+            (Some(a), Some(b)) => (b - a).norm(),
+            _ => 0.0,
+        }
+    }
 }
 
 /// Selects one episode per run of consecutive frames of each Car/Van/Truck track: the first
@@ -70,6 +82,20 @@ impl Episode {
 /// dropped, and so are runs in which the vehicle leaves the `visible` grid of any frame's ego
 /// view (its position could not be drawn or decoded there).
 pub fn select_episodes(scenes: &[Scene], filter: &EpisodeFilter, visible: &GridSpec) -> Vec<Episode> {
+    select_windows(scenes, filter, visible, None)
+}
+
+/// [`select_episodes`], and with `stride_s` further windows along each run: one starting every
+/// `stride_s` seconds for as long as the rest of the run still passes the filter. For
+/// training, where a 30 s run is five 6 s examples, not one. The first window of each run is
+/// the episode [`select_episodes`] gives; windows of one run share its vehicle, so a fold
+/// assignment by vehicle keeps them together.
+pub fn select_windows(
+    scenes: &[Scene],
+    filter: &EpisodeFilter,
+    visible: &GridSpec,
+    stride_s: Option<f64>,
+) -> Vec<Episode> {
     let mut out = Vec::new();
     for (si, scene) in scenes.iter().enumerate() {
         let fps = scene.frame_rate;
@@ -77,23 +103,30 @@ pub fn select_episodes(scenes: &[Scene], filter: &EpisodeFilter, visible: &GridS
         let future_max = EpisodeFilter::frames(filter.future_s, fps);
         let min_total = EpisodeFilter::frames(filter.min_total_s, fps).max(observed + 1);
         for track in scene.tracks().into_iter().filter(|t| t.class.is_vehicle()) {
+            let stride = stride_s.map(|s| EpisodeFilter::frames(s, fps).max(1));
             for run in track.contiguous_runs() {
-                if run.len() < min_total {
-                    continue;
-                }
-                let future = (run.len() - observed).min(future_max);
-                let window = &run[..observed + future];
-                let inside =
-                    window.iter().all(|(f, s)| visible.cell_of(scene.frames[*f].ego.to_local(s.position)).is_some());
-                if inside {
-                    out.push(Episode {
-                        scene: si,
-                        sequence: scene.provenance.sequence.clone(),
-                        voi: track.id,
-                        first_frame: run[0].0,
-                        observed,
-                        future,
-                    });
+                let mut start = 0;
+                while start + min_total <= run.len() {
+                    let rest = &run[start..];
+                    let future = (rest.len() - observed).min(future_max);
+                    let window = &rest[..observed + future];
+                    let inside = window
+                        .iter()
+                        .all(|(f, s)| visible.cell_of(scene.frames[*f].ego.to_local(s.position)).is_some());
+                    if inside {
+                        out.push(Episode {
+                            scene: si,
+                            sequence: scene.provenance.sequence.clone(),
+                            voi: track.id,
+                            first_frame: rest[0].0,
+                            observed,
+                            future,
+                        });
+                    }
+                    match stride {
+                        Some(k) => start += k,
+                        None => break,
+                    }
                 }
             }
         }
@@ -230,6 +263,26 @@ mod tests {
                 .collect(),
             map: vec![],
         }
+    }
+
+    #[test]
+    fn training_windows_slide_along_each_run_while_the_rest_passes_the_filter() {
+        // A 100-frame run: windows start at 0, 20, 40 (the rest is 100, 80, 60 frames); at 60
+        // only 40 frames are left, under the paper's 60.
+        let s = scene(10.0, 100, |_| true, AgentClass::Car);
+        let w = select_windows(std::slice::from_ref(&s), &EpisodeFilter::PAPER, &GridSpec::PAPER, Some(2.0));
+        assert_eq!(w.iter().map(|e| (e.first_frame, e.future)).collect::<Vec<_>>(), [(0, 40), (20, 40), (40, 40)]);
+        assert_eq!(w[0], select_episodes(std::slice::from_ref(&s), &EpisodeFilter::PAPER, &GridSpec::PAPER)[0]);
+        // The loose filter keeps shorter futures at the end of the run.
+        let l = select_windows(&[s], &EpisodeFilter::LOOSE, &GridSpec::PAPER, Some(2.0));
+        assert_eq!(
+            l.iter().map(|e| (e.first_frame, e.future)).collect::<Vec<_>>(),
+            [(0, 40), (20, 40), (40, 40), (60, 20)]
+        );
+        // A stride that jumps past the end of the run stops there (it once underflowed).
+        let s = scene(10.0, 100, |_| true, AgentClass::Car);
+        let w = select_windows(&[s], &EpisodeFilter::LOOSE, &GridSpec::PAPER, Some(6.0));
+        assert_eq!(w.iter().map(|e| e.first_frame).collect::<Vec<_>>(), [0, 60]);
     }
 
     #[test]

@@ -89,30 +89,13 @@ pub fn evaluate_observed(
     cfg: &SuiteConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<AdeReport> {
-    if observed.len() != scenes.len() || observed.iter().zip(scenes).any(|(o, s)| o.frames.len() != s.frames.len()) {
-        return Err(EvalError::Request("observed scenes must match the scored scenes frame for frame".into()));
-    }
     if episodes.is_empty() {
         return Err(EvalError::Request(
             "no trajectories to score (check the data folder and the episode filter)".into(),
         ));
     }
-    if cfg.k == 0 {
-        return Err(EvalError::Request("K must be at least 1".into()));
-    }
     let name = predictor.name();
-    let errors: Vec<TrackErrors> = episodes
-        .par_iter()
-        .map(|ep| {
-            let scene = &scenes[ep.scene];
-            let query = Query::observing(scene, &observed[ep.scene], ep, cfg.protocol);
-            let pred = predictor.predict(&query)?;
-            pred.validate(&query, &name)?;
-            let e = score(&query, scene, ep, &pred, cfg);
-            progress();
-            Ok(e)
-        })
-        .collect::<Result<_>>()?;
+    let errors = track_errors(predictor, scenes, observed, episodes, cfg, progress)?;
     // Per track and horizon, once: horizons are seconds, converted with each track's own frame
     // rate, so scenes of different rates can be scored together.
     let per_track: Vec<Vec<Option<TrackHorizon>>> = errors
@@ -170,6 +153,38 @@ pub fn evaluate_observed(
     let mut report = AdeReport::new(name, cfg, data, episodes.len(), fps, horizons, fold_rows);
     report.step_errors = ErrorHistogram::new(steps, 0.25, 41);
     Ok(report)
+}
+
+/// The per-step errors of `predictor` on each of `episodes` (in order), observed through
+/// `observed` and scored against `scenes`: what [`evaluate_observed`] aggregates, and what a
+/// paired comparison of two predictors on the same tracks needs ([`crate::paired`]).
+pub fn track_errors(
+    predictor: &dyn Predictor,
+    scenes: &[Scene],
+    observed: &[Scene],
+    episodes: &[Episode],
+    cfg: &SuiteConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<TrackErrors>> {
+    if observed.len() != scenes.len() || observed.iter().zip(scenes).any(|(o, s)| o.frames.len() != s.frames.len()) {
+        return Err(EvalError::Request("observed scenes must match the scored scenes frame for frame".into()));
+    }
+    if cfg.k == 0 {
+        return Err(EvalError::Request("K must be at least 1".into()));
+    }
+    let name = predictor.name();
+    episodes
+        .par_iter()
+        .map(|ep| {
+            let scene = &scenes[ep.scene];
+            let query = Query::observing(scene, &observed[ep.scene], ep, cfg.protocol);
+            let pred = predictor.predict(&query)?;
+            pred.validate(&query, &name)?;
+            let e = score(&query, scene, ep, &pred, cfg);
+            progress();
+            Ok(e)
+        })
+        .collect()
 }
 
 /// Snaps a point to the centre of its scoring-grid cell (points off the grid stay as they are).

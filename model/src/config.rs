@@ -6,6 +6,33 @@ use infer_sim::GridSpec;
 
 use crate::data::ChannelSet;
 use crate::network::InferNetConfig;
+use crate::prior::PriorConfig;
+
+/// What the network's output map is, which decides how it is trained and decoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MapKind {
+    /// The paper: a likelihood map regressed onto the label Gaussian (MSE), decoded by the
+    /// argmax of its bilinear upsampling to 0.25 m (the ADE suite does this under `paper`).
+    Likelihood,
+    /// Logits of a spatial softmax, trained by cross-entropy against the normalised label
+    /// Gaussian (no empty-map optimum), decoded at the argmax refined below the cell size by a
+    /// parabola through its neighbours (exact for a Gaussian, whose log is a parabola).
+    Logits,
+}
+
+/// What the network's own previous output becomes when it is fed back as the next step's
+/// target channel during the autoregressive rollout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Feedback {
+    /// The paper: the raw map, min-max normalised to [0, 1] (a haze unlike the observed
+    /// target channel whenever the map's background is uneven).
+    MinMax,
+    /// A clean target Gaussian at the map's decoded position: exactly what the observed
+    /// frames' target channel looks like.
+    Peak,
+}
 
 /// A network together with the grids it reads: enough to rebuild a predictor from a checkpoint.
 #[derive(Config, Debug, PartialEq)]
@@ -25,6 +52,13 @@ pub struct ModelConfig {
     /// 1 m; coarse grids want about one cell so the blob is more than a single pixel).
     #[config(default = 1.0)]
     pub target_sigma: f64,
+    /// Extra input channels beyond the paper: the constant-velocity prior and the observed
+    /// track (None: the paper's network).
+    pub prior: Option<PriorConfig>,
+    /// What the output map is (None: [`MapKind::Likelihood`], the paper).
+    pub map: Option<MapKind>,
+    /// What the rollout feeds back (None: [`Feedback::MinMax`], the paper).
+    pub feedback: Option<Feedback>,
 }
 
 impl ModelConfig {
@@ -40,6 +74,21 @@ impl ModelConfig {
         r
     }
 
+    /// The output map's kind.
+    pub fn map_kind(&self) -> MapKind {
+        self.map.unwrap_or(MapKind::Likelihood)
+    }
+
+    /// What the rollout feeds back.
+    pub fn feedback_kind(&self) -> Feedback {
+        self.feedback.unwrap_or(Feedback::MinMax)
+    }
+
+    /// Channels the network reads: the grid channels, then the prior's.
+    pub fn input_channels(&self) -> usize {
+        self.channels.len() + self.prior.as_ref().map_or(0, PriorConfig::extra_channels)
+    }
+
     /// Checks what `init` cannot: grid divisible by 8, channel count matching the network.
     pub fn validate(&self) -> Result<(), String> {
         if self.grid_size == 0 || !self.grid_size.is_multiple_of(8) {
@@ -51,12 +100,17 @@ impl ModelConfig {
         if self.target_sigma.is_nan() || self.target_sigma <= 0.0 {
             return Err(format!("target_sigma {} must be positive", self.target_sigma));
         }
-        if self.channels.len() != self.net.in_channels {
+        if self.input_channels() != self.net.in_channels {
             return Err(format!(
-                "{} channels listed but the network reads {}",
+                "{} channels listed ({} grid, {} prior) but the network reads {}",
+                self.input_channels(),
                 self.channels.len(),
+                self.input_channels() - self.channels.len(),
                 self.net.in_channels
             ));
+        }
+        if let Some(p) = &self.prior {
+            p.validate()?;
         }
         if self.channels.0.first() != Some(&infer_sim::Channel::Target) {
             return Err("the channel list must start with the target".into());

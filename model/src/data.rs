@@ -19,6 +19,9 @@ use serde::{Deserialize, Serialize};
 use infer_eval::{Episode, Protocol, Query};
 use infer_sim::{Channel, Grid, Pose2, Rasterizer, Scene};
 
+use crate::config::ModelConfig;
+use crate::prior::PriorConfig;
+
 /// The grid channels a network reads, always starting with the target; a subset of the five
 /// for channel ablations.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -67,6 +70,9 @@ pub struct EpisodeInputs {
     pub future_context: Vec<Vec<f32>>,
     /// The frame each predicted map is in (the scoring pose of each future step).
     pub output_views: Vec<Pose2>,
+    /// Per step (`observed + future - 1`), what is added to the network's output: the prior's
+    /// log-prior ([`crate::prior`]); empty for networks without one.
+    pub residual: Vec<Vec<f32>>,
 }
 
 /// Builds inputs at one grid size for one channel set.
@@ -76,12 +82,19 @@ pub struct InputBuilder {
     pub rasterizer: Rasterizer,
     /// The channels read.
     pub channels: ChannelSet,
+    /// The prior channels appended after the grid channels, if any.
+    pub prior: Option<PriorConfig>,
 }
 
 impl InputBuilder {
     /// A builder drawing with `rasterizer` (its grid is the network's input) and reading `channels`.
     pub fn new(rasterizer: Rasterizer, channels: ChannelSet) -> Self {
-        Self { rasterizer, channels }
+        Self { rasterizer, channels, prior: None }
+    }
+
+    /// The builder of `model`'s inputs (grid channels and, if configured, prior channels).
+    pub fn for_model(model: &ModelConfig) -> Self {
+        Self { rasterizer: model.rasterizer(), channels: model.channels.clone(), prior: model.prior.clone() }
     }
 
     /// Cells per channel.
@@ -94,7 +107,7 @@ impl InputBuilder {
         let n_obs = q.observed_len();
         let grids: Vec<Grid> =
             (0..n_obs).map(|i| q.observed_grid_from(i, &q.input_view(i), &self.rasterizer)).collect();
-        let observed = grids
+        let mut observed: Vec<Vec<f32>> = grids
             .iter()
             .map(|g| {
                 let mut v = Vec::with_capacity(self.channels.len() * self.cells());
@@ -103,7 +116,7 @@ impl InputBuilder {
             })
             .collect();
         let frozen = &grids[n_obs - 1];
-        let future_context = (0..q.future_len().saturating_sub(1))
+        let mut future_context: Vec<Vec<f32>> = (0..q.future_len().saturating_sub(1))
             .map(|k| {
                 let mut g = q.future_static_grid(k, &self.rasterizer);
                 g.channel_mut(Channel::Vehicles).copy_from_slice(frozen.channel(Channel::Vehicles));
@@ -112,9 +125,23 @@ impl InputBuilder {
                 v
             })
             .collect();
+        let mut residual = Vec::new();
+        if let Some(p) = &self.prior {
+            // Step s's prior channels go after its grid channels: observed steps 0..n_obs, then
+            // the future steps the context inputs feed (future context k feeds step n_obs + k).
+            let maps = p.channels(q, &self.rasterizer);
+            residual = maps.residual;
+            for (s, e) in maps.extra.iter().enumerate() {
+                match s.checked_sub(n_obs) {
+                    None => observed[s].extend_from_slice(e),
+                    Some(k) => future_context[k].extend_from_slice(e),
+                }
+            }
+        }
         EpisodeInputs {
             observed,
             future_context,
+            residual,
             output_views: (0..q.future_len()).map(|k| q.scoring_pose(k)).collect(),
         }
     }

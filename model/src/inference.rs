@@ -7,9 +7,10 @@ use nalgebra::Point2;
 use infer_eval::{Heatmap, Prediction, Predictor, Query};
 use infer_sim::Pose2;
 
-use crate::config::ModelConfig;
+use crate::config::{Feedback, MapKind, ModelConfig};
 use crate::data::{EpisodeInputs, InputBuilder};
 use crate::network::{InferNet, NetState};
+use crate::prior;
 
 /// How maps become positions.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -32,7 +33,19 @@ impl Default for Decoding {
 }
 
 impl Decoding {
-    fn position(&self, map: &Heatmap) -> Point2<f64> {
+    /// The decoding `model`'s maps were trained for: the paper's (0.25 m upsampling, plain
+    /// argmax) for likelihood maps; for logits, the argmax at the map's own cells refined by a
+    /// parabola (on logits of a Gaussian it is exact, while bilinear upsampling would pin the
+    /// peak to a cell centre).
+    pub fn for_model(model: &ModelConfig) -> Self {
+        match model.map_kind() {
+            MapKind::Likelihood => Self::default(),
+            MapKind::Logits => Self { upsample_to: model.resolution, refine: true, ..Self::default() },
+        }
+    }
+
+    /// The decoded position of `map` (world coordinates of its view).
+    pub fn position(&self, map: &Heatmap) -> Point2<f64> {
         let factor = (map.spec.resolution / self.upsample_to).round().max(1.0) as usize;
         let up = map.upsampled(factor);
         let i = up.argmax();
@@ -67,8 +80,20 @@ pub struct InferPredictor {
 impl InferPredictor {
     /// Wraps a network.
     pub fn new(net: InferNet, config: ModelConfig, decoding: Decoding, device: Device) -> Self {
-        let builder = InputBuilder::new(config.rasterizer(), config.channels.clone());
+        let builder = InputBuilder::for_model(&config);
         Self { net: net.valid(), config, decoding, builder, device }
+    }
+
+    /// The maps `self.config.feedback` feeds back for the batch of outputs `out`.
+    fn feedback(&self, out: Tensor<4>) -> Tensor<4> {
+        match self.config.feedback_kind() {
+            Feedback::MinMax => min_max(out),
+            Feedback::Peak => {
+                let [b, _, _, _] = out.dims();
+                let maps = self.maps(out);
+                self.tensor(peak_feedback(&self.config, &self.decoding, &self.builder.rasterizer, &maps), 1, b)
+            }
+        }
     }
 
     fn tensor(&self, values: Vec<f32>, channels: usize, batch: usize) -> Tensor<4> {
@@ -89,41 +114,82 @@ impl InferPredictor {
     /// Runs the observed frames, then rolls out every hypothesis in one batch. Hypothesis 0
     /// feeds back the network's own first map; hypothesis `j` a Gaussian at the first map's
     /// `j`-th peak. Returns, per hypothesis, one map per future step.
-    fn rollout(&self, inputs: &EpisodeInputs, future: usize) -> Vec<Vec<Heatmap>> {
+    pub fn rollout(&self, inputs: &EpisodeInputs, future: usize) -> Vec<Vec<Heatmap>> {
         let n = self.config.grid_size;
-        let channels = self.config.channels.len();
+        let channels = self.config.input_channels();
         let mut state = self.net.zero_state(1, n, n, &self.device);
+        let residual = |s: usize, k: usize| inputs.residual.get(s).map(|r| self.tensor(r.repeat(k), 1, k));
         let mut out = None;
-        for x in &inputs.observed {
-            let (o, s) = self.net.forward(self.tensor(x.clone(), channels, 1), &state);
-            state = s;
+        for (i, x) in inputs.observed.iter().enumerate() {
+            let (o, next) = prior::forward(&self.net, self.tensor(x.clone(), channels, 1), residual(i, 1), &state);
+            state = next;
             out = Some(o);
         }
-        let first = self.maps(out.expect("episodes observe at least one frame")).remove(0);
+        let out = out.expect("episodes observe at least one frame");
+        let first = self.maps(out.clone()).remove(0);
         let first_map = self.heatmap(first.clone(), inputs.output_views[0]);
-        let mut seeds = vec![first];
-        for p in first_map.peaks(self.decoding.rollouts, self.decoding.nms_radius).into_iter().skip(1) {
+        // Peaks of a likelihood map are its positive cells; logits are made positive first.
+        let peak_map = match self.config.map_kind() {
+            MapKind::Likelihood => first_map.clone(),
+            MapKind::Logits => softmax_map(&first_map),
+        };
+        let mut seeds = vec![self.maps(self.feedback(out)).remove(0)];
+        for p in peak_map.peaks(self.decoding.rollouts, self.decoding.nms_radius).into_iter().skip(1) {
             let mut g = vec![0.0; n * n];
             self.builder.rasterizer.draw_gaussian(&mut g, p, &inputs.output_views[0]);
             seeds.push(g);
         }
         let k = seeds.len();
-        let mut maps: Vec<Vec<Heatmap>> =
-            seeds.iter().map(|s| vec![self.heatmap(s.clone(), inputs.output_views[0])]).collect();
-        let mut prev = min_max(self.tensor(seeds.concat(), 1, k));
+        let mut maps: Vec<Vec<Heatmap>> = vec![vec![first_map]];
+        maps.extend(seeds.iter().skip(1).map(|s| vec![self.heatmap(s.clone(), inputs.output_views[0])]));
+        let mut prev = self.tensor(seeds.concat(), 1, k);
         let mut state = repeat_state(&state, k);
         for step in 1..future {
             let ctx = &inputs.future_context[step - 1];
             let context = self.tensor(ctx.repeat(k), channels - 1, k);
-            let (o, s) = self.net.forward(Tensor::cat(vec![prev, context], 1), &state);
+            let r = residual(inputs.observed.len() - 1 + step, k);
+            let (o, s) = prior::forward(&self.net, Tensor::cat(vec![prev, context], 1), r, &state);
             state = s;
-            prev = min_max(o.clone());
+            prev = self.feedback(o.clone());
             for (j, m) in self.maps(o).into_iter().enumerate() {
                 maps[j].push(self.heatmap(m, inputs.output_views[step]));
             }
         }
         maps
     }
+
+    /// The inputs of `q` as this network reads them (for diagnostics that roll out by hand).
+    pub fn inputs(&self, q: &Query) -> EpisodeInputs {
+        self.builder.inputs(q)
+    }
+}
+
+/// A logits map as probabilities (a spatial softmax), for peak finding and display.
+pub fn softmax_map(map: &Heatmap) -> Heatmap {
+    let max = map.data.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut data: Vec<f32> = map.data.iter().map(|v| (v - max).exp()).collect();
+    let sum: f32 = data.iter().sum();
+    data.iter_mut().for_each(|v| *v /= sum);
+    Heatmap { spec: map.spec, view: map.view, data }
+}
+
+/// For each output map, a clean target Gaussian at its decoded position (in the same grid): what
+/// [`Feedback::Peak`] feeds back.
+pub fn peak_feedback(
+    model: &ModelConfig,
+    decoding: &Decoding,
+    rasterizer: &infer_sim::Rasterizer,
+    maps: &[Vec<f32>],
+) -> Vec<f32> {
+    let identity = Pose2::new(0.0, 0.0, 0.0);
+    let mut out = Vec::with_capacity(maps.len() * rasterizer.spec.cells());
+    for m in maps {
+        let map = Heatmap { spec: model.grid(), view: identity, data: m.clone() };
+        let p = decoding.position(&map);
+        let (col, row) = model.grid().local_to_cell_coords(p);
+        out.extend(prior::gaussian_at_cell(rasterizer, col, row));
+    }
+    out
 }
 
 fn repeat_state(state: &NetState, k: usize) -> NetState {
@@ -150,7 +216,12 @@ impl Predictor for InferPredictor {
             .iter()
             .map(|hyp| hyp.iter().enumerate().map(|(step, m)| q.to_scoring(step, self.decoding.position(m))).collect())
             .collect();
-        let heatmaps = maps.into_iter().next();
+        // The suite decodes heatmaps under `paper` the official way (cell-centre argmax after
+        // upsampling); logits maps are decoded here, below the cell size, so only positions go.
+        let heatmaps = match self.config.map_kind() {
+            MapKind::Likelihood => maps.into_iter().next(),
+            MapKind::Logits => None,
+        };
         Ok(Prediction { trajectories, heatmaps })
     }
 }

@@ -13,10 +13,12 @@ pub mod fused;
 pub mod import;
 pub mod inference;
 pub mod network;
+pub mod prior;
 pub mod training;
 
-pub use config::ModelConfig;
+pub use config::{Feedback, MapKind, ModelConfig};
 pub use error::{ModelError, Result};
 pub use inference::{Decoding, InferPredictor};
 pub use network::{Architecture, ConvLstm, InferNet, InferNetConfig, LstmState, NetState};
+pub use prior::PriorConfig;
 pub use training::{AugmentConfig, Trainer, TrainingConfig, TrainingData};

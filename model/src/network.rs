@@ -175,6 +175,10 @@ pub struct InferNetConfig {
     /// does through its in-place ReLU (needed to reproduce official checkpoints).
     #[config(default = true)]
     pub official_skip_relu: bool,
+    /// Start the 1x1 classifier at zero instead of the official init (whose standard deviation
+    /// of sqrt(2) puts noise of order 1 on every cell): the first maps are then flat, or the
+    /// prior residual alone ([`crate::prior`]). None: the official init.
+    pub zero_classifier: Option<bool>,
 }
 
 /// An INFER network.
@@ -299,7 +303,13 @@ impl InferNetConfig {
             deconv3: init.deconv(64, 32),
             deconv2: init.deconv(32, 16),
             deconv1: init.deconv(16, 8),
-            classifier: init.conv(8, 1, 1),
+            classifier: {
+                let mut c = init.conv(8, 1, 1);
+                if self.zero_classifier == Some(true) {
+                    c.weight = Param::from_tensor(Tensor::zeros([1, 8, 1, 1], device));
+                }
+                c
+            },
             skip_relu: self.official_skip_relu,
         }
     }

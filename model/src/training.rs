@@ -32,11 +32,12 @@ use infer_eval::{DataDescription, Episode, EpisodeFilter, Protocol, Query, Split
 use infer_sim::{Pose2, Scene};
 
 use crate::checkpoint::{self, EpochRecord, Progress};
-use crate::config::ModelConfig;
+use crate::config::{Feedback, MapKind, ModelConfig};
 use crate::data::{EpisodeInputs, EpisodeTargets, InputBuilder};
 use crate::error::{ModelError, Result};
-use crate::inference::{Decoding, InferPredictor, min_max};
+use crate::inference::{Decoding, InferPredictor, min_max, peak_feedback};
 use crate::network::InferNet;
+use crate::prior;
 
 /// Data augmentation, each switchable.
 #[derive(Config, Debug, PartialEq)]
@@ -77,7 +78,15 @@ pub struct DataRecord {
     /// larger ones).
     #[serde(default = "full_share")]
     pub train_fraction: f64,
-    /// Training tracks.
+    /// Where training windows come from: runs passing this filter (None: the scored episodes
+    /// of the training folds, one per run). Runs of a vehicle that has an episode in the
+    /// validation or test fold never train, whatever the filter.
+    #[serde(default)]
+    pub train_filter: Option<EpisodeFilter>,
+    /// A further training window every this many seconds along each run (None: one per run).
+    #[serde(default)]
+    pub window_stride_s: Option<f64>,
+    /// Training tracks (windows).
     pub train_tracks: usize,
     /// Validation tracks.
     pub val_tracks: usize,
@@ -134,9 +143,20 @@ pub struct TrainingConfig {
     /// Global gradient-norm clip.
     #[config(default = 10.0)]
     pub grad_clip: f64,
-    /// Weight of the safety loss (predicted mass on obstacle cells).
-    #[config(default = 0.1)]
+    /// Weight of the safety loss (predicted mass on obstacle cells). The official runs left it
+    /// out of the loss (commented out in `train.py`).
+    #[config(default = 0.0)]
     pub safety_weight: f64,
+    /// The first this many steps of each track only warm the recurrent state up: no loss, no
+    /// backpropagation (about a third of the cost of a trained step). Capped at the observed
+    /// frames but one. None or 0: the paper, every step trains.
+    pub warmup_steps: Option<usize>,
+    /// Adam's epsilon. None: burn's default 1e-5 (what runs before this knob used); PyTorch's,
+    /// and the official code's, is 1e-8. With a mean-over-cells MSE of order 1e-4 the
+    /// gradients' second moments are tiny and 1e-5 damps every step.
+    pub adam_epsilon: Option<f64>,
+    /// The training loss (None: MSE with labels scaled by 1, what runs before this knob used).
+    pub loss: Option<Loss>,
     /// Seed of the initial weights, shuffles and augmentation.
     #[config(default = 0)]
     pub seed: u64,
@@ -151,6 +171,40 @@ pub struct TrainingConfig {
     pub freeze_encoder: bool,
     /// The data it was trained on.
     pub data: Option<DataRecord>,
+}
+
+/// The loss between an output map and its label.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Loss {
+    /// Mean over cells of the squared error to the label Gaussian times `label_scale` (the
+    /// official code: `nn.MSELoss` with labels most likely multiplied by H x W, see the
+    /// protocol notes). An all-zero map is a strong local optimum when the scale is small.
+    Mse {
+        /// Factor on the label (1: the plain Gaussian of peak 1).
+        label_scale: f64,
+    },
+    /// Cross-entropy of the map's spatial softmax against the label Gaussian normalised to
+    /// sum 1, reported as the KL divergence (0 for a perfect map). For
+    /// [`MapKind::Logits`] networks.
+    SoftmaxCe,
+}
+
+impl Loss {
+    /// The loss of a model whose maps are `kind`.
+    pub fn default_for(kind: MapKind) -> Self {
+        match kind {
+            MapKind::Likelihood => Loss::Mse { label_scale: 1.0 },
+            MapKind::Logits => Loss::SoftmaxCe,
+        }
+    }
+}
+
+/// Burn's Adam epsilon, which runs saved before [`TrainingConfig::adam_epsilon`] used.
+const BURN_ADAM_EPSILON: f64 = 1e-5;
+
+fn adam(config: &TrainingConfig) -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(config.adam_epsilon.unwrap_or(BURN_ADAM_EPSILON) as f32).init()
 }
 
 /// What the trainer reports while it runs.
@@ -262,6 +316,18 @@ impl Trainer {
     /// A fresh run (weights from `config.seed`, or from the checkpoint `init` for fine-tuning).
     pub fn new(config: TrainingConfig, init: Option<&Path>, device: &Device) -> Result<Self> {
         config.model.validate().map_err(ModelError::Request)?;
+        let loss = config.loss.unwrap_or(Loss::default_for(config.model.map_kind()));
+        match (loss, config.model.map_kind()) {
+            (Loss::Mse { .. }, MapKind::Likelihood) | (Loss::SoftmaxCe, MapKind::Logits) => {}
+            (loss, kind) => {
+                return Err(ModelError::Request(format!(
+                    "loss {loss:?} does not train {kind:?} maps (likelihood maps take mse, logits softmax-ce)"
+                )));
+            }
+        }
+        if let Some(eps) = config.adam_epsilon.filter(|e| !(e.is_finite() && *e > 0.0)) {
+            return Err(ModelError::Request(format!("adam_epsilon {eps} must be positive")));
+        }
         for (name, v) in
             [("batch_size", config.batch_size), ("tbptt", config.tbptt), ("checkpoint_every", config.checkpoint_every)]
         {
@@ -288,8 +354,8 @@ impl Trainer {
         if config.freeze_encoder {
             net = net.with_frozen_encoder();
         }
-        let builder = InputBuilder::new(config.model.rasterizer(), config.model.channels.clone());
-        Ok(Self { optim: AdamConfig::new().init(), net, progress: Progress::default(), device, builder, config })
+        let builder = InputBuilder::for_model(&config.model);
+        Ok(Self { optim: adam(&config), net, progress: Progress::default(), device, builder, config })
     }
 
     /// Continues the run saved in `dir` (its `last/` checkpoint).
@@ -299,8 +365,8 @@ impl Trainer {
         if config.freeze_encoder {
             net = net.with_frozen_encoder();
         }
-        let (optim, progress) = checkpoint::load_training_state(dir, AdamConfig::new().init())?;
-        let builder = InputBuilder::new(config.model.rasterizer(), config.model.channels.clone());
+        let (optim, progress) = checkpoint::load_training_state(dir, adam(&config))?;
+        let builder = InputBuilder::for_model(&config.model);
         Ok(Self { config, net, optim, progress, device, builder })
     }
 
@@ -359,10 +425,14 @@ impl Trainer {
     fn train_batch(&mut self, tracks: &[Track], feedback: f64, rng: &mut ChaCha8Rng) -> (f64, usize) {
         let n = self.config.model.grid_size;
         let cells = n * n;
-        let channels = self.config.model.channels.len();
+        let channels = self.config.model.input_channels();
+        let loss_kind = self.config.loss.unwrap_or(Loss::default_for(self.config.model.map_kind()));
+        let decoding = Decoding::for_model(&self.config.model);
         let b = tracks.len();
         let steps = tracks.iter().map(|t| t.steps).max().unwrap_or(0);
         let observed = tracks[0].observed;
+        // Never past the last observed step: the first future prediction always trains.
+        let warmup = self.config.warmup_steps.unwrap_or(0).min(observed.saturating_sub(1));
         let mut state = self.net.zero_state(b, n, n, &self.device);
         let mut prev: Option<Tensor<4>> = None;
         let mut window: Option<Tensor<1>> = None;
@@ -398,12 +468,37 @@ impl Trainer {
                     }
                     self.tensor(v, 1, b)
                 } else {
-                    min_max(prev.clone().expect("checked above").detach())
+                    let prev = prev.clone().expect("checked above").detach();
+                    match self.config.model.feedback_kind() {
+                        Feedback::MinMax => min_max(prev),
+                        Feedback::Peak => {
+                            let values = prev.into_data().try_to_vec::<f32>().expect("network outputs are f32");
+                            let maps: Vec<Vec<f32>> = values.chunks(cells).map(<[f32]>::to_vec).collect();
+                            let rasterizer = &self.builder.rasterizer;
+                            self.tensor(peak_feedback(&self.config.model, &decoding, rasterizer, &maps), 1, b)
+                        }
+                    }
                 };
                 Tensor::cat(vec![target, self.tensor(ctx, channels - 1, b)], 1)
             };
-            let (out, next) = self.net.forward(x, &state);
+            let residual = (!tracks[0].inputs.residual.is_empty()).then(|| {
+                let mut v = Vec::with_capacity(b * cells);
+                for t in tracks {
+                    match t.inputs.residual.get(s) {
+                        Some(r) => v.extend_from_slice(r),
+                        None => v.resize(v.len() + cells, 0.0),
+                    }
+                }
+                self.tensor(v, 1, b)
+            });
+            let (out, next) = prior::forward(&self.net, x, residual, &state);
             state = next;
+            if s < warmup {
+                // Warm-up: the state sees the frame, no loss and no graph kept.
+                state = state.detached();
+                prev = Some(out.detach());
+                continue;
+            }
             let mut label = Vec::with_capacity(b * cells);
             let mut obst = Vec::with_capacity(b * cells);
             for t in tracks {
@@ -419,9 +514,36 @@ impl Trainer {
                 }
             }
             let mask = Tensor::<1>::from_data(TensorData::new(alive, [b]), &self.device);
-            let err =
-                (out.clone() - self.tensor(label, 1, b)).powf_scalar(2.0).reshape([b, cells]).mean_dim(1).reshape([b]);
-            let safety = (out.clone().abs() * self.tensor(obst, 1, b)).reshape([b, cells]).mean_dim(1).reshape([b]);
+            let obst = self.tensor(obst, 1, b).reshape([b, cells]);
+            let (err, safety) = match loss_kind {
+                Loss::Mse { label_scale } => {
+                    let label = self.tensor(label, 1, b) * label_scale;
+                    let err = (out.clone() - label).powf_scalar(2.0).reshape([b, cells]).mean_dim(1).reshape([b]);
+                    (err, (out.clone().abs().reshape([b, cells]) * obst).mean_dim(1).reshape([b]))
+                }
+                Loss::SoftmaxCe => {
+                    // Label as a distribution; a track that has ended has an all-zero label and
+                    // so a zero loss (it is masked out as well).
+                    let mut p = label;
+                    for row in p.chunks_mut(cells) {
+                        let sum: f32 = row.iter().sum();
+                        if sum > 0.0 {
+                            row.iter_mut().for_each(|v| *v /= sum);
+                        }
+                    }
+                    // sum p log p, constant in the weights: reported loss is the KL divergence.
+                    let entropy: Vec<f32> = p
+                        .chunks(cells)
+                        .map(|row| row.iter().filter(|v| **v > 0.0).map(|v| v * v.ln()).sum::<f32>())
+                        .collect();
+                    let p = Tensor::<2>::from_data(TensorData::new(p, [b, cells]), &self.device);
+                    let log_q = burn::tensor::activation::log_softmax(out.clone().reshape([b, cells]), 1);
+                    let neg_entropy = Tensor::<1>::from_data(TensorData::new(entropy, [b]), &self.device);
+                    let kl = neg_entropy - (p * log_q.clone()).sum_dim(1).reshape([b]);
+                    // Safety: the predicted probability mass on obstacle cells.
+                    (kl, (log_q.exp() * obst).sum_dim(1).reshape([b]))
+                }
+            };
             let per_sample = (err + safety * self.config.safety_weight) * mask;
             let step_loss = per_sample.sum();
             window = Some(match window {
@@ -456,7 +578,7 @@ impl Trainer {
         let predictor = InferPredictor::new(
             net,
             self.config.model.clone(),
-            Decoding { rollouts: 1, ..Decoding::default() },
+            Decoding { rollouts: 1, ..Decoding::for_model(&self.config.model) },
             self.device.clone().inner(),
         );
         let mut cfg = SuiteConfig::new(self.config.protocol);
@@ -571,6 +693,8 @@ mod tests {
             split: SplitKind::Trajectories,
             fold_seed: 7,
             train_fraction: fraction,
+            train_filter: None,
+            window_stride_s: None,
             train_tracks: 0,
             val_tracks: 0,
         }

@@ -101,6 +101,29 @@ fn training_lowers_the_loss_and_writes_checkpoints() {
     assert!(!dir.path().join("last.tmp").exists());
 }
 
+/// Runs `cfg` into `dir`, interrupted at the first checkpoint after the first batch of `epoch`,
+/// and returns the trainer resumed from there.
+fn interrupted(cfg: TrainingConfig, data: &TrainingData, dir: &Path, epoch: usize) -> Trainer {
+    let mut t = Trainer::new(cfg, None, &Device::flex()).unwrap();
+    let mut stop = false;
+    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        t.run(data, dir, &mut |e| {
+            if let Event::Saved(p) = &e
+                && stop
+                && p.ends_with("last")
+            {
+                panic!("simulated interruption");
+            }
+            if let Event::Batch { epoch: at, batch: 0, .. } = e
+                && at == epoch
+            {
+                stop = true;
+            }
+        })
+    }));
+    Trainer::resume(&dir.join("last"), &Device::flex()).unwrap()
+}
+
 #[test]
 fn a_resumed_run_matches_an_uninterrupted_one() {
     let (scenes, eps) = scenes();
@@ -112,22 +135,7 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
         .unwrap();
     // Interrupt after the first batch of epoch 1: run with an event hook that stops there.
     let part = tempfile::tempdir().unwrap();
-    let mut t = Trainer::new(config(Architecture::Infer, 3), None, &Device::flex()).unwrap();
-    let mut stop = false;
-    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        t.run(&data, part.path(), &mut |e| {
-            if let Event::Saved(p) = &e
-                && stop
-                && p.ends_with("last")
-            {
-                panic!("simulated interruption");
-            }
-            if let Event::Batch { epoch: 1, batch: 0, .. } = e {
-                stop = true;
-            }
-        })
-    }));
-    let mut resumed = Trainer::resume(&part.path().join("last"), &Device::flex()).unwrap();
+    let mut resumed = interrupted(config(Architecture::Infer, 3), &data, part.path(), 1);
     assert_eq!((resumed.progress.epoch, resumed.progress.batch), (1, 1));
     resumed.run(&data, part.path(), &mut |_| {}).unwrap();
     assert_eq!(weights(&full.path().join("last")), weights(&part.path().join("last")));
@@ -187,4 +195,79 @@ fn broken_checkpoints_say_which_file_and_what() {
     std::fs::write(&cfg_path, "{ not json").unwrap();
     let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
     assert!(err.contains("config.json: corrupt or truncated config JSON"), "{err}");
+}
+
+/// The `cv-prior` recipe's settings on the tiny grids.
+fn prior_config(epochs: usize) -> TrainingConfig {
+    use infer_model::training::Loss;
+    use infer_model::{Feedback, MapKind, PriorConfig};
+    let net = InferNetConfig::new(Architecture::InferSkip).with_in_channels(7).with_zero_classifier(Some(true));
+    let model = ModelConfig::new(net)
+        .with_grid_size(32)
+        .with_resolution(1.0)
+        .with_prior(Some(PriorConfig::new()))
+        .with_map(Some(MapKind::Logits))
+        .with_feedback(Some(Feedback::Peak));
+    let mut cfg = config(Architecture::InferSkip, epochs);
+    cfg.model = model;
+    cfg.with_loss(Some(Loss::SoftmaxCe)).with_adam_epsilon(Some(1e-8)).with_warmup_steps(Some(2))
+}
+
+#[test]
+fn the_cv_prior_network_starts_at_constant_velocity_and_learns() {
+    use infer_eval::baselines::ConstantVelocity;
+    use infer_eval::{Predictor, Query};
+    let (scenes, eps) = scenes();
+    let data = TrainingData { scenes: &scenes, train: eps.clone(), val: eps[..2].to_vec() };
+    // Before any update, the zero classifier leaves the prior residual alone: the network's
+    // refined peaks are constant velocity's positions.
+    let t = Trainer::new(prior_config(1), None, &Device::flex()).unwrap();
+    let p = infer_model::InferPredictor::new(
+        t.net.valid(),
+        t.config.model.clone(),
+        infer_model::Decoding { rollouts: 1, ..infer_model::Decoding::for_model(&t.config.model) },
+        Device::flex(),
+    );
+    for ep in &eps {
+        let q = Query::new(&scenes[ep.scene], ep, Protocol::Paper);
+        let net = p.predict(&q).unwrap();
+        assert!(net.heatmaps.is_none(), "logits maps are decoded by the predictor, not re-decoded by the suite");
+        let cv = ConstantVelocity::default().predict(&q).unwrap();
+        for (a, b) in net.trajectories[0].iter().zip(&cv.trajectories[0]) {
+            assert!((a - b).norm() < 0.1, "{a} vs {b}");
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut t = Trainer::new(prior_config(4), None, &Device::flex()).unwrap();
+    let mut losses = Vec::new();
+    t.run(&data, dir.path(), &mut |e| {
+        if let Event::Epoch(r) = e {
+            losses.push(r.train_loss);
+        }
+    })
+    .unwrap();
+    assert!(losses.iter().all(|l| l.is_finite() && *l >= 0.0), "a KL divergence: {losses:?}");
+    assert!(losses[3] < losses[0], "{losses:?}");
+    let saved = checkpoint::load_config(&dir.path().join("best")).unwrap();
+    assert_eq!(saved.model, t.config.model, "the prior, map kind and feedback are saved with the weights");
+}
+
+#[test]
+fn a_resumed_cv_prior_run_matches_an_uninterrupted_one() {
+    let (scenes, eps) = scenes();
+    let data = TrainingData { scenes: &scenes, train: eps, val: vec![] };
+    let full = tempfile::tempdir().unwrap();
+    Trainer::new(prior_config(3), None, &Device::flex()).unwrap().run(&data, full.path(), &mut |_| {}).unwrap();
+    let part = tempfile::tempdir().unwrap();
+    let mut resumed = interrupted(prior_config(3), &data, part.path(), 2);
+    resumed.run(&data, part.path(), &mut |_| {}).unwrap();
+    assert_eq!(weights(&full.path().join("last")), weights(&part.path().join("last")));
+}
+
+#[test]
+fn a_loss_that_does_not_fit_the_map_kind_is_refused() {
+    use infer_model::training::Loss;
+    let cfg = prior_config(1).with_loss(Some(Loss::Mse { label_scale: 1.0 }));
+    let err = Trainer::new(cfg, None, &Device::flex()).err().unwrap().to_string();
+    assert!(err.contains("does not train"), "{err}");
 }

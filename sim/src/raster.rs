@@ -106,6 +106,12 @@ impl Rasterizer {
 
     /// Draws the target Gaussian (peak 1) centred on world point `centre` into `out`.
     pub fn draw_gaussian(&self, out: &mut [f32], centre: Point2<f64>, view: &Pose2) {
+        self.draw_gaussian_scaled(out, centre, view, 1.0);
+    }
+
+    /// [`Rasterizer::draw_gaussian`] with peak `amplitude`; each cell keeps the larger of its
+    /// value and the Gaussian's, so several can share a channel (a drawn track history).
+    pub fn draw_gaussian_scaled(&self, out: &mut [f32], centre: Point2<f64>, view: &Pose2, amplitude: f32) {
         let spec = self.spec;
         let local = view.to_local(centre);
         let (u, v) = spec.local_to_cell_coords(local);
@@ -126,7 +132,7 @@ impl Rasterizer {
                 let du = c as f64 + 0.5 - u;
                 let d2 = du * du + dv * dv;
                 if d2 <= cut2 {
-                    let val = (-d2 * inv).exp() as f32;
+                    let val = amplitude * (-d2 * inv).exp() as f32;
                     let cell = &mut out[r * spec.cols + c];
                     *cell = cell.max(val);
                 }

@@ -6,11 +6,11 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 
-use infer_eval::{Predictor, TransferBounds, TransferCheck};
+use infer_eval::{TransferBounds, TransferCheck};
 use infer_sim::{Handedness, Scene};
 
 use super::DataArgs;
-use super::eval::{EvalArgs, FilterArg, PredictorName, ProtocolArg, score};
+use super::eval::{EvalArgs, FilterArg, ProtocolArg, score};
 
 #[derive(Subcommand, Debug)]
 pub enum CheckCommand {
@@ -147,7 +147,7 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     eval.only_fold = args.only_fold;
     eval.seed = args.seed;
     eval.bootstrap = 200;
-    let predictor = model(&args.model, &mut eval)?;
+    let predictor = super::eval::predictor_from_spec(&args.model, &mut eval)?;
     let (ref_name, shift_name) = (args.train_domain.name(), args.test_domain.name());
     // Folds come from the data before either shift, so `--only-fold` is the same vehicles in both.
     let a = score(&eval, &format!("{name} as {ref_name}"), &reference, Some(&scenes), None, predictor.as_ref())?;
@@ -160,31 +160,4 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
         super::write_atomic(p, &serde_json::to_string_pretty(&check)?)?;
     }
     Ok(if check.passed() { 0 } else { 1 })
-}
-
-/// A baseline by name, or the network in a checkpoint folder (whatever its architecture).
-fn model(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
-    let baseline = match spec {
-        "cv" => Some(PredictorName::Cv),
-        "ctrv" => Some(PredictorName::Ctrv),
-        "markov" => Some(PredictorName::Markov),
-        _ => None,
-    };
-    if let Some(b) = baseline {
-        eval.predictor = b;
-        return Ok(b.baseline().expect("a baseline"));
-    }
-    let dir = PathBuf::from(spec);
-    anyhow::ensure!(
-        dir.join("config.json").exists(),
-        "--model {spec}: neither a baseline (cv, ctrv, markov) nor a checkpoint folder with config.json"
-    );
-    let cfg = infer_model::checkpoint::load_config(&dir).with_context(|| format!("reading {}", dir.display()))?;
-    eval.predictor = match cfg.model.net.architecture {
-        infer_model::Architecture::Infer => PredictorName::Infer,
-        infer_model::Architecture::InferSkip => PredictorName::InferSkip,
-        infer_model::Architecture::EncoderDecoder => PredictorName::EncoderDecoder,
-    };
-    eval.checkpoint = Some(dir);
-    super::eval::build_predictor(eval)
 }

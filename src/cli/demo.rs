@@ -25,7 +25,7 @@ pub struct DemoArgs {
     #[arg(long)]
     no_synthetic: bool,
     /// The committed INFER-Skip checkpoint, fine-tuned briefly on the right-hand synthetic set.
-    #[arg(long, value_name = "DIR", default_value = "models/infer-skip-kitti-64")]
+    #[arg(long, value_name = "DIR", default_value = "models/infer-skip-cv-prior-kitti-64")]
     checkpoint: PathBuf,
 }
 
@@ -54,7 +54,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     let scenes = data.scenes;
     let mut all = String::from("# Baselines on the KITTI folder\n\n");
     for protocol in [ProtocolArg::Paper, ProtocolArg::Strict] {
-        for predictor in [PredictorName::Cv, PredictorName::Ctrv, PredictorName::Markov] {
+        for predictor in [PredictorName::Cv, PredictorName::Ctrv, PredictorName::Markov, PredictorName::Frozen] {
             let mut run = EvalArgs { predictor, protocol, bootstrap: args.bootstrap, ..base.clone() };
             run.data.kitti = args.kitti.clone();
             let report = score(&run, "kitti", &scenes, None, None, super::eval::build_predictor(&run)?.as_ref())?;
@@ -122,7 +122,7 @@ fn sweep_toml(args: &DemoArgs) -> String {
         args.bootstrap.min(500),
         abs(&args.kitti.kitti_root)
     );
-    for m in ["cv", "ctrv", "markov"] {
+    for m in ["cv", "ctrv", "markov", "frozen"] {
         t += &format!("\n[[model]]\nname = \"{m}\"\nbaseline = \"{m}\"\ndomain = \"rht\"\n");
     }
     t += "\n[[test_set]]\nname = \"kitti\"\ndata = \"kitti\"\n";
@@ -205,6 +205,9 @@ fn finetune(args: &DemoArgs, kitti_root: &str) -> anyhow::Result<()> {
         "1e-4",
         "--filter",
         "loose",
+        // One window per run keeps the demo's epoch short.
+        "--window-stride-s",
+        "0",
         "--folds",
         "3",
         "--val-fold",

@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, MarkovFilter};
+use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, Frozen, MarkovFilter};
 use infer_eval::{
     AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, assign_folds, carry_folds,
     evaluate_observed, select_episodes,
@@ -129,6 +129,9 @@ pub enum PredictorName {
     Cv,
     /// Constant turn rate and velocity.
     Ctrv,
+    /// The copy solution: the target stays in its last observed cell of each future view (a
+    /// network that copies its target channel scores this).
+    Frozen,
     /// Grid Bayes filter with a constant-velocity motion model (the paper's Markov baseline).
     Markov,
     /// INFER from --checkpoint.
@@ -189,6 +192,7 @@ impl PredictorName {
         Some(match self {
             PredictorName::Cv => Box::new(ConstantVelocity::default()),
             PredictorName::Ctrv => Box::new(ConstantTurnRate::default()),
+            PredictorName::Frozen => Box::new(Frozen),
             PredictorName::Markov => Box::new(MarkovFilter::default()),
             _ => return None,
         })
@@ -217,8 +221,34 @@ pub fn build_predictor(args: &EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
         _ => infer_model::Architecture::EncoderDecoder,
     };
     anyhow::ensure!(arch == wanted, "{}: the checkpoint holds {}, not {}", dir.display(), arch.name(), wanted.name());
-    let decoding = infer_model::Decoding { refine: args.refine, rollouts: args.rollouts.max(1), ..Default::default() };
+    // The decoding the checkpoint's maps were trained for; --refine adds refinement to the paper's.
+    let base = infer_model::Decoding::for_model(&cfg.model);
+    let decoding = infer_model::Decoding { refine: base.refine || args.refine, rollouts: args.rollouts.max(1), ..base };
     Ok(Box::new(infer_model::InferPredictor::new(net, cfg.model, decoding, device)))
+}
+
+/// A model named the one way every command names it: a baseline (`cv`, `ctrv`, `markov`,
+/// `frozen`) or a checkpoint folder, whose architecture is read from its `config.json`.
+/// Sets `eval.predictor` (and `eval.checkpoint`) to match and builds the predictor.
+pub fn predictor_from_spec(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
+    if let Some(b) = PredictorName::from_str(spec, false).ok().filter(|p| p.baseline().is_some()) {
+        eval.predictor = b;
+        eval.checkpoint = None;
+        return Ok(b.baseline().expect("a baseline"));
+    }
+    let dir = PathBuf::from(spec);
+    anyhow::ensure!(
+        dir.join("config.json").exists(),
+        "model {spec:?}: neither a baseline (cv, ctrv, markov, frozen) nor a checkpoint folder with config.json"
+    );
+    let cfg = infer_model::checkpoint::load_config(&dir).with_context(|| format!("reading {}", dir.display()))?;
+    eval.predictor = match cfg.model.net.architecture {
+        infer_model::Architecture::Infer => PredictorName::Infer,
+        infer_model::Architecture::InferSkip => PredictorName::InferSkip,
+        infer_model::Architecture::EncoderDecoder => PredictorName::EncoderDecoder,
+    };
+    eval.checkpoint = Some(dir);
+    build_predictor(eval)
 }
 
 pub fn filter_of(f: FilterArg) -> EpisodeFilter {
@@ -359,6 +389,48 @@ pub fn score(
     predictor: &dyn Predictor,
 ) -> anyhow::Result<AdeReport> {
     let (filter, split) = (filter_of(args.filter), split_of(args.split));
+    let (episodes, folds) = scored_episodes(args, scenes, fold_reference)?;
+    let cfg = suite_config(args);
+    let mut dataset = dataset.to_string();
+    if let Some(f) = args.only_fold {
+        dataset += &format!(", fold {f} only");
+    }
+    let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.seed };
+    let bar = tracks_bar(episodes.len(), &predictor.name());
+    let observed = observed.unwrap_or(scenes);
+    let report = evaluate_observed(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    Ok(report)
+}
+
+/// The suite's settings from the arguments.
+pub fn suite_config(args: &EvalArgs) -> SuiteConfig {
+    let mut cfg = SuiteConfig::new(args.protocol.into());
+    cfg.k = args.k;
+    cfg.bootstrap = args.bootstrap;
+    cfg.seed = args.seed;
+    cfg
+}
+
+/// A progress bar over tracks.
+pub fn tracks_bar(n: usize, label: &str) -> ProgressBar {
+    let bar = ProgressBar::new(n as u64).with_message(label.to_string());
+    bar.set_style(
+        ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} tracks {per_sec} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+/// The episodes the arguments score and their folds (carried from `fold_reference` when the
+/// scenes were shifted to another domain), restricted to `--only-fold`.
+pub fn scored_episodes(
+    args: &EvalArgs,
+    scenes: &[Scene],
+    fold_reference: Option<&[Scene]>,
+) -> anyhow::Result<(Vec<infer_eval::Episode>, Vec<usize>)> {
+    let (filter, split) = (filter_of(args.filter), split_of(args.split));
     let mut episodes = select_episodes(scenes, &filter, &GridSpec::PAPER);
     // Sequence-wise folds depend only on the sequences, which no domain shift changes.
     let mut folds = match fold_reference.filter(|_| split == SplitKind::Trajectories) {
@@ -375,25 +447,7 @@ pub fn score(
         episodes = episodes.into_iter().zip(&keep).filter(|(_, k)| **k).map(|(e, _)| e).collect();
         folds.retain(|f| *f == only);
     }
-    let mut cfg = SuiteConfig::new(args.protocol.into());
-    cfg.k = args.k;
-    cfg.bootstrap = args.bootstrap;
-    cfg.seed = args.seed;
-    let mut dataset = dataset.to_string();
-    if let Some(f) = args.only_fold {
-        dataset += &format!(", fold {f} only");
-    }
-    let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.seed };
-    let bar = ProgressBar::new(episodes.len() as u64).with_message(predictor.name());
-    bar.set_style(
-        ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} tracks {per_sec} eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    let observed = observed.unwrap_or(scenes);
-    let report = evaluate_observed(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
-    bar.finish_and_clear();
-    Ok(report)
+    Ok((episodes, folds))
 }
 
 fn write_outputs(args: &EvalArgs, report: &AdeReport) -> anyhow::Result<()> {

@@ -2,9 +2,11 @@
 
 mod bench;
 mod check;
+mod compare;
 mod data;
 mod demo;
 mod device;
+mod diagnose;
 mod eval;
 mod generate;
 mod report;
@@ -36,6 +38,12 @@ enum Command {
     Data(data::DataCommand),
     /// Score a predictor with the ADE suite and print the table.
     Eval(eval::EvalArgs),
+    /// Score two models on the same tracks: per horizon both ADEs, the mean per-track
+    /// difference with a paired bootstrap 95% interval, and how many tracks each wins.
+    ///
+    /// Each model is a baseline (cv, ctrv, markov, frozen) or a checkpoint folder, e.g.
+    /// `infer compare models/infer-skip-cv-prior cv --only-fold 0`.
+    Compare(compare::CompareArgs),
     /// Train an INFER network (the paper's curriculum, TBPTT, checkpoints, resume, fine-tune).
     Train(train::TrainArgs),
     /// Generate a synthetic dataset from a scenario file: SUMO traffic, rapier2d layouts,
@@ -49,6 +57,9 @@ enum Command {
     /// Multi-object-tracking use (paper Table V): associate each VoI's predicted position with
     /// the real detections of the next frames, scored against label_02, beside constant velocity.
     Track(track::TrackArgs),
+    /// Look at a trained network: per-step error curves against constant velocity and the copy
+    /// solution (`frozen`), and strips of rolled-out maps of a few tracks (PNG).
+    Diagnose(diagnose::DiagnoseArgs),
     /// Write an HTML page with PNG plots of a sweep's results.json.
     Report(report::ReportArgs),
     /// Gates for CI: exit 1 with the reason when a bound is exceeded.
@@ -119,12 +130,14 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
         Command::Data(c) => data::run(c),
         Command::Eval(a) => eval::run(a),
+        Command::Compare(a) => compare::run(a),
         Command::Train(a) => train::run(a),
         Command::Generate(a) => generate::run(a),
         Command::GenerateShard(a) => generate::run_shard(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Track(a) => track::run(a),
         Command::Report(a) => report::run(a),
+        Command::Diagnose(a) => diagnose::run(a),
         Command::Check(c) => check::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),

@@ -18,8 +18,20 @@ pub struct ReportArgs {
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// A TrueType font for the plots' text (default: DejaVu Sans from Debian's fonts-dejavu-core).
-    #[arg(long, value_name = "FILE", default_value = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf")]
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_FONT)]
     font: PathBuf,
+}
+
+/// DejaVu Sans from Debian's fonts-dejavu-core.
+pub const DEFAULT_FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+
+/// Makes `font` the plots' "sans-serif".
+pub fn register_font(font: &Path) -> anyhow::Result<()> {
+    let bytes = std::fs::read(font).with_context(|| {
+        format!("reading the font {} (install Debian's fonts-dejavu-core or pass --font FILE)", font.display())
+    })?;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
+        .map_err(|_| anyhow::anyhow!("{}: not a TrueType font", font.display()))
 }
 
 const W: u32 = 760;
@@ -39,11 +51,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
     let text = std::fs::read_to_string(&args.results).with_context(|| format!("reading {}", args.results.display()))?;
     let results: SweepResults = serde_json::from_str(&text)
         .with_context(|| format!("{}: not the results.json of `infer sweep`", args.results.display()))?;
-    let font = std::fs::read(&args.font).with_context(|| {
-        format!("reading the font {} (install Debian's fonts-dejavu-core or pass --font FILE)", args.font.display())
-    })?;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(font.into_boxed_slice()))
-        .map_err(|_| anyhow::anyhow!("{}: not a TrueType font", args.font.display()))?;
+    register_font(&args.font)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
 
     let mut sections = Vec::new();
@@ -85,7 +93,7 @@ fn label(c: &CellResult) -> String {
 }
 
 /// Renders into an RGB buffer with plotters and writes it as PNG.
-fn save(
+pub(super) fn save(
     path: &Path,
     draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
@@ -149,7 +157,7 @@ fn histogram_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Re
     })
 }
 
-type Chart<'a, 'b> = ChartContext<
+pub(super) type Chart<'a, 'b> = ChartContext<
     'a,
     BitMapBackend<'b>,
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
@@ -160,7 +168,7 @@ fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
 }
 
 /// A titled x/y chart with a mesh and axis descriptions.
-fn xy_chart<'a, 'b>(
+pub(super) fn xy_chart<'a, 'b>(
     root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
     title: &str,
     x: std::ops::Range<f64>,
@@ -180,7 +188,12 @@ fn xy_chart<'a, 'b>(
 }
 
 /// Series `i` as a line with a legend entry.
-fn add_line(chart: &mut Chart<'_, '_>, i: usize, name: String, pts: Vec<(f64, f64)>) -> anyhow::Result<RGBColor> {
+pub(super) fn add_line(
+    chart: &mut Chart<'_, '_>,
+    i: usize,
+    name: String,
+    pts: Vec<(f64, f64)>,
+) -> anyhow::Result<RGBColor> {
     let color = PALETTE[i % PALETTE.len()];
     chart
         .draw_series(LineSeries::new(pts, color.stroke_width(2)))
@@ -190,7 +203,7 @@ fn add_line(chart: &mut Chart<'_, '_>, i: usize, name: String, pts: Vec<(f64, f6
     Ok(color)
 }
 
-fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, position: SeriesLabelPosition) -> anyhow::Result<()> {
+pub(super) fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, position: SeriesLabelPosition) -> anyhow::Result<()> {
     chart
         .configure_series_labels()
         .position(position)
@@ -258,15 +271,7 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
         let super::eval::LoadedScenes { scenes, name: dataset, .. } = super::eval::load_scenes(&eval)?;
         let predictor = super::eval::build_predictor(&eval)?;
         let mut episodes = select_episodes(&scenes, &super::eval::filter_of(eval.filter), &spec);
-        let travel = |e: &infer_eval::Episode| {
-            let s = &scenes[e.scene];
-            let at = |f: usize| s.frames[f].agent(e.voi).map(|a| a.position);
-            match (at(e.last_observed()), at(e.future_frame(e.future - 1))) {
-                (Some(a), Some(b)) => (b - a).norm(),
-                _ => 0.0,
-            }
-        };
-        episodes.sort_by(|a, b| travel(b).total_cmp(&travel(a)));
+        episodes.sort_by(|a, b| b.travel(&scenes).total_cmp(&a.travel(&scenes)));
         for (n, ep) in episodes.iter().take(2).enumerate() {
             let scene = &scenes[ep.scene];
             let query = Query::new(scene, ep, Protocol::Strict);

@@ -88,7 +88,7 @@ fn kitti_root() -> String {
 pub struct ModelEntry {
     /// Row label.
     pub name: String,
-    /// `cv`, `ctrv` or `markov`.
+    /// `cv`, `ctrv`, `markov` or `frozen`.
     pub baseline: Option<String>,
     /// Checkpoint folder (config.json + model.bpk).
     pub checkpoint: Option<PathBuf>,
@@ -384,8 +384,8 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
         let (model_args, model_hash) = match (&m.baseline, &m.checkpoint) {
             (Some(b), None) => {
                 anyhow::ensure!(
-                    ["cv", "ctrv", "markov"].contains(&b.as_str()),
-                    "model {}: baseline {b:?} is not cv, ctrv or markov",
+                    ["cv", "ctrv", "markov", "frozen"].contains(&b.as_str()),
+                    "model {}: baseline {b:?} is not cv, ctrv, markov or frozen",
                     m.name
                 );
                 (vec!["--predictor".to_string(), b.clone()], b.clone())

@@ -6,10 +6,12 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use infer_eval::{Episode, assign_folds, select_episodes};
+use infer_eval::{Episode, assign_folds, select_episodes, select_windows};
 use infer_model::data::ChannelSet;
-use infer_model::training::{DataRecord, Event};
-use infer_model::{AugmentConfig, InferNetConfig, ModelConfig, Trainer, TrainingConfig, TrainingData};
+use infer_model::training::{DataRecord, Event, Loss};
+use infer_model::{
+    AugmentConfig, Feedback, InferNetConfig, MapKind, ModelConfig, PriorConfig, Trainer, TrainingConfig, TrainingData,
+};
 use infer_sim::Channel;
 
 use super::DataArgs;
@@ -37,6 +39,108 @@ impl From<ArchArg> for infer_model::Architecture {
     }
 }
 
+/// A named set of defaults: every option below that says "recipe" takes its value from it
+/// unless given.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Recipe {
+    /// The best network here: INFER-Skip reading the constant-velocity and constant-turn-rate
+    /// positions and the observed track as three extra channels (drawn in each output's own
+    /// view), the constant-velocity log-prior added to its output (zero-initialised
+    /// classifier: untrained, it is constant velocity), spatial-softmax logits trained by
+    /// cross-entropy and decoded below the cell size, a clean Gaussian at the decoded peak fed
+    /// back, rollout from the first epoch (no one-step curriculum: teacher forcing taught it to
+    /// trust the target channel over the prior), the scored training tracks (one window each),
+    /// mirror augmentation; batch 4, lr 3e-4, 3 epochs, the first 15 observed steps warm-up
+    /// only. It ties constant velocity; it does not beat it yet (see the model card).
+    CvPrior,
+    /// The official INFER-Skip training, as its saved args show it (at 64 x 64 x 2 m on CPU):
+    /// the paper's five channels, MSE on likelihood maps with labels scaled by H x W, the
+    /// official init, the min-max normalised output fed back, Adam epsilon 1e-8, lr 1e-4,
+    /// batch 1, 60 epochs of which 10 one-step, every run of at least 3 s (windows every 4 s),
+    /// no safety loss, no augmentation.
+    Paper,
+}
+
+struct RecipeDefaults {
+    grid_size: usize,
+    resolution: f64,
+    target_sigma: f64,
+    prior: bool,
+    turn_channel: bool,
+    map: MapArg,
+    feedback: FeedbackArg,
+    zero_classifier: bool,
+    lr: f64,
+    batch_size: usize,
+    epochs: usize,
+    curriculum_epochs: usize,
+    train_filter: FilterArg,
+    window_stride_s: f64,
+    mirror_prob: f64,
+    warmup_steps: usize,
+}
+
+impl Recipe {
+    fn defaults(self) -> RecipeDefaults {
+        match self {
+            Recipe::CvPrior => RecipeDefaults {
+                grid_size: 64,
+                resolution: 2.0,
+                target_sigma: 2.0,
+                prior: true,
+                turn_channel: true,
+                map: MapArg::Logits,
+                feedback: FeedbackArg::Peak,
+                zero_classifier: true,
+                lr: 3e-4,
+                batch_size: 4,
+                epochs: 3,
+                curriculum_epochs: 0,
+                train_filter: FilterArg::Paper,
+                window_stride_s: 0.0,
+                mirror_prob: 0.5,
+                warmup_steps: 15,
+            },
+            Recipe::Paper => RecipeDefaults {
+                grid_size: 64,
+                resolution: 2.0,
+                target_sigma: 2.0,
+                prior: false,
+                turn_channel: false,
+                map: MapArg::Likelihood,
+                feedback: FeedbackArg::MinMax,
+                zero_classifier: false,
+                lr: 1e-4,
+                batch_size: 1,
+                epochs: 60,
+                curriculum_epochs: 10,
+                train_filter: FilterArg::Loose,
+                window_stride_s: 4.0,
+                mirror_prob: 0.0,
+                warmup_steps: 0,
+            },
+        }
+    }
+}
+
+/// What the output map is.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MapArg {
+    /// A likelihood map regressed with MSE, decoded by the argmax of its 0.25 m upsampling (the paper).
+    Likelihood,
+    /// Spatial-softmax logits trained by cross-entropy, decoded at the refined argmax.
+    Logits,
+}
+
+/// What the rollout feeds back as the target channel.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeedbackArg {
+    /// The raw output, min-max normalised (the paper).
+    MinMax,
+    /// A clean target Gaussian at the output's decoded position.
+    Peak,
+}
+
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// Output folder: `last/` (resumable checkpoint) and `best/` (best validation ADE).
@@ -44,18 +148,51 @@ pub struct TrainArgs {
     out: PathBuf,
     #[command(flatten)]
     data: DataArgs,
+    /// The set of defaults for the options marked "recipe".
+    #[arg(long, value_enum, default_value_t = Recipe::CvPrior)]
+    recipe: Recipe,
     /// Network.
     #[arg(long, value_enum, default_value_t = ArchArg::InferSkip)]
     architecture: ArchArg,
-    /// Input grid cells per side (multiple of 8). 256 is the paper's; 128 suits CPUs.
-    #[arg(long, default_value_t = 128)]
-    grid_size: usize,
-    /// Metres per cell (128 x 1.0 m covers the paper's 128 m x 128 m).
+    /// Recipe: input grid cells per side (multiple of 8). 256 is the paper's; both recipes use
+    /// 64 (x 2 m: the paper's 128 m x 128 m), what a 2-core CPU trains in under an hour.
+    #[arg(long)]
+    grid_size: Option<usize>,
+    /// Recipe: metres per cell.
+    #[arg(long)]
+    resolution: Option<f64>,
+    /// Recipe: standard deviation of the target and label Gaussian, metres (about one cell).
+    #[arg(long)]
+    target_sigma: Option<f64>,
+    /// Recipe: read the constant-velocity prior and observed-track channels (`true`/`false`).
+    #[arg(long, value_name = "BOOL")]
+    prior: Option<bool>,
+    /// Weight of the constant-velocity log-prior added to the output logits (0: input channels
+    /// only; 1: as sharp as the label).
     #[arg(long, default_value_t = 1.0)]
-    resolution: f64,
-    /// Standard deviation of the target and label Gaussian, metres.
-    #[arg(long, default_value_t = 1.0)]
-    target_sigma: f64,
+    prior_gain: f64,
+    /// Seconds of observed track drawn in the history channel (0: no history channel).
+    #[arg(long, default_value_t = 2.0)]
+    history_s: f64,
+    /// Recipe: also read the constant-turn-rate position as a channel (a second motion
+    /// hypothesis; `true`/`false`).
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    turn_channel: Option<bool>,
+    /// Recipe: what the output map is.
+    #[arg(long, value_enum)]
+    map: Option<MapArg>,
+    /// Likelihood maps: factor on the MSE's label (default: cells per map, H x W, as the official code).
+    #[arg(long)]
+    label_scale: Option<f64>,
+    /// Recipe: what the rollout feeds back.
+    #[arg(long, value_enum)]
+    feedback: Option<FeedbackArg>,
+    /// Recipe: start the classifier at zero instead of the official init (`true`/`false`).
+    #[arg(long, value_name = "BOOL")]
+    zero_classifier: Option<bool>,
+    /// Adam's epsilon (PyTorch's and the official code's; burn's own default is 1e-5).
+    #[arg(long, default_value_t = 1e-8)]
+    adam_epsilon: f64,
     /// Channel ablation: drop the road channel.
     #[arg(long)]
     no_road: bool,
@@ -71,34 +208,38 @@ pub struct TrainArgs {
     /// Future-information protocol the inputs are built under.
     #[arg(long, value_enum, default_value_t = ProtocolArg::Paper)]
     protocol: ProtocolArg,
-    /// Epochs.
-    #[arg(long, default_value_t = 60)]
-    epochs: usize,
-    /// Epochs of one-step prediction before autoregressive rollout.
-    #[arg(long, default_value_t = 10)]
-    curriculum_epochs: usize,
+    /// Recipe: epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Recipe: epochs of one-step prediction before autoregressive rollout.
+    #[arg(long)]
+    curriculum_epochs: Option<usize>,
     /// Phase the rollout in over this many epochs after the curriculum (scheduled sampling: a
     /// future step feeds back the output with probability rising to 1); 0 = the paper.
     #[arg(long, default_value_t = 0)]
     rollout_ramp_epochs: usize,
-    /// Tracks per batch (1 = the paper).
-    #[arg(long, default_value_t = 1)]
-    batch_size: usize,
+    /// Recipe: tracks per batch (1 = the paper).
+    #[arg(long)]
+    batch_size: Option<usize>,
     /// Steps per truncated-BPTT window.
     #[arg(long, default_value_t = 5)]
     tbptt: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-4)]
-    lr: f64,
-    /// Weight of the safety loss on obstacle cells.
-    #[arg(long, default_value_t = 0.1)]
+    /// Recipe: the first N steps of each track only warm the state up (no loss, no
+    /// backpropagation; at most the observed frames but one).
+    #[arg(long)]
+    warmup_steps: Option<usize>,
+    /// Recipe: Adam learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Weight of the safety loss on obstacle cells (the official runs left it out).
+    #[arg(long, default_value_t = 0.0)]
     safety_weight: f64,
     /// Seed of weights, shuffles and augmentation.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Probability of mirroring a track (left/right-hand traffic).
-    #[arg(long, default_value_t = 0.0)]
-    mirror_prob: f64,
+    /// Recipe: probability of mirroring a track (left/right-hand traffic).
+    #[arg(long)]
+    mirror_prob: Option<f64>,
     /// Largest random view rotation, degrees.
     #[arg(long, default_value_t = 0.0)]
     rotate_deg: f64,
@@ -120,17 +261,26 @@ pub struct TrainArgs {
     /// Fold split.
     #[arg(long, value_enum, default_value_t = SplitArg::Trajectories)]
     split: SplitArg,
-    /// Episode filter.
+    /// The scored episodes that folds are assigned over and validation uses (the filter
+    /// `infer eval` scores with, so its `--only-fold` is the held-out fold).
     #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
     filter: FilterArg,
+    /// Recipe: runs that training windows come from (`loose`: every run of at least 3 s).
+    /// Vehicles with an episode in the validation or test fold never train.
+    #[arg(long, value_enum)]
+    train_filter: Option<FilterArg>,
+    /// Recipe: seconds between training windows along a run (0: one window per run).
+    #[arg(long)]
+    window_stride_s: Option<f64>,
     /// Seed of the fold assignment.
     #[arg(long, default_value_t = 0)]
     fold_seed: u64,
-    /// Train on this share (0-1] of the training folds' tracks: a subset seeded by
-    /// --fold-seed, smaller shares nested in larger ones (learning curves at equal data).
+    /// Train on this share (0-1] of the training vehicles: a subset seeded by --fold-seed,
+    /// smaller shares nested in larger ones (learning curves at equal data).
     #[arg(long, default_value_t = 1.0)]
     train_fraction: f64,
-    /// Start from this checkpoint's weights (fine-tuning).
+    /// Start from this checkpoint's weights (fine-tuning): its network, grids, prior, map and
+    /// feedback are kept; the recipe still sets the training options.
     #[arg(long, value_name = "CHECKPOINT")]
     init: Option<PathBuf>,
     /// Freeze the encoder while fine-tuning.
@@ -163,26 +313,21 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         "the checkpoint was trained on {}, but --data gives {dataset}",
         rec.dataset
     );
-    let episodes = select_episodes(&scenes, &rec.filter, &infer_sim::GridSpec::PAPER);
-    let folds = assign_folds(&episodes, rec.folds, rec.split, rec.fold_seed)?;
-    let pick = |keep: &dyn Fn(usize) -> bool| -> Vec<Episode> {
-        episodes.iter().zip(&folds).filter(|(_, f)| keep(**f)).map(|(e, _)| e.clone()).collect()
-    };
+    let (train, val) = training_split(&scenes, &rec)?;
     let (val_fold, test_fold) = (rec.val_fold, rec.test_fold);
-    let train = rec.training_subset(&pick(&|f| Some(f) != val_fold && Some(f) != test_fold));
-    let val = pick(&|f| Some(f) == val_fold);
     if !args.resume {
         let d = trainer.config.data.as_mut().expect("set by config()");
         (d.train_tracks, d.val_tracks) = (train.len(), val.len());
     }
     let cfg = &trainer.config;
     eprintln!(
-        "training {} on {} tracks (validation: {} tracks of fold {:?}; fold {:?} held out), grid {}x{} @ {} m, batch {}, {} epochs",
+        "training {} on {} windows of {} vehicles (validation: {} tracks of {}; {} held out), grid {}x{} @ {} m, batch {}, {} epochs",
         cfg.model.net.architecture.name(),
         train.len(),
+        train.iter().map(|e| (e.scene, e.voi)).collect::<std::collections::HashSet<_>>().len(),
         val.len(),
-        val_fold,
-        test_fold,
+        val_fold.map_or("no fold".to_string(), |f| format!("fold {f}")),
+        test_fold.map_or("no fold".to_string(), |f| format!("fold {f}")),
         cfg.model.grid_size,
         cfg.model.grid_size,
         cfg.model.resolution,
@@ -222,18 +367,54 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         Event::Saved(_) => {}
     })?;
     bar.finish_and_clear();
+    let best = match (progress.best_epoch, progress.best_val_ade) {
+        (Some(e), Some(a)) => format!("best epoch {e} (validation ADE at the longest horizon {a:.3} m)"),
+        (Some(e), None) => format!("best epoch {e} (no validation data: the latest)"),
+        _ => "no best epoch".to_string(),
+    };
     println!(
-        "done: {} epochs, {} steps; best epoch {:?} (validation ADE at the longest horizon {:?}); checkpoints in {}",
+        "done: {} epochs, {} steps; {best}; checkpoints in {}",
         progress.history.len(),
         progress.steps,
-        progress.best_epoch,
-        progress.best_val_ade,
         args.out.display()
     );
     Ok(0)
 }
 
+/// Training windows and validation episodes of `rec`: folds are assigned over the scored
+/// episodes (`rec.filter`, as `infer eval` does), validation is the validation fold's episodes,
+/// and training windows come from runs passing `rec.train_filter` of every vehicle that has no
+/// episode in the validation or test fold.
+fn training_split(scenes: &[infer_sim::Scene], rec: &DataRecord) -> anyhow::Result<(Vec<Episode>, Vec<Episode>)> {
+    let visible = infer_sim::GridSpec::PAPER;
+    let episodes = select_episodes(scenes, &rec.filter, &visible);
+    let folds = assign_folds(&episodes, rec.folds, rec.split, rec.fold_seed)?;
+    let held: std::collections::HashSet<(usize, infer_sim::AgentId)> = episodes
+        .iter()
+        .zip(&folds)
+        .filter(|(_, f)| Some(**f) == rec.val_fold || Some(**f) == rec.test_fold)
+        .map(|(e, _)| (e.scene, e.voi))
+        .collect();
+    let val = episodes.iter().zip(&folds).filter(|(_, f)| Some(**f) == rec.val_fold).map(|(e, _)| e.clone()).collect();
+    let windows = match (rec.train_filter, rec.window_stride_s) {
+        (None, None) => episodes.clone(),
+        (filter, stride) => select_windows(scenes, &filter.unwrap_or(rec.filter), &visible, stride),
+    };
+    let windows: Vec<Episode> = windows.into_iter().filter(|e| !held.contains(&(e.scene, e.voi))).collect();
+    // Subsets (--train-fraction) are of vehicles, so a vehicle's windows stay together.
+    let mut vehicles: Vec<(usize, infer_sim::AgentId)> = Vec::new();
+    for e in &windows {
+        if !vehicles.contains(&(e.scene, e.voi)) {
+            vehicles.push((e.scene, e.voi));
+        }
+    }
+    let kept: std::collections::HashSet<_> = rec.training_subset(&vehicles).into_iter().collect();
+    let train = windows.into_iter().filter(|e| kept.contains(&(e.scene, e.voi))).collect();
+    Ok((train, val))
+}
+
 fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
+    let recipe = args.recipe.defaults();
     let mut removed = Vec::new();
     for (flag, ch) in [
         (args.no_road, Channel::Road),
@@ -246,13 +427,80 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
         }
     }
     let channels = ChannelSet::without(&removed);
-    let net = InferNetConfig::new(args.architecture.into()).with_in_channels(channels.len());
+    let prior = args.prior.unwrap_or(recipe.prior).then(|| {
+        PriorConfig::new()
+            .with_residual_gain(args.prior_gain)
+            .with_history_s(args.history_s)
+            .with_turn_channel(Some(args.turn_channel.unwrap_or(recipe.turn_channel)))
+    });
+    let map = match args.map.unwrap_or(recipe.map) {
+        MapArg::Likelihood => MapKind::Likelihood,
+        MapArg::Logits => MapKind::Logits,
+    };
+    let feedback = match args.feedback.unwrap_or(recipe.feedback) {
+        FeedbackArg::MinMax => Feedback::MinMax,
+        FeedbackArg::Peak => Feedback::Peak,
+    };
+    let extra = prior.as_ref().map_or(0, PriorConfig::extra_channels);
+    let net = InferNetConfig::new(args.architecture.into())
+        .with_in_channels(channels.len() + extra)
+        .with_zero_classifier(Some(args.zero_classifier.unwrap_or(recipe.zero_classifier)));
+    let grid_size = args.grid_size.unwrap_or(recipe.grid_size);
     let model = ModelConfig::new(net)
-        .with_grid_size(args.grid_size)
-        .with_resolution(args.resolution)
+        .with_grid_size(grid_size)
+        .with_resolution(args.resolution.unwrap_or(recipe.resolution))
         .with_channels(channels)
-        .with_target_sigma(args.target_sigma);
+        .with_target_sigma(args.target_sigma.unwrap_or(recipe.target_sigma))
+        .with_prior(prior)
+        .with_map(Some(map))
+        .with_feedback(Some(feedback));
+    // Fine-tuning continues the checkpoint's network on its own grids (the recipe's model
+    // defaults do not apply); grid options given explicitly must agree with it.
+    let (model, init_loss) = match &args.init {
+        None => (model, None),
+        Some(dir) => {
+            let init_cfg = infer_model::checkpoint::load_config(dir)
+                .with_context(|| format!("--init {}: reading its config.json", dir.display()))?;
+            // Its own loss (runs from before the knob: MSE on plain labels), so fine-tuning
+            // does not rescale what the network regresses onto.
+            let init_loss = init_cfg.loss.unwrap_or(Loss::default_for(init_cfg.model.map_kind()));
+            let init = init_cfg.model;
+            for (flag, given, theirs) in [
+                ("--grid-size", args.grid_size.map(|g| g as f64), init.grid_size as f64),
+                ("--resolution", args.resolution, init.resolution),
+                ("--target-sigma", args.target_sigma, init.target_sigma),
+            ] {
+                anyhow::ensure!(
+                    given.is_none_or(|g| g == theirs),
+                    "{flag} {} differs from the --init checkpoint's {theirs}",
+                    given.unwrap_or(theirs)
+                );
+            }
+            (init, Some(init_loss))
+        }
+    };
     model.validate().map_err(anyhow::Error::msg)?;
+    let grid_size = model.grid_size;
+    let loss = match model.map_kind() {
+        MapKind::Likelihood => match (args.label_scale, init_loss) {
+            (Some(label_scale), _) => Loss::Mse { label_scale },
+            (None, Some(loss)) => loss,
+            (None, None) => Loss::Mse { label_scale: (grid_size * grid_size) as f64 },
+        },
+        MapKind::Logits => {
+            anyhow::ensure!(args.label_scale.is_none(), "--label-scale is for --map likelihood (MSE)");
+            Loss::SoftmaxCe
+        }
+    };
+    let stride = args.window_stride_s.unwrap_or(recipe.window_stride_s);
+    anyhow::ensure!(stride.is_finite() && stride >= 0.0, "--window-stride-s must be >= 0 seconds, got {stride}");
+    let mirror = args.mirror_prob.unwrap_or(recipe.mirror_prob);
+    anyhow::ensure!((0.0..=1.0).contains(&mirror), "--mirror-prob must be a probability in [0, 1], got {mirror}");
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&args.channel_dropout),
+        "--channel-dropout must be a probability in [0, 1], got {}",
+        args.channel_dropout
+    );
     anyhow::ensure!(
         args.val_fold < args.folds && args.test_fold < args.folds,
         "--val-fold and --test-fold must be below --folds {}",
@@ -264,20 +512,25 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
         "--train-fraction must be in (0, 1], got {}",
         args.train_fraction
     );
+    let epochs = args.epochs.unwrap_or(recipe.epochs);
+    anyhow::ensure!(epochs > 0, "--epochs must be at least 1");
     let augment = AugmentConfig::new()
-        .with_mirror(args.mirror_prob)
+        .with_mirror(mirror)
         .with_rotation_deg(args.rotate_deg)
         .with_shift_m(args.shift_m)
         .with_channel_dropout(args.channel_dropout);
     Ok(TrainingConfig::new(model)
         .with_protocol(args.protocol.into())
-        .with_epochs(args.epochs)
-        .with_curriculum_epochs(args.curriculum_epochs)
+        .with_epochs(epochs)
+        .with_curriculum_epochs(args.curriculum_epochs.unwrap_or(recipe.curriculum_epochs))
         .with_rollout_ramp_epochs(Some(args.rollout_ramp_epochs))
-        .with_batch_size(args.batch_size)
+        .with_batch_size(args.batch_size.unwrap_or(recipe.batch_size))
         .with_tbptt(args.tbptt)
-        .with_learning_rate(args.lr)
+        .with_warmup_steps(Some(args.warmup_steps.unwrap_or(recipe.warmup_steps)))
+        .with_learning_rate(args.lr.unwrap_or(recipe.lr))
         .with_safety_weight(args.safety_weight)
+        .with_adam_epsilon(Some(args.adam_epsilon))
+        .with_loss(Some(loss))
         .with_seed(args.seed)
         .with_augment(augment)
         .with_checkpoint_every(args.checkpoint_every)
@@ -291,6 +544,11 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
             split: split_of(args.split),
             fold_seed: args.fold_seed,
             train_fraction: args.train_fraction,
+            // The scored episodes themselves (one window per run) are recorded as no choice,
+            // as runs from before these knobs were.
+            train_filter: Some(filter_of(args.train_filter.unwrap_or(recipe.train_filter)))
+                .filter(|f| stride > 0.0 || *f != filter_of(args.filter)),
+            window_stride_s: (stride > 0.0).then_some(stride),
             train_tracks: 0,
             val_tracks: 0,
         })))

@@ -35,10 +35,47 @@ impl Predictor for ConstantTurnRate {
     }
 
     fn predict(&self, q: &Query) -> Result<Prediction> {
-        let states = q.observed_states();
+        let arc = self.arc(&q.observed_states(), q.frame_rate());
         let fps = q.frame_rate();
+        let traj = (0..q.future_len()).map(|k| q.to_scoring(k, arc.at((k + 1) as f64 / fps))).collect();
+        Ok(Prediction { trajectories: vec![traj], heatmaps: None })
+    }
+}
+
+/// The motion [`ConstantTurnRate`] extrapolates: a circular arc (or a line) from the last state.
+#[derive(Clone, Copy, Debug)]
+pub struct Arc {
+    /// Last observed position, world.
+    pub start: Point2<f64>,
+    /// Heading of motion at the start, radians.
+    pub heading: f64,
+    /// Speed, m/s.
+    pub speed: f64,
+    /// Turn rate, rad/s.
+    pub omega: f64,
+}
+
+impl Arc {
+    /// World position `t` seconds after the start.
+    pub fn at(&self, t: f64) -> Point2<f64> {
+        if self.omega.abs() < 1e-6 {
+            self.start + nalgebra::Vector2::new(self.heading.cos(), self.heading.sin()) * self.speed * t
+        } else {
+            let r = self.speed / self.omega;
+            let h1 = self.heading + self.omega * t;
+            Point2::new(
+                self.start.x + r * (h1.sin() - self.heading.sin()),
+                self.start.y + r * (self.heading.cos() - h1.cos()),
+            )
+        }
+    }
+}
+
+impl ConstantTurnRate {
+    /// The arc extrapolated from `states` (oldest first, at `fps`).
+    pub fn arc(&self, states: &[infer_sim::AgentState], fps: f64) -> Arc {
         let n = states.len();
-        let v = observed_velocity(&states, fps, self.window_s);
+        let v = observed_velocity(states, fps, self.window_s);
         let speed = v.norm();
         let last = states[n - 1];
         let heading = if speed > 0.5 { v.y.atan2(v.x) } else { last.heading };
@@ -52,24 +89,7 @@ impl Predictor for ConstantTurnRate {
             0.0
         };
         // A chord's direction is the tangent at its midpoint: advance it to the last frame.
-        let heading = heading + omega * m as f64 / (2.0 * fps);
-        let traj = (0..q.future_len())
-            .map(|k| {
-                let t = (k + 1) as f64 / fps;
-                let p = if omega.abs() < 1e-6 {
-                    last.position + nalgebra::Vector2::new(heading.cos(), heading.sin()) * speed * t
-                } else {
-                    let r = speed / omega;
-                    let h1 = heading + omega * t;
-                    Point2::new(
-                        last.position.x + r * (h1.sin() - heading.sin()),
-                        last.position.y + r * (heading.cos() - h1.cos()),
-                    )
-                };
-                q.to_scoring(k, p)
-            })
-            .collect();
-        Ok(Prediction { trajectories: vec![traj], heatmaps: None })
+        Arc { start: last.position, heading: heading + omega * m as f64 / (2.0 * fps), speed, omega }
     }
 }
 

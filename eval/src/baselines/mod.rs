@@ -3,10 +3,12 @@
 
 mod ctrv;
 mod cv;
+mod frozen;
 mod markov;
 
-pub use ctrv::ConstantTurnRate;
+pub use ctrv::{Arc, ConstantTurnRate};
 pub use cv::ConstantVelocity;
+pub use frozen::Frozen;
 pub use markov::MarkovFilter;
 
 use nalgebra::Vector2;

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# The two committed KITTI checkpoints and every table of their model cards: the best network
+# (the cv-prior recipe, `infer train`'s default) and the
+# paper-faithful INFER-Skip (`--recipe paper`), both 64 x 64 cells of 2 m, validation fold 1,
+# fold 0 held out; then each scored on fold 0 under both protocols, compared track by track
+# with constant velocity and the copy solution, and diagnosed (per-step curves, rollout strips).
+# Training is long on 2 cores (see the model cards for the measured times); a run that is
+# interrupted continues with the same command (--resume).
+# Usage: bash experiments/network-that-predicts.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-out/network-that-predicts}
+cargo build --release --quiet
+INFER=./target/release/infer
+train() { # name, flags...
+  local name=$1; shift
+  if [ -e "$OUT/$name/last" ]; then "$INFER" train --out "$OUT/$name" --resume; else "$INFER" train --out "$OUT/$name" "$@"; fi
+}
+train cv-prior
+train paper --recipe paper --epochs 8 --curriculum-epochs 3
+for name in cv-prior paper; do
+  ckpt="$OUT/$name/best"
+  for protocol in paper strict; do
+    "$INFER" eval --predictor infer-skip --checkpoint "$ckpt" --only-fold 0 --protocol "$protocol" \
+      --markdown "$OUT/$name/eval-$protocol.md"
+    for base in cv frozen; do
+      "$INFER" compare "$ckpt" "$base" --only-fold 0 --protocol "$protocol" --markdown "$OUT/$name/vs-$base-$protocol.md"
+    done
+  done
+  "$INFER" diagnose "$ckpt" --only-fold 0 --out "$OUT/$name/diagnose"
+done

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Which changes make an INFER-Skip network predict: quick runs on the KITTI folds (64 x 64 cells
+# of 2 m, the 59 scored training tracks, one window each, 3 epochs of rollout from the start), each
+# scored on held-out fold 0 against constant velocity and the copy solution with the paired
+# comparison of `infer compare`. Rows: the cv-prior recipe; without its prior (the paper's five
+# channels, logits, cross-entropy, clean-peak feedback); with the prior as input channels only
+# (no log-prior on the output); without the constant-turn-rate channel. The long runs of the
+# committed checkpoints are in experiments/network-that-predicts.sh. About 8 minutes a row on
+# 2 cores.
+# Usage: bash experiments/prediction-ablations.sh  (ROWS="cv-prior no-prior" to run a subset)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-out/prediction-ablations}
+EPOCHS=${EPOCHS:-3}
+ROWS=${ROWS:-"cv-prior no-prior channels-only no-turn-channel"}
+cargo build --release --quiet
+INFER=${INFER:-./target/release/infer}
+QUICK=(--train-filter paper --window-stride-s 0 --epochs "$EPOCHS" --curriculum-epochs 0 --checkpoint-every 1000)
+for row in $ROWS; do
+  case $row in
+    cv-prior) flags=() ;;
+    no-prior) flags=(--prior false) ;;
+    channels-only) flags=(--prior-gain 0) ;;
+    no-turn-channel) flags=(--turn-channel false) ;;
+    *) echo "unknown row $row" >&2; exit 2 ;;
+  esac
+  [ -e "$OUT/$row/best" ] || "$INFER" train --out "$OUT/$row" "${QUICK[@]}" "${flags[@]}"
+  for base in cv frozen; do
+    "$INFER" compare "$OUT/$row/best" "$base" --only-fold 0 --markdown "$OUT/$row/vs-$base.md"
+  done
+done

@@ -1,0 +1,301 @@
+//! Beyond the paper: what the network is told about the target's motion.
+//!
+//! Under the `paper` protocol every output is in its own future frame's ego view, so a parked
+//! car moves in the grid only because the ego moves, and nothing in the paper's five channels
+//! says where the view went (most KITTI sequences have no map that would show it). A network
+//! that copies its target channel then scores like the `frozen` baseline. Two extra channels,
+//! both drawn in the view of the frame being predicted, close that gap:
+//!
+//! * **prior**: a target Gaussian at the constant-velocity extrapolation for the frame being
+//!   predicted (one step ahead from the latest observed state during the observed frames; `k`
+//!   steps ahead of the last observed state in the rollout): exactly the `cv` baseline's
+//!   position, so the network only has to learn corrections (braking, turns, parked cars whose
+//!   velocity estimate is noise);
+//! * **turn** (optional): a target Gaussian at the constant-turn-rate extrapolation (the
+//!   `ctrv` baseline's position), a second hypothesis for vehicles in a turn;
+//! * **history** (optional): the observed positions of the last 2 s drawn in the same view,
+//!   brighter towards the latest, so speed, heading and curvature are visible in the frame of
+//!   the output whatever the ego did.
+//!
+//! With `residual_gain > 0` a log-prior is also added to the network's output logits: `gain`
+//! times `-d^2 / (2 sigma^2)` (floored at [`RESIDUAL_FLOOR`]), `d` the distance to the
+//! constant-velocity position and `sigma` the label's. Its spatial softmax is the label
+//! Gaussian itself at gain 1, so with a zero-initialised classifier the untrained network *is*
+//! constant velocity, loss included, and what it learns is a correction in log space (the floor
+//! lets a correction put mass anywhere, a few tens of logits away).
+
+use burn::config::Config;
+use burn::tensor::Tensor;
+use nalgebra::Point2;
+
+use infer_eval::baselines::{ConstantTurnRate, observed_velocity};
+use infer_eval::{Protocol, Query};
+use infer_sim::{Pose2, Rasterizer};
+
+use crate::network::{InferNet, NetState};
+
+/// The extra channels and the output residual.
+#[derive(Config, Debug, PartialEq)]
+pub struct PriorConfig {
+    /// Baseline of the velocity estimate, seconds (0.5: the `cv` baseline's).
+    #[config(default = 0.5)]
+    pub window_s: f64,
+    /// Also draw the observed track of the last `history_s` seconds (0: no history channel).
+    #[config(default = 2.0)]
+    pub history_s: f64,
+    /// Also draw the constant-turn-rate (`ctrv` baseline) position as a channel: a second
+    /// hypothesis the network can learn to prefer on turning vehicles (None: no).
+    pub turn_channel: Option<bool>,
+    /// Weight of the log-prior added to the output logits (0: input channels only; 1: the
+    /// label's own sharpness).
+    #[config(default = 1.0)]
+    pub residual_gain: f64,
+}
+
+impl PriorConfig {
+    /// Input channels it adds.
+    pub fn extra_channels(&self) -> usize {
+        1 + usize::from(self.history_s > 0.0) + usize::from(self.turns())
+    }
+
+    /// Whether the turn channel is drawn.
+    pub fn turns(&self) -> bool {
+        self.turn_channel == Some(true)
+    }
+
+    /// Refuses knobs that would silently draw nothing.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.window_s.is_finite() && self.window_s > 0.0) {
+            return Err(format!("prior window_s {} must be a positive number of seconds", self.window_s));
+        }
+        if !(self.history_s.is_finite() && self.history_s >= 0.0) {
+            return Err(format!("prior history_s {} must be a non-negative number of seconds", self.history_s));
+        }
+        if !(self.residual_gain.is_finite() && self.residual_gain >= 0.0) {
+            return Err(format!("prior residual_gain {} must be non-negative", self.residual_gain));
+        }
+        Ok(())
+    }
+
+    /// The extra channels of every step of `q` (`observed + future - 1` of them; step `s`
+    /// predicts episode frame `s + 1`), each `extra_channels() x rows x cols`, drawn in the
+    /// view that step's output is in, and each step's output residual (empty without one).
+    pub fn channels(&self, q: &Query, rasterizer: &Rasterizer) -> PriorMaps {
+        let states = q.observed_states();
+        let fps = q.frame_rate();
+        let (observed, future) = (q.observed_len(), q.future_len());
+        let last = observed - 1;
+        let cells = rasterizer.spec.cells();
+        let history_frames = (self.history_s * fps).round() as usize;
+        let mut residual = Vec::new();
+        let extra = (0..observed + future - 1)
+            .map(|s| {
+                // The latest state the step may use, how far ahead it predicts, and its view.
+                let (m, ahead, view) = if s < last {
+                    let view = match q.protocol() {
+                        Protocol::Paper => q.observed_frame(s + 1).ego,
+                        Protocol::Strict => q.last_pose(),
+                    };
+                    (s, 1, view)
+                } else {
+                    let k = s - last;
+                    (last, k + 1, q.scoring_pose(k))
+                };
+                let mut out = vec![0.0f32; self.extra_channels() * cells];
+                let v = observed_velocity(&states[..=m], fps, self.window_s);
+                let at = states[m].position + v * (ahead as f64 / fps);
+                rasterizer.draw_gaussian(&mut out[..cells], at, &view);
+                if self.residual_gain > 0.0 {
+                    residual.push(log_prior(rasterizer, view.to_local(at), self.residual_gain));
+                }
+                let mut next = cells;
+                if history_frames > 0 {
+                    let first = m.saturating_sub(history_frames - 1);
+                    let n = (m - first + 1) as f32;
+                    let channel = &mut out[next..next + cells];
+                    for (i, st) in states[first..=m].iter().enumerate() {
+                        rasterizer.draw_gaussian_scaled(channel, st.position, &view, (i + 1) as f32 / n);
+                    }
+                    next += cells;
+                }
+                if self.turns() {
+                    let at = ConstantTurnRate::default().arc(&states[..=m], fps).at(ahead as f64 / fps);
+                    rasterizer.draw_gaussian(&mut out[next..next + cells], at, &view);
+                }
+                out
+            })
+            .collect();
+        PriorMaps { extra, residual }
+    }
+}
+
+/// Per step of an episode: the prior's input channels and its output residual.
+#[derive(Clone, Debug, Default)]
+pub struct PriorMaps {
+    /// `extra_channels() x rows x cols` per step.
+    pub extra: Vec<Vec<f32>>,
+    /// `rows x cols` per step, added to the output logits; empty without a residual.
+    pub residual: Vec<Vec<f32>>,
+}
+
+/// The log-prior's floor, in logits: beyond about 6 sigmas of the prior the map is flat, so a
+/// correction needs only about this many logits to move the mass there, while the floor's
+/// cells together still hold a negligible share (4096 cells x e^-20 ~ 1e-5).
+pub const RESIDUAL_FLOOR: f32 = -20.0;
+
+/// `gain * max(-d^2 / (2 sigma^2), floor)` over the grid, `d` the distance of each cell centre
+/// to `centre` (grid-local metres) and `sigma` the rasteriser's target sigma.
+fn log_prior(rasterizer: &Rasterizer, centre: Point2<f64>, gain: f64) -> Vec<f32> {
+    let spec = rasterizer.spec;
+    let inv = 1.0 / (2.0 * rasterizer.params.target_sigma * rasterizer.params.target_sigma);
+    let mut out = Vec::with_capacity(spec.cells());
+    for r in 0..spec.rows {
+        for c in 0..spec.cols {
+            let d2 = (spec.cell_centre(r, c) - centre).norm_squared();
+            out.push(((-d2 * inv) as f32).max(RESIDUAL_FLOOR) * gain as f32);
+        }
+    }
+    out
+}
+
+/// One step of `net`: its map, plus the prior's log-prior `residual` when there is one
+/// (`[batch, 1, height, width]`, see [`PriorConfig::channels`]).
+///
+/// # Shapes
+/// - `x`: `[batch, model.input_channels(), height, width]`; output `[batch, 1, height, width]`
+pub fn forward(net: &InferNet, x: Tensor<4>, residual: Option<Tensor<4>>, state: &NetState) -> (Tensor<4>, NetState) {
+    let (out, next) = net.forward(x, state);
+    match residual {
+        Some(r) => (out + r, next),
+        None => (out, next),
+    }
+}
+
+/// A target Gaussian at continuous cell coordinates `(col, row)` of `rasterizer`'s grid: the
+/// clean map [`crate::config::Feedback::Peak`] feeds back.
+pub fn gaussian_at_cell(rasterizer: &Rasterizer, col: f64, row: f64) -> Vec<f32> {
+    let mut out = vec![0.0; rasterizer.spec.cells()];
+    // The identity view makes grid-local coordinates world coordinates.
+    let local: Point2<f64> = rasterizer.spec.cell_coords_to_local(col, row);
+    rasterizer.draw_gaussian(&mut out, local, &Pose2::new(0.0, 0.0, 0.0));
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use infer_eval::Episode;
+    use infer_eval::Predictor;
+    use infer_eval::baselines::ConstantVelocity;
+    use infer_sim::{AgentClass, AgentId, AgentState, Frame, GridSpec, Handedness, Provenance, Scene};
+
+    /// Car 1 accelerates along +x while the ego drives along +x at 5 m/s.
+    fn scene() -> (Scene, Episode) {
+        let scene = Scene {
+            provenance: Provenance::new("t", "s"),
+            frame_rate: 10.0,
+            handedness: Handedness::Right,
+            frames: (0..30)
+                .map(|f| {
+                    let t = f as f64 / 10.0;
+                    Frame {
+                        time: t,
+                        ego: Pose2::new(5.0 * t, 0.0, 0.0),
+                        agents: vec![AgentState {
+                            id: AgentId(1),
+                            class: AgentClass::Car,
+                            position: Point2::new(20.0 + 4.0 * t + t * t, 3.0),
+                            heading: 0.0,
+                            length: 4.0,
+                            width: 2.0,
+                            speed: None,
+                        }],
+                    }
+                })
+                .collect(),
+            map: vec![],
+        };
+        let ep = Episode { scene: 0, sequence: "s".into(), voi: AgentId(1), first_frame: 0, observed: 20, future: 10 };
+        (scene, ep)
+    }
+
+    fn peak(map: &[f32], spec: &GridSpec) -> Point2<f64> {
+        let i = (0..map.len()).max_by(|a, b| map[*a].total_cmp(&map[*b])).unwrap();
+        spec.cell_centre(i / spec.cols, i % spec.cols)
+    }
+
+    #[test]
+    fn the_prior_channel_is_the_cv_baseline_in_each_output_view() {
+        let (scene, ep) = scene();
+        let spec = GridSpec::square(256, 0.25);
+        let r = Rasterizer::new(spec);
+        let cfg = PriorConfig::new();
+        for protocol in [Protocol::Paper, Protocol::Strict] {
+            let q = Query::new(&scene, &ep, protocol);
+            let maps = cfg.channels(&q, &r);
+            let ch = &maps.extra;
+            assert_eq!(maps.residual.len(), 29);
+            assert_eq!(ch.len(), 29);
+            assert_eq!(ch[0].len(), 2 * spec.cells());
+            let cv = ConstantVelocity::default().predict(&q).unwrap().trajectories.remove(0);
+            for k in 0..10 {
+                let got = peak(&ch[19 + k][..spec.cells()], &spec);
+                assert!((got - cv[k]).norm() <= 0.25, "{protocol:?} step {k}: {got} vs {}", cv[k]);
+            }
+            // The history's brightest cell is the last observed position, in the output view.
+            let hist = &ch[25][spec.cells()..];
+            let last = q.to_scoring(6, q.observed_states()[19].position);
+            assert!((peak(hist, &spec) - last).norm() <= 0.25);
+            assert!((hist.iter().cloned().fold(0.0f32, f32::max) - 1.0).abs() < 0.05);
+        }
+    }
+
+    #[test]
+    fn observed_steps_extrapolate_one_frame_from_what_was_seen_so_far() {
+        let (scene, ep) = scene();
+        let spec = GridSpec::square(256, 0.25);
+        let r = Rasterizer::new(spec);
+        let q = Query::new(&scene, &ep, Protocol::Paper);
+        let ch = PriorConfig::new().with_history_s(0.0).with_residual_gain(0.0).channels(&q, &r);
+        assert!(ch.residual.is_empty());
+        let ch = ch.extra;
+        assert_eq!(ch[0].len(), spec.cells(), "no history channel");
+        // Step 10 sees frames 0..=10; velocity over frames 5..=10, one frame ahead, in frame 11's view.
+        let states = q.observed_states();
+        let v = (states[10].position - states[5].position) * 2.0;
+        let want = scene.frames[11].ego.to_local(states[10].position + v * 0.1);
+        assert!((peak(&ch[10], &spec) - want).norm() <= 0.25);
+        // Step 0 has one state: no velocity, the car stays.
+        let want0 = scene.frames[1].ego.to_local(states[0].position);
+        assert!((peak(&ch[0], &spec) - want0).norm() <= 0.25);
+    }
+
+    #[test]
+    fn the_residual_is_the_label_gaussians_log_at_gain_one() {
+        let r = Rasterizer::new(GridSpec::square(64, 1.0));
+        let centre = Point2::new(20.3, 4.6);
+        let res = log_prior(&r, centre, 1.0);
+        // Its softmax is the label's Gaussian (normalised): compare with the rasterised label.
+        let mut label = vec![0.0; r.spec.cells()];
+        r.draw_gaussian(&mut label, centre, &Pose2::new(0.0, 0.0, 0.0));
+        let max = res.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let z: f32 = res.iter().map(|v| (v - max).exp()).sum();
+        let zl: f32 = label.iter().sum();
+        // The label is cut off at 3 sigma (about 1% of its mass), the log-prior is not.
+        let peak = label.iter().copied().fold(0.0f32, f32::max) / zl;
+        for (a, b) in res.iter().zip(&label) {
+            assert!(((a - max).exp() / z - b / zl).abs() < 0.02 * peak);
+        }
+        assert_eq!(res.iter().copied().fold(0.0f32, f32::min), RESIDUAL_FLOOR);
+        assert!(log_prior(&r, centre, 2.0).iter().zip(&res).all(|(a, b)| (a - 2.0 * b).abs() < 1e-4));
+    }
+
+    #[test]
+    fn peak_feedback_is_a_target_gaussian_at_the_cell_coordinates() {
+        let r = Rasterizer::new(GridSpec::square(64, 1.0));
+        let g = gaussian_at_cell(&r, 10.5, 20.5);
+        let i = (0..g.len()).max_by(|a, b| g[*a].total_cmp(&g[*b])).unwrap();
+        assert_eq!((i / 64, i % 64), (20, 10));
+        assert!((g[i] - 1.0).abs() < 1e-6);
+    }
+}

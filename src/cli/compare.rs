@@ -1,0 +1,58 @@
+//! `infer compare A B`: two predictors on the same tracks, paired.
+
+use anyhow::Context;
+use clap::Args;
+
+use super::eval::{EvalArgs, load_scenes, predictor_from_spec, scored_episodes, suite_config, tracks_bar};
+use super::write_atomic;
+
+/// Two models, each a baseline name or a checkpoint folder, and the scoring options of
+/// `infer eval` (data, protocol, folds, `--only-fold`, domains, inputs, ...).
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// Model A: a baseline (`cv`, `ctrv`, `markov`, `frozen`) or a checkpoint folder.
+    a: String,
+    /// Model B, the same way.
+    b: String,
+    #[command(flatten)]
+    eval: EvalArgs,
+}
+
+pub fn run(args: CompareArgs) -> anyhow::Result<i32> {
+    anyhow::ensure!(
+        args.eval.checkpoint.is_none(),
+        "infer compare takes its two models as arguments (a baseline name or a checkpoint folder), not --checkpoint"
+    );
+    let loaded = load_scenes(&args.eval)?;
+    let (mut ea, mut eb) = (args.eval.clone(), args.eval.clone());
+    let a = predictor_from_spec(&args.a, &mut ea).with_context(|| format!("model A ({})", args.a))?;
+    let b = predictor_from_spec(&args.b, &mut eb).with_context(|| format!("model B ({})", args.b))?;
+    let (episodes, _) = scored_episodes(&args.eval, &loaded.scenes, loaded.fold_reference.as_deref())?;
+    let cfg = suite_config(&args.eval);
+    let mut dataset = loaded.name.clone();
+    if let Some(f) = args.eval.only_fold {
+        dataset += &format!(", fold {f} only");
+    }
+    let bar = tracks_bar(2 * episodes.len(), "A and B");
+    let observed = loaded.observed.as_deref().unwrap_or(&loaded.scenes);
+    let mut cmp =
+        infer_eval::compare(a.as_ref(), b.as_ref(), &loaded.scenes, observed, &episodes, &dataset, &cfg, &|| {
+            bar.inc(1)
+        })?;
+    bar.finish_and_clear();
+    // Name the models as the user did (two checkpoints of one architecture would both read
+    // "infer-skip" otherwise).
+    (cmp.a, cmp.b) = (label(&args.a, &cmp.a), label(&args.b, &cmp.b));
+    print!("{}", cmp.to_table());
+    if let Some(p) = &args.eval.json {
+        write_atomic(p, &serde_json::to_string_pretty(&cmp)?)?;
+    }
+    if let Some(p) = &args.eval.markdown {
+        write_atomic(p, &cmp.to_markdown())?;
+    }
+    Ok(0)
+}
+
+fn label(spec: &str, name: &str) -> String {
+    if spec == name { name.to_string() } else { format!("{name} ({spec})") }
+}
