@@ -4,15 +4,15 @@
 # scored on held-out fold 0 against constant velocity and the copy solution with the paired
 # comparison of `infer compare`. Rows: the cv-prior recipe; without its prior (the paper's five
 # channels, logits, cross-entropy, clean-peak feedback); with the prior as input channels only
-# (no log-prior on the output); without the constant-turn-rate channel. The long runs of the
-# committed checkpoints are in experiments/network-that-predicts.sh. About 8 minutes a row on
-# 2 cores.
+# (no log-prior on the output); without the constant-turn-rate channel; with a broader
+# log-prior (gain 0.25). The committed checkpoints' runs are in
+# experiments/network-that-predicts.sh. About 4 minutes a row on 2 cores (80 s an epoch).
 # Usage: bash experiments/prediction-ablations.sh  (ROWS="cv-prior no-prior" to run a subset)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-out/prediction-ablations}
 EPOCHS=${EPOCHS:-3}
-ROWS=${ROWS:-"cv-prior no-prior channels-only no-turn-channel"}
+ROWS=${ROWS:-"cv-prior no-prior channels-only no-turn-channel broad-residual"}
 cargo build --release --quiet
 INFER=${INFER:-./target/release/infer}
 QUICK=(--train-filter paper --window-stride-s 0 --epochs "$EPOCHS" --curriculum-epochs 0 --checkpoint-every 1000)
@@ -22,6 +22,7 @@ for row in $ROWS; do
     no-prior) flags=(--prior false) ;;
     channels-only) flags=(--prior-gain 0) ;;
     no-turn-channel) flags=(--turn-channel false) ;;
+    broad-residual) flags=(--prior-gain 0.25) ;;
     *) echo "unknown row $row" >&2; exit 2 ;;
   esac
   [ -e "$OUT/$row/best" ] || "$INFER" train --out "$OUT/$row" "${QUICK[@]}" "${flags[@]}"
