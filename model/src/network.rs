@@ -431,6 +431,30 @@ mod tests {
     }
 
     #[test]
+    fn the_official_transposed_convolution_shifts_maps_by_half_an_output_cell() {
+        // A symmetric kernel (all taps 1) and one lit input cell: the response is centred on
+        // output cell 2i, while input cell i covers output cells 2i and 2i + 1 (centre 2i + 0.5
+        // in cell indices). Why a prior added at the output and the network's own maps
+        // disagree until the kernels learn to be asymmetric (see the cv-prior model card).
+        let device = Device::flex();
+        let mut init = Init { rng: ChaCha8Rng::seed_from_u64(0), device: &device };
+        let mut d = init.deconv(1, 1);
+        d.weight = Param::from_tensor(Tensor::ones([1, 1, 3, 3], &device));
+        d.bias = Some(Param::from_tensor(Tensor::zeros([1], &device)));
+        let mut x = vec![0.0f32; 64];
+        x[4 * 8 + 4] = 1.0;
+        let y = d.forward(Tensor::<4>::from_data(TensorData::new(x, [1, 1, 8, 8]), &device));
+        let v = y.into_data().try_to_vec::<f32>().unwrap();
+        let (mut sum, mut row, mut col) = (0.0, 0.0, 0.0);
+        for (i, w) in v.iter().enumerate() {
+            sum += *w as f64;
+            row += *w as f64 * (i / 16) as f64;
+            col += *w as f64 * (i % 16) as f64;
+        }
+        assert_eq!((row / sum, col / sum), (8.0, 8.0), "centred on output cell 2i = 8, not 8.5");
+    }
+
+    #[test]
     fn inference_modules_take_the_direct_transposed_convolution() {
         let plain = InferNetConfig::new(Architecture::InferSkip).init(0, &Device::flex());
         assert!(!plain.valid().conv1.weight.val().is_require_grad());
