@@ -42,7 +42,7 @@ enum Command {
     /// difference with a paired bootstrap 95% interval, and how many tracks each wins.
     ///
     /// Each model is a baseline (cv, ctrv, markov, frozen) or a checkpoint folder, e.g.
-    /// `infer compare models/infer-skip-cv-prior cv --only-fold 0`.
+    /// `infer compare models/infer-skip-cv-prior-kitti-64 cv --only-fold 0`.
     Compare(compare::CompareArgs),
     /// Train an INFER network (the paper's curriculum, TBPTT, checkpoints, resume, fine-tune).
     Train(train::TrainArgs),
