@@ -5,7 +5,7 @@
 //! both on the same tracks and resampling the per-track *differences* removes that shared part,
 //! so "A beats B" means the paired interval of `ADE(A) - ADE(B)` lies below zero.
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
@@ -13,7 +13,7 @@ use infer_sim::Scene;
 
 use crate::episodes::Episode;
 use crate::error::{EvalError, Result};
-use crate::metrics::{Estimate, TrackErrors, track_horizon};
+use crate::metrics::{Estimate, TrackErrors, bootstrap_mean, track_horizon};
 use crate::predictor::{Predictor, Protocol};
 use crate::suite::{SuiteConfig, track_errors};
 
@@ -113,20 +113,15 @@ pub fn paired_rows(
     Ok(rows)
 }
 
-/// Mean of per-track differences with a percentile bootstrap interval over tracks. Unlike
-/// [`crate::metrics::bootstrap_mean`] it refuses to claim certainty it does not have: fewer than
+/// Mean of per-track differences with the suite's percentile bootstrap interval over tracks
+/// ([`bootstrap_mean`]), except that it refuses to claim certainty it does not have: fewer than
 /// two tracks or no resamples give an interval of (-inf, inf), never a zero-width one.
 fn paired_bootstrap(diffs: &[f64], resamples: usize, rng: &mut ChaCha8Rng) -> Estimate {
-    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    let e = bootstrap_mean(diffs, resamples, rng);
     if resamples == 0 || diffs.len() < 2 {
-        return Estimate { mean, ci_low: f64::NEG_INFINITY, ci_high: f64::INFINITY };
+        return Estimate { ci_low: f64::NEG_INFINITY, ci_high: f64::INFINITY, ..e };
     }
-    let mut means: Vec<f64> = (0..resamples)
-        .map(|_| (0..diffs.len()).map(|_| diffs[rng.random_range(0..diffs.len())]).sum::<f64>() / diffs.len() as f64)
-        .collect();
-    means.sort_by(|x, y| x.total_cmp(y));
-    let q = |p: f64| means[((means.len() - 1) as f64 * p).round() as usize];
-    Estimate { mean, ci_low: q(0.025), ci_high: q(0.975) }
+    e
 }
 
 /// Scores `a` and `b` on the same `episodes` and compares them track by track.
@@ -271,7 +266,7 @@ mod tests {
         assert!(r.difference.ci_low < 0.0 && r.difference.ci_high > 0.0, "{r:?}");
         assert_eq!((r.wins_a, r.wins_b), (5, 5));
         assert_eq!(r.verdict(), None);
-        // Swapping A and B flips the sign.
+        // Swapping A and B swaps the wins (equal here).
         let swapped = paired_rows(&b, &a, &eps, &scenes, &SuiteConfig::new(Protocol::Paper)).unwrap();
         assert_eq!((swapped[3].wins_a, swapped[3].wins_b), (5, 5));
     }

@@ -291,6 +291,19 @@ fn feedback_probability(epoch: usize, curriculum: usize, ramp: usize) -> f64 {
     }
 }
 
+/// The batch's maps side by side: each track's `pick`, or `len` zeros for a track that has
+/// none at this step (it has ended; the loss mask leaves it out).
+fn stacked<'a>(tracks: &'a [Track], len: usize, pick: impl Fn(&'a Track) -> Option<&'a Vec<f32>>) -> Vec<f32> {
+    let mut v = Vec::with_capacity(tracks.len() * len);
+    for t in tracks {
+        match pick(t) {
+            Some(m) => v.extend_from_slice(m),
+            None => v.resize(v.len() + len, 0.0),
+        }
+    }
+    v
+}
+
 /// One training track, ready to step through.
 struct Track {
     inputs: EpisodeInputs,
@@ -449,24 +462,11 @@ impl Trainer {
                 self.tensor(v, channels, b)
             } else {
                 let k = s - observed; // index into future inputs
-                let mut ctx = Vec::with_capacity(b * (channels - 1) * cells);
-                for t in tracks {
-                    match t.inputs.future_context.get(k) {
-                        Some(c) => ctx.extend_from_slice(c),
-                        None => ctx.resize(ctx.len() + (channels - 1) * cells, 0.0),
-                    }
-                }
+                let ctx = stacked(tracks, (channels - 1) * cells, |t| t.inputs.future_context.get(k));
                 // Draw every step (even at 0 or 1) so the stream does not depend on `feedback`.
                 let fed_back = rng.random::<f64>() < feedback;
                 let target = if !fed_back || prev.is_none() {
-                    let mut v = Vec::with_capacity(b * cells);
-                    for t in tracks {
-                        match t.targets.future_targets.get(k) {
-                            Some(g) => v.extend_from_slice(g),
-                            None => v.resize(v.len() + cells, 0.0),
-                        }
-                    }
-                    self.tensor(v, 1, b)
+                    self.tensor(stacked(tracks, cells, |t| t.targets.future_targets.get(k)), 1, b)
                 } else {
                     let prev = prev.clone().expect("checked above").detach();
                     match self.config.model.feedback_kind() {
@@ -481,16 +481,8 @@ impl Trainer {
                 };
                 Tensor::cat(vec![target, self.tensor(ctx, channels - 1, b)], 1)
             };
-            let residual = (!tracks[0].inputs.residual.is_empty()).then(|| {
-                let mut v = Vec::with_capacity(b * cells);
-                for t in tracks {
-                    match t.inputs.residual.get(s) {
-                        Some(r) => v.extend_from_slice(r),
-                        None => v.resize(v.len() + cells, 0.0),
-                    }
-                }
-                self.tensor(v, 1, b)
-            });
+            let residual = (!tracks[0].inputs.residual.is_empty())
+                .then(|| self.tensor(stacked(tracks, cells, |t| t.inputs.residual.get(s)), 1, b));
             let (out, next) = prior::forward(&self.net, x, residual, &state);
             state = next;
             if s < warmup {
@@ -499,20 +491,9 @@ impl Trainer {
                 prev = Some(out.detach());
                 continue;
             }
-            let mut label = Vec::with_capacity(b * cells);
-            let mut obst = Vec::with_capacity(b * cells);
-            for t in tracks {
-                match (t.targets.labels.get(s), t.targets.obstacles.get(s)) {
-                    (Some(l), Some(o)) => {
-                        label.extend_from_slice(l);
-                        obst.extend_from_slice(o);
-                    }
-                    _ => {
-                        label.resize(label.len() + cells, 0.0);
-                        obst.resize(obst.len() + cells, 0.0);
-                    }
-                }
-            }
+            // Labels and obstacle masks have one entry per step each.
+            let label = stacked(tracks, cells, |t| t.targets.labels.get(s));
+            let obst = stacked(tracks, cells, |t| t.targets.obstacles.get(s));
             let mask = Tensor::<1>::from_data(TensorData::new(alive, [b]), &self.device);
             let obst = self.tensor(obst, 1, b).reshape([b, cells]);
             let (err, safety) = match loss_kind {
