@@ -402,12 +402,9 @@ fn training_split(scenes: &[infer_sim::Scene], rec: &DataRecord) -> anyhow::Resu
     };
     let windows: Vec<Episode> = windows.into_iter().filter(|e| !held.contains(&(e.scene, e.voi))).collect();
     // Subsets (--train-fraction) are of vehicles, so a vehicle's windows stay together.
-    let mut vehicles: Vec<(usize, infer_sim::AgentId)> = Vec::new();
-    for e in &windows {
-        if !vehicles.contains(&(e.scene, e.voi)) {
-            vehicles.push((e.scene, e.voi));
-        }
-    }
+    let mut seen = std::collections::HashSet::new();
+    let vehicles: Vec<(usize, infer_sim::AgentId)> =
+        windows.iter().map(|e| (e.scene, e.voi)).filter(|v| seen.insert(*v)).collect();
     let kept: std::collections::HashSet<_> = rec.training_subset(&vehicles).into_iter().collect();
     let train = windows.into_iter().filter(|e| kept.contains(&(e.scene, e.voi))).collect();
     Ok((train, val))
