@@ -12,7 +12,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-out/prediction-ablations}
 EPOCHS=${EPOCHS:-3}
-ROWS=${ROWS:-"cv-prior no-prior channels-only no-turn-channel broad-residual"}
+ROWS=${ROWS:-"cv-prior no-prior channels-only no-turn-channel broad-residual nearest-conv channels-only-nearest-conv"}
 cargo build --release --quiet
 INFER=${INFER:-./target/release/infer}
 QUICK=(--train-filter paper --window-stride-s 0 --epochs "$EPOCHS" --curriculum-epochs 0 --checkpoint-every 1000)
@@ -23,6 +23,8 @@ for row in $ROWS; do
     channels-only) flags=(--prior-gain 0) ;;
     no-turn-channel) flags=(--turn-channel false) ;;
     broad-residual) flags=(--prior-gain 0.25) ;;
+    nearest-conv) flags=(--upsampling nearest-conv) ;;
+    channels-only-nearest-conv) flags=(--prior-gain 0 --upsampling nearest-conv) ;;
     *) echo "unknown row $row" >&2; exit 2 ;;
   esac
   [ -e "$OUT/$row/best" ] || "$INFER" train --out "$OUT/$row" "${QUICK[@]}" "${flags[@]}"

@@ -42,6 +42,16 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     let o = infer(&["train", "--kitti-root", root, "--out", out_s, "--resume"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("done: 2 epochs"), "{}", stdout(&o));
+    // Training again into the finished run is refused; --force starts over.
+    let before = std::fs::read(out.join("best/model.bpk")).unwrap();
+    let o = infer(&args);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("already holds a training run") && stderr(&o).contains("--force"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(out.join("best/model.bpk")).unwrap(), before, "the refused run left the checkpoint alone");
+    let mut forced = args.clone();
+    forced.push("--force");
+    let o = infer(&forced);
+    assert!(o.status.success() && stdout(&o).contains("done: 2 epochs"), "{}", stderr(&o));
 
     let best = out.join("best");
     let json = dir.path().join("r.json");

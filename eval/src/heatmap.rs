@@ -80,6 +80,20 @@ impl Heatmap {
         self.top_k(1)[0]
     }
 
+    /// Expected world position under the map's spatial softmax, the map read as logits (the
+    /// "soft-argmax": differentiable, so a network can be trained on its distance to the truth).
+    pub fn softmax_mean_world(&self) -> Point2<f64> {
+        let max = self.data.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
+        let (mut sum, mut u, mut v) = (0.0, 0.0, 0.0);
+        for (i, x) in self.data.iter().enumerate() {
+            let w = (*x as f64 - max).exp();
+            sum += w;
+            u += w * ((i % self.spec.cols) as f64 + 0.5);
+            v += w * ((i / self.spec.cols) as f64 + 0.5);
+        }
+        self.view.to_world(self.spec.cell_coords_to_local(u / sum, v / sum))
+    }
+
     /// World position of cell `index` refined below the cell size: a parabola through the
     /// cell and its two neighbours along each axis puts the peak between cell centres (offset
     /// clamped to half a cell; edges and flat neighbourhoods keep the centre).
@@ -175,6 +189,25 @@ mod tests {
         let coarse = (h.cell_world(h.argmax()) - truth).norm();
         let fine = (h.refined_world(h.argmax()) - truth).norm();
         assert!(fine < 0.1 * h.spec.resolution && fine < coarse, "{fine} vs {coarse}");
+    }
+
+    #[test]
+    fn the_soft_argmax_of_gaussian_logits_is_their_centre() {
+        // Logits of a Gaussian centred at column 6.3, row 4.6 of a 12 x 14 grid, in a turned view.
+        let mut h = map(12, 14, &[]);
+        h.view = Pose2::new(3.0, -2.0, 0.7);
+        for r in 0..12 {
+            for c in 0..14 {
+                let (du, dv) = (c as f64 + 0.5 - 6.3, r as f64 + 0.5 - 4.6);
+                h.data[r * 14 + c] = (-(du * du + dv * dv) / 2.0) as f32 + 40.0;
+            }
+        }
+        let truth = h.view.to_world(h.spec.cell_coords_to_local(6.3, 4.6));
+        assert!((h.softmax_mean_world() - truth).norm() < 1e-3, "{} vs {truth}", h.softmax_mean_world());
+        // Two equal modes: the mean lies half way.
+        let two = map(1, 10, &[(2, 30.0), (6, 30.0)]);
+        let mid = two.view.to_world(two.spec.cell_coords_to_local(4.5, 0.5));
+        assert!((two.softmax_mean_world() - mid).norm() < 1e-9);
     }
 
     #[test]

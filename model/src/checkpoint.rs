@@ -45,6 +45,13 @@ pub struct Progress {
     pub best_epoch: Option<usize>,
     /// That model's validation ADE at the longest horizon.
     pub best_val_ade: Option<f64>,
+    /// Sum of the training losses of the current epoch's finished batches, so an epoch resumed
+    /// halfway reports the mean over all its batches (absent in older files: 0).
+    #[serde(default)]
+    pub epoch_loss_sum: f64,
+    /// How many batches that sum holds.
+    #[serde(default)]
+    pub epoch_loss_batches: usize,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ModelError + '_ {

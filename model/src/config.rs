@@ -59,6 +59,10 @@ pub struct ModelConfig {
     pub map: Option<MapKind>,
     /// What the rollout feeds back (None: [`Feedback::MinMax`], the paper).
     pub feedback: Option<Feedback>,
+    /// Logits maps: the predicted position is the spatial softmax's expected position (the
+    /// soft-argmax, trained by its distance to the truth: [`crate::training::Loss::SoftArgmax`])
+    /// instead of the refined peak (None: the peak).
+    pub soft_argmax: Option<bool>,
 }
 
 impl ModelConfig {
@@ -77,6 +81,11 @@ impl ModelConfig {
     /// The output map's kind.
     pub fn map_kind(&self) -> MapKind {
         self.map.unwrap_or(MapKind::Likelihood)
+    }
+
+    /// Whether positions are the softmax's expected position (logits maps only).
+    pub fn decodes_mean(&self) -> bool {
+        self.map_kind() == MapKind::Logits && self.soft_argmax == Some(true)
     }
 
     /// What the rollout feeds back.
@@ -111,6 +120,9 @@ impl ModelConfig {
         }
         if let Some(p) = &self.prior {
             p.validate()?;
+        }
+        if self.soft_argmax == Some(true) && self.map_kind() != MapKind::Logits {
+            return Err("soft_argmax decodes logits maps only (map: logits)".into());
         }
         if self.channels.0.first() != Some(&infer_sim::Channel::Target) {
             return Err("the channel list must start with the target".into());

@@ -103,9 +103,16 @@ pub fn load_pytorch(path: &Path, config: &InferNetConfig, order: InputOrder, dev
             Skip::Lstm(cell) => load_conv(&f, &format!("{name}.conv"), &mut cell.conv, device)?,
         }
     }
-    load_deconv(&f, "deconv3", parts.deconv3, device)?;
-    load_deconv(&f, "deconv2", parts.deconv2, device)?;
-    load_deconv(&f, "deconv1", parts.deconv1, device)?;
+    for (name, d) in [("deconv3", parts.deconv3), ("deconv2", parts.deconv2), ("deconv1", parts.deconv1)] {
+        let d = d.ok_or_else(|| {
+            ModelError::Request(format!(
+                "{}: the official layout has transposed convolutions; this network upsamples by \
+                 nearest-neighbour doubling",
+                path.display()
+            ))
+        })?;
+        load_deconv(&f, name, d, device)?;
+    }
     load_conv(&f, "classifier", parts.classifier, device)?;
     if order == InputOrder::Grid {
         if config.in_channels != 5 {

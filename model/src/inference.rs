@@ -24,11 +24,14 @@ pub struct Decoding {
     pub rollouts: usize,
     /// Minimum distance between the first-step peaks that seed the hypotheses, metres.
     pub nms_radius: f64,
+    /// Decode the expected position of the map's spatial softmax (the soft-argmax) instead of
+    /// its argmax (the other knobs then do not apply but to hypotheses).
+    pub mean: bool,
 }
 
 impl Default for Decoding {
     fn default() -> Self {
-        Self { upsample_to: 0.25, refine: false, rollouts: 5, nms_radius: 2.0 }
+        Self { upsample_to: 0.25, refine: false, rollouts: 5, nms_radius: 2.0, mean: false }
     }
 }
 
@@ -36,16 +39,21 @@ impl Decoding {
     /// The decoding `model`'s maps were trained for: the paper's (0.25 m upsampling, plain
     /// argmax) for likelihood maps; for logits, the argmax at the map's own cells refined by a
     /// parabola (on logits of a Gaussian it is exact, while bilinear upsampling would pin the
-    /// peak to a cell centre).
+    /// peak to a cell centre); the expected position for soft-argmax models.
     pub fn for_model(model: &ModelConfig) -> Self {
         match model.map_kind() {
             MapKind::Likelihood => Self::default(),
-            MapKind::Logits => Self { upsample_to: model.resolution, refine: true, ..Self::default() },
+            MapKind::Logits => {
+                Self { upsample_to: model.resolution, refine: true, mean: model.decodes_mean(), ..Self::default() }
+            }
         }
     }
 
     /// The decoded position of `map` (world coordinates of its view).
     pub fn position(&self, map: &Heatmap) -> Point2<f64> {
+        if self.mean {
+            return map.softmax_mean_world();
+        }
         let factor = (map.spec.resolution / self.upsample_to).round().max(1.0) as usize;
         let up = map.upsampled(factor);
         let i = up.argmax();

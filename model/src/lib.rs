@@ -19,6 +19,6 @@ pub mod training;
 pub use config::{Feedback, MapKind, ModelConfig};
 pub use error::{ModelError, Result};
 pub use inference::{Decoding, InferPredictor};
-pub use network::{Architecture, ConvLstm, InferNet, InferNetConfig, LstmState, NetState};
+pub use network::{Architecture, ConvLstm, InferNet, InferNetConfig, LstmState, NetState, Upsampling};
 pub use prior::PriorConfig;
 pub use training::{AugmentConfig, Trainer, TrainingConfig, TrainingData};

@@ -95,6 +95,24 @@ pub fn deconv_as_matmul(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
     }
 }
 
+/// Nearest-neighbour doubling: cell `(i, j)` becomes cells `2i..2i + 2, 2j..2j + 2`.
+///
+/// # Shapes
+/// - `x`: `[batch, channels, height, width]`; output `[batch, channels, 2 * height, 2 * width]`
+pub fn nearest_double(x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    x.reshape([b, c, h, 1, w, 1]).expand([b, c, h, 2, w, 2]).reshape([b, c, 2 * h, 2 * w])
+}
+
+/// One decoder stage's upsampling: the transposed convolution, or doubling then a convolution.
+fn up(transposed: &Option<ConvTranspose2d>, resize: &Option<Conv2d>, x: Tensor<4>) -> Tensor<4> {
+    match (transposed, resize) {
+        (Some(d), _) => deconv(d, x),
+        (None, Some(c)) => conv(c, nearest_double(x)),
+        (None, None) => unreachable!("InferNetConfig::init builds one upsampling per stage"),
+    }
+}
+
 /// A convolutional LSTM cell: one 3x3 convolution over `concat(x, h)` gives the gates
 /// `i, f, o, g` (in that order, as PyTorch's official cell); `c' = σ(f)·c + σ(i)·tanh(g)`,
 /// `h' = σ(o)·tanh(c')`. On the `flex` backend the state update is one fused kernel with its
@@ -163,6 +181,20 @@ pub enum Skip {
     Lstm(ConvLstm),
 }
 
+/// How each decoder stage doubles the resolution.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum Upsampling {
+    /// The official transposed convolution (kernel 3, stride 2, padding 1, output padding 1).
+    /// It centres input cell `i` on output cell `2i` while the encoder's 2x2 pooling put the
+    /// content of cells `2i, 2i + 1` into it: every stage moves the map by half an output cell
+    /// (3.5 input cells for the bottleneck's path) until the kernels learn to be asymmetric.
+    Transposed,
+    /// Nearest-neighbour doubling then a 3x3 convolution (a resize-convolution): cell `i`
+    /// becomes cells `2i, 2i + 1`, so every path stays aligned with the input grid and with a
+    /// prior residual added at the output.
+    NearestConv,
+}
+
 /// Configuration of an INFER network; saved beside every checkpoint.
 #[derive(Config, Debug, PartialEq)]
 pub struct InferNetConfig {
@@ -179,6 +211,15 @@ pub struct InferNetConfig {
     /// of sqrt(2) puts noise of order 1 on every cell): the first maps are then flat, or the
     /// prior residual alone ([`crate::prior`]). None: the official init.
     pub zero_classifier: Option<bool>,
+    /// How the decoder upsamples (None: [`Upsampling::Transposed`], the official).
+    pub upsampling: Option<Upsampling>,
+}
+
+impl InferNetConfig {
+    /// The decoder's upsampling.
+    pub fn upsampling_kind(&self) -> Upsampling {
+        self.upsampling.unwrap_or(Upsampling::Transposed)
+    }
 }
 
 /// An INFER network.
@@ -191,9 +232,14 @@ pub struct InferNet {
     lstm: Option<ConvLstm>,
     skip1: Skip,
     skip2: Skip,
-    deconv3: ConvTranspose2d,
-    deconv2: ConvTranspose2d,
-    deconv1: ConvTranspose2d,
+    // One of each pair is present, by [`Upsampling`]; separate optional fields (not an enum)
+    // keep the official layout's weight names (`deconv3.weight`) in older checkpoints.
+    deconv3: Option<ConvTranspose2d>,
+    deconv2: Option<ConvTranspose2d>,
+    deconv1: Option<ConvTranspose2d>,
+    resize3: Option<Conv2d>,
+    resize2: Option<Conv2d>,
+    resize1: Option<Conv2d>,
     classifier: Conv2d,
     skip_relu: bool,
 }
@@ -292,6 +338,7 @@ impl InferNetConfig {
         let lstm = (self.architecture != Architecture::EncoderDecoder).then(|| init.lstm(64, 64));
         let mut skip = |c: usize| if lstm_skips { Skip::Lstm(init.lstm(c, c)) } else { Skip::Conv(init.conv(c, c, 1)) };
         let (skip1, skip2) = (skip(16), skip(32));
+        let transposed = self.upsampling_kind() == Upsampling::Transposed;
         InferNet {
             conv1,
             conv2,
@@ -300,9 +347,12 @@ impl InferNetConfig {
             lstm,
             skip1,
             skip2,
-            deconv3: init.deconv(64, 32),
-            deconv2: init.deconv(32, 16),
-            deconv1: init.deconv(16, 8),
+            deconv3: transposed.then(|| init.deconv(64, 32)),
+            deconv2: transposed.then(|| init.deconv(32, 16)),
+            deconv1: transposed.then(|| init.deconv(16, 8)),
+            resize3: (!transposed).then(|| init.conv(64, 32, 3)),
+            resize2: (!transposed).then(|| init.conv(32, 16, 3)),
+            resize1: (!transposed).then(|| init.conv(16, 8, 3)),
             classifier: {
                 let mut c = init.conv(8, 1, 1);
                 if self.zero_classifier == Some(true) {
@@ -347,9 +397,9 @@ impl InferNet {
         };
         let (s2, skip2_state) = self.skip(&self.skip2, a2, state.skip2.as_ref());
         let (s1, skip1_state) = self.skip(&self.skip1, a1, state.skip1.as_ref());
-        let d = relu(deconv(&self.deconv3, mid)) + s2;
-        let d = relu(deconv(&self.deconv2, d)) + s1;
-        let d = relu(deconv(&self.deconv1, d));
+        let d = relu(up(&self.deconv3, &self.resize3, mid)) + s2;
+        let d = relu(up(&self.deconv2, &self.resize2, d)) + s1;
+        let d = relu(up(&self.deconv1, &self.resize1, d));
         (conv(&self.classifier, d), NetState { mid: mid_state, skip1: skip1_state, skip2: skip2_state })
     }
 
@@ -390,9 +440,9 @@ impl InferNet {
             lstm: self.lstm.as_mut(),
             skip1: &mut self.skip1,
             skip2: &mut self.skip2,
-            deconv3: &mut self.deconv3,
-            deconv2: &mut self.deconv2,
-            deconv1: &mut self.deconv1,
+            deconv3: self.deconv3.as_mut(),
+            deconv2: self.deconv2.as_mut(),
+            deconv1: self.deconv1.as_mut(),
             classifier: &mut self.classifier,
         }
     }
@@ -406,9 +456,10 @@ pub(crate) struct Parts<'a> {
     pub lstm: Option<&'a mut ConvLstm>,
     pub skip1: &'a mut Skip,
     pub skip2: &'a mut Skip,
-    pub deconv3: &'a mut ConvTranspose2d,
-    pub deconv2: &'a mut ConvTranspose2d,
-    pub deconv1: &'a mut ConvTranspose2d,
+    /// None with [`Upsampling::NearestConv`] (no official layout).
+    pub deconv3: Option<&'a mut ConvTranspose2d>,
+    pub deconv2: Option<&'a mut ConvTranspose2d>,
+    pub deconv1: Option<&'a mut ConvTranspose2d>,
     pub classifier: &'a mut Conv2d,
 }
 
@@ -430,6 +481,19 @@ mod tests {
         }
     }
 
+    /// (row, col) centroid, in cell indices, of a one-channel map.
+    fn centroid(y: Tensor<4>) -> (f64, f64) {
+        let [_, _, _, cols] = y.dims();
+        let v = y.into_data().try_to_vec::<f32>().unwrap();
+        let (mut sum, mut row, mut col) = (0.0, 0.0, 0.0);
+        for (i, w) in v.iter().enumerate() {
+            sum += *w as f64;
+            row += *w as f64 * (i / cols) as f64;
+            col += *w as f64 * (i % cols) as f64;
+        }
+        (row / sum, col / sum)
+    }
+
     #[test]
     fn the_official_transposed_convolution_shifts_maps_by_half_an_output_cell() {
         // A symmetric kernel (all taps 1) and one lit input cell: the response is centred on
@@ -444,14 +508,34 @@ mod tests {
         let mut x = vec![0.0f32; 64];
         x[4 * 8 + 4] = 1.0;
         let y = d.forward(Tensor::<4>::from_data(TensorData::new(x, [1, 1, 8, 8]), &device));
-        let v = y.into_data().try_to_vec::<f32>().unwrap();
-        let (mut sum, mut row, mut col) = (0.0, 0.0, 0.0);
-        for (i, w) in v.iter().enumerate() {
-            sum += *w as f64;
-            row += *w as f64 * (i / 16) as f64;
-            col += *w as f64 * (i % 16) as f64;
+        assert_eq!(centroid(y), (8.0, 8.0), "centred on output cell 2i = 8, not 8.5");
+    }
+
+    #[test]
+    fn nearest_conv_upsampling_keeps_a_lit_cell_where_it_was() {
+        // The same lit cell through doubling and a symmetric 3x3 kernel: centred on 2i + 0.5,
+        // the centre of the two output cells input cell i covers.
+        let device = Device::flex();
+        let mut init = Init { rng: ChaCha8Rng::seed_from_u64(0), device: &device };
+        let mut c = init.conv(1, 1, 3);
+        c.weight = Param::from_tensor(Tensor::ones([1, 1, 3, 3], &device));
+        let mut x = vec![0.0f32; 64];
+        x[4 * 8 + 4] = 1.0;
+        let y = conv(&c, nearest_double(Tensor::<4>::from_data(TensorData::new(x, [1, 1, 8, 8]), &device)));
+        assert_eq!(centroid(y), (8.5, 8.5));
+    }
+
+    #[test]
+    fn both_decoders_give_full_resolution_maps_and_only_the_official_one_imports() {
+        let device = Device::flex();
+        for up in [Upsampling::Transposed, Upsampling::NearestConv] {
+            let net = InferNetConfig::new(Architecture::InferSkip).with_upsampling(Some(up)).init(1, &device);
+            let x = Tensor::<4>::random([2, 5, 16, 24], burn::tensor::Distribution::Default, &device);
+            let (y, _) = net.forward(x, &net.zero_state(2, 16, 24, &device));
+            assert_eq!(y.dims(), [2, 1, 16, 24], "{up:?}");
+            let mut net = net;
+            assert_eq!(net.parts_mut().deconv1.is_some(), up == Upsampling::Transposed);
         }
-        assert_eq!((row / sum, col / sum), (8.0, 8.0), "centred on output cell 2i = 8, not 8.5");
     }
 
     #[test]

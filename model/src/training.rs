@@ -188,6 +188,16 @@ pub enum Loss {
     /// sum 1, reported as the KL divergence (0 for a perfect map). For
     /// [`MapKind::Logits`] networks.
     SoftmaxCe,
+    /// The distance (metres) from the spatial softmax's expected position to the label's
+    /// centre, plus `ce_weight` times [`Loss::SoftmaxCe`] to keep the map a distribution shaped
+    /// like the label (DSNT, Nibali et al. 2018). Cross-entropy alone rewards a map that hedges
+    /// over where constant velocity errs, which moves its peak on the tracks it got right; this
+    /// loss is the ADE itself. For logits networks decoding their mean
+    /// ([`ModelConfig::soft_argmax`](crate::ModelConfig::soft_argmax)).
+    SoftArgmax {
+        /// Weight of the cross-entropy term.
+        ce_weight: f64,
+    },
 }
 
 impl Loss {
@@ -304,6 +314,33 @@ fn stacked<'a>(tracks: &'a [Track], len: usize, pick: impl Fn(&'a Track) -> Opti
     v
 }
 
+/// Centres of the cells of an `n x n` grid as `(col, row)` in metres from the grid's corner,
+/// row-major: what a map's spatial softmax averages into its expected position.
+fn cell_centres(n: usize, resolution: f64) -> Vec<f32> {
+    (0..n * n)
+        .flat_map(|i| [((i % n) as f64 + 0.5) * resolution, ((i / n) as f64 + 0.5) * resolution])
+        .map(|v| v as f32)
+        .collect()
+}
+
+/// The mean of each normalised label (`[batch, n * n]`, rows summing to 1 or all zero) in the
+/// coordinates of [`cell_centres`]: the truth the soft-argmax is trained towards (the label's
+/// centre, up to its truncation at the grid's edge).
+fn label_means(labels: &[f32], n: usize, resolution: f64) -> Vec<f32> {
+    let centres = cell_centres(n, resolution);
+    labels
+        .chunks(n * n)
+        .flat_map(|row| {
+            let (mut u, mut v) = (0.0f64, 0.0f64);
+            for (i, p) in row.iter().enumerate() {
+                u += *p as f64 * centres[2 * i] as f64;
+                v += *p as f64 * centres[2 * i + 1] as f64;
+            }
+            [u as f32, v as f32]
+        })
+        .collect()
+}
+
 /// One training track, ready to step through.
 struct Track {
     inputs: EpisodeInputs,
@@ -332,6 +369,16 @@ impl Trainer {
         let loss = config.loss.unwrap_or(Loss::default_for(config.model.map_kind()));
         match (loss, config.model.map_kind()) {
             (Loss::Mse { .. }, MapKind::Likelihood) | (Loss::SoftmaxCe, MapKind::Logits) => {}
+            (Loss::SoftArgmax { ce_weight }, MapKind::Logits) if config.model.decodes_mean() => {
+                if !(ce_weight.is_finite() && ce_weight >= 0.0) {
+                    return Err(ModelError::Request(format!("soft-argmax ce_weight {ce_weight} must be non-negative")));
+                }
+            }
+            (Loss::SoftArgmax { .. }, _) => {
+                return Err(ModelError::Request(
+                    "the soft-argmax loss trains logits maps decoded by their mean (soft_argmax: true)".into(),
+                ));
+            }
             (loss, kind) => {
                 return Err(ModelError::Request(format!(
                     "loss {loss:?} does not train {kind:?} maps (likelihood maps take mse, logits softmax-ce)"
@@ -437,6 +484,7 @@ impl Trainer {
     /// probability `feedback` (the ground truth otherwise); returns (mean loss, frame-samples).
     fn train_batch(&mut self, tracks: &[Track], feedback: f64, rng: &mut ChaCha8Rng) -> (f64, usize) {
         let n = self.config.model.grid_size;
+        let resolution = self.config.model.resolution;
         let cells = n * n;
         let channels = self.config.model.input_channels();
         let loss_kind = self.config.loss.unwrap_or(Loss::default_for(self.config.model.map_kind()));
@@ -502,7 +550,7 @@ impl Trainer {
                     let err = (out.clone() - label).powf_scalar(2.0).reshape([b, cells]).mean_dim(1).reshape([b]);
                     (err, (out.clone().abs().reshape([b, cells]) * obst).mean_dim(1).reshape([b]))
                 }
-                Loss::SoftmaxCe => {
+                Loss::SoftmaxCe | Loss::SoftArgmax { .. } => {
                     // Label as a distribution; a track that has ended has an all-zero label and
                     // so a zero loss (it is masked out as well).
                     let mut p = label;
@@ -517,12 +565,29 @@ impl Trainer {
                         .chunks(cells)
                         .map(|row| row.iter().filter(|v| **v > 0.0).map(|v| v * v.ln()).sum::<f32>())
                         .collect();
+                    let truth = matches!(loss_kind, Loss::SoftArgmax { .. }).then(|| label_means(&p, n, resolution));
                     let p = Tensor::<2>::from_data(TensorData::new(p, [b, cells]), &self.device);
                     let log_q = burn::tensor::activation::log_softmax(out.clone().reshape([b, cells]), 1);
                     let neg_entropy = Tensor::<1>::from_data(TensorData::new(entropy, [b]), &self.device);
                     let kl = neg_entropy - (p * log_q.clone()).sum_dim(1).reshape([b]);
+                    let q = log_q.exp();
                     // Safety: the predicted probability mass on obstacle cells.
-                    (kl, (log_q.exp() * obst).sum_dim(1).reshape([b]))
+                    let safety = (q.clone() * obst).sum_dim(1).reshape([b]);
+                    let err = match (loss_kind, truth) {
+                        (Loss::SoftArgmax { ce_weight }, Some(truth)) => {
+                            let centres = Tensor::<2>::from_data(
+                                TensorData::new(cell_centres(n, resolution), [cells, 2]),
+                                &self.device,
+                            );
+                            let truth = Tensor::<2>::from_data(TensorData::new(truth, [b, 2]), &self.device);
+                            let mean = q.matmul(centres);
+                            // sqrt(|d|^2 + eps): the distance, with a finite gradient at zero.
+                            let dist = ((mean - truth).powf_scalar(2.0).sum_dim(1) + 1e-6).sqrt().reshape([b]);
+                            dist + kl * ce_weight
+                        }
+                        _ => kl,
+                    };
+                    (err, safety)
                 }
             };
             let per_sample = (err + safety * self.config.safety_weight) * mask;
@@ -593,7 +658,6 @@ impl Trainer {
                 self.config.curriculum_epochs,
                 self.config.rollout_ramp_epochs.unwrap_or(0),
             );
-            let mut losses = Vec::new();
             for batch in self.progress.batch..batches {
                 let t0 = Instant::now();
                 let mut rng = self.rng(epoch, batch, 2);
@@ -610,7 +674,8 @@ impl Trainer {
                     ));
                 }
                 let (loss, frames) = self.train_batch(&tracks, feedback, &mut self.rng(epoch, batch, 3));
-                losses.push(loss);
+                self.progress.epoch_loss_sum += loss;
+                self.progress.epoch_loss_batches += 1;
                 self.progress.batch = batch + 1;
                 self.progress.steps += 1;
                 on_event(Event::Batch {
@@ -627,13 +692,14 @@ impl Trainer {
             let val_ade = self.validate(data.scenes, &data.val)?;
             let record = EpochRecord {
                 epoch,
-                train_loss: losses.iter().sum::<f64>() / losses.len().max(1) as f64,
+                train_loss: self.progress.epoch_loss_sum / self.progress.epoch_loss_batches.max(1) as f64,
                 val_ade: val_ade.clone(),
                 seconds: started.elapsed().as_secs_f64(),
             };
             self.progress.history.push(record.clone());
             self.progress.epoch += 1;
             self.progress.batch = 0;
+            (self.progress.epoch_loss_sum, self.progress.epoch_loss_batches) = (0.0, 0);
             on_event(Event::Epoch(record));
             let score = val_ade.last().copied();
             let improved = match (score, self.progress.best_val_ade) {
@@ -679,6 +745,25 @@ mod tests {
             train_tracks: 0,
             val_tracks: 0,
         }
+    }
+
+    #[test]
+    fn the_soft_argmax_truth_is_the_label_centre() {
+        use nalgebra::Point2;
+        // A label Gaussian drawn by the rasteriser at a point between cell centres.
+        let spec = infer_sim::GridSpec::square(16, 2.0);
+        let mut r = infer_sim::Rasterizer::new(spec);
+        r.params.target_sigma = 2.0;
+        let mut label = vec![0.0f32; spec.cells()];
+        let at = Point2::new(13.3, 2.9); // local (forward, left): column 6.65, row 6.55
+        r.draw_gaussian(&mut label, at, &Pose2::new(0.0, 0.0, 0.0));
+        let sum: f32 = label.iter().sum();
+        label.iter_mut().for_each(|v| *v /= sum);
+        let mean = label_means(&label, 16, 2.0);
+        let (col, row) = spec.local_to_cell_coords(at);
+        assert!((mean[0] as f64 - col * 2.0).abs() < 0.02 && (mean[1] as f64 - row * 2.0).abs() < 0.02, "{mean:?}");
+        assert_eq!(label_means(&vec![0.0; 2 * 256], 16, 2.0), vec![0.0; 4], "ended tracks: zero");
+        assert_eq!(&cell_centres(16, 2.0)[..4], &[1.0, 1.0, 3.0, 1.0], "(col, row) of cells 0 and 1");
     }
 
     #[test]

@@ -8,7 +8,7 @@ use burn::tensor::Device;
 use nalgebra::Point2;
 
 use infer_eval::{Episode, Protocol};
-use infer_model::checkpoint;
+use infer_model::checkpoint::{self, Progress};
 use infer_model::training::Event;
 use infer_model::{Architecture, InferNetConfig, ModelConfig, Trainer, TrainingConfig, TrainingData};
 use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance, Scene};
@@ -137,8 +137,12 @@ fn a_resumed_run_matches_an_uninterrupted_one() {
     let part = tempfile::tempdir().unwrap();
     let mut resumed = interrupted(config(Architecture::Infer, 3), &data, part.path(), 1);
     assert_eq!((resumed.progress.epoch, resumed.progress.batch), (1, 1));
-    resumed.run(&data, part.path(), &mut |_| {}).unwrap();
+    let resumed_progress = resumed.run(&data, part.path(), &mut |_| {}).unwrap();
     assert_eq!(weights(&full.path().join("last")), weights(&part.path().join("last")));
+    // The epoch cut in two reports the mean loss over all its batches, as the uninterrupted run.
+    let full_progress = Trainer::resume(&full.path().join("last"), &Device::flex()).unwrap().progress;
+    let losses = |p: &Progress| p.history.iter().map(|r| r.train_loss).collect::<Vec<_>>();
+    assert_eq!(losses(&full_progress), losses(&resumed_progress));
 }
 
 #[test]
@@ -262,6 +266,48 @@ fn a_resumed_cv_prior_run_matches_an_uninterrupted_one() {
     let mut resumed = interrupted(prior_config(3), &data, part.path(), 2);
     resumed.run(&data, part.path(), &mut |_| {}).unwrap();
     assert_eq!(weights(&full.path().join("last")), weights(&part.path().join("last")));
+}
+
+#[test]
+fn a_soft_argmax_network_starts_at_constant_velocity_and_learns() {
+    use infer_eval::baselines::ConstantVelocity;
+    use infer_eval::{Predictor, Query};
+    use infer_model::training::Loss;
+    let (scenes, eps) = scenes();
+    let data = TrainingData { scenes: &scenes, train: eps.clone(), val: eps[..2].to_vec() };
+    let cfg = |epochs| {
+        let mut c = prior_config(epochs).with_loss(Some(Loss::SoftArgmax { ce_weight: 0.1 }));
+        c.model.soft_argmax = Some(true);
+        c
+    };
+    // The residual alone: its softmax's mean is constant velocity's position.
+    let t = Trainer::new(cfg(1), None, &Device::flex()).unwrap();
+    let decoding = infer_model::Decoding { rollouts: 1, ..infer_model::Decoding::for_model(&t.config.model) };
+    assert!(decoding.mean);
+    let p = infer_model::InferPredictor::new(t.net.valid(), t.config.model.clone(), decoding, Device::flex());
+    for ep in &eps {
+        let q = Query::new(&scenes[ep.scene], ep, Protocol::Paper);
+        let (net, cv) = (p.predict(&q).unwrap(), ConstantVelocity::default().predict(&q).unwrap());
+        for (a, b) in net.trajectories[0].iter().zip(&cv.trajectories[0]) {
+            assert!((a - b).norm() < 0.1, "{a} vs {b}");
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut t = Trainer::new(cfg(4), None, &Device::flex()).unwrap();
+    let mut losses = Vec::new();
+    t.run(&data, dir.path(), &mut |e| {
+        if let Event::Epoch(r) = e {
+            losses.push(r.train_loss);
+        }
+    })
+    .unwrap();
+    assert!(losses.iter().all(|l| l.is_finite() && *l >= 0.0) && losses[3] < losses[0], "{losses:?}");
+    // A soft-argmax loss on a network that decodes its peak is refused.
+    let err = Trainer::new(prior_config(1).with_loss(Some(Loss::SoftArgmax { ce_weight: 0.1 })), None, &Device::flex())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("decoded by their mean"), "{err}");
 }
 
 #[test]

@@ -189,6 +189,8 @@ fn finetune(args: &DemoArgs, kitti_root: &str) -> anyhow::Result<()> {
         &data,
         "--out",
         &run_s,
+        // The demo fine-tunes afresh on every run.
+        "--force",
         "--epochs",
         "1",
         "--curriculum-epochs",

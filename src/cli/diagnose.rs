@@ -2,6 +2,9 @@
 //!
 //! * `per-step.png` / `per-step.json`: mean top-1 error at every future step of the network,
 //!   constant velocity and the copy solution (`frozen`), on the same tracks;
+//! * per-step offsets in `per-step.json`: the mean of (top-1 position - truth) at every step, in
+//!   the scoring view's metres (x forward, y to the ego's left): a misaligned decoder or a
+//!   biased prior shows up here as a steady offset while the errors only say "worse";
 //! * `rollout-N.png`: the rolled-out maps of a few tracks at 0.1, 1, 2, 3 and 4 s, each panel a
 //!   crop around the ground truth (green) with constant velocity (red) and the network's
 //!   decoded position (cyan).
@@ -70,13 +73,26 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
         let e = track_errors(p, scenes, scenes, &episodes, &suite, &|| {})?;
         curves.push((name.to_string(), per_step(&e)));
     }
+    let mut offsets = Vec::new();
+    for (name, p) in [("network", &net as &dyn Predictor), ("cv", &cv)] {
+        offsets.push((name.to_string(), mean_offsets(p, scenes, &episodes, suite.protocol)?));
+    }
     let fps = scenes[episodes[0].scene].frame_rate;
+    for (name, o) in &offsets {
+        let at = |t: f64| o.get(((t * fps).round() as usize).max(1) - 1).copied().unwrap_or([f64::NAN; 2]);
+        let (a, b) = (at(1.0), at(4.0));
+        println!(
+            "{name:>8}: mean offset (forward, left) at 1 s ({:+.2}, {:+.2}) m, at 4 s ({:+.2}, {:+.2}) m",
+            a[0], a[1], b[0], b[1]
+        );
+    }
     let json = serde_json::json!({
         "checkpoint": args.checkpoint.display().to_string(),
         "tracks": episodes.len(),
         "protocol": suite.protocol.name(),
         "frame_rate": fps,
         "mean_top1_error_per_step_m": curves.iter().map(|(n, c)| (n.clone(), serde_json::json!(c))).collect::<serde_json::Map<_, _>>(),
+        "mean_top1_offset_per_step_m": offsets.iter().map(|(n, c)| (n.clone(), serde_json::json!(c))).collect::<serde_json::Map<_, _>>(),
     });
     write_atomic(&args.out.join("per-step.json"), &serde_json::to_string_pretty(&json)?)?;
     let title = format!("Mean top-1 error per future step ({} tracks, {})", episodes.len(), suite.protocol.name());
@@ -107,6 +123,32 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
         println!("rollout strip: {} (track {} of {})", file.display(), ep.voi.0, ep.sequence);
     }
     Ok(0)
+}
+
+/// Mean of (top-1 position - truth) at every future step, in the scoring view (x forward, y
+/// left), over the tracks that reach the step.
+fn mean_offsets(
+    p: &dyn Predictor,
+    scenes: &[infer_sim::Scene],
+    episodes: &[infer_eval::Episode],
+    protocol: infer_eval::Protocol,
+) -> anyhow::Result<Vec<[f64; 2]>> {
+    let mut sums: Vec<[f64; 3]> = Vec::new();
+    for ep in episodes {
+        let scene = &scenes[ep.scene];
+        let q = Query::new(scene, ep, protocol);
+        let pred = p.predict(&q)?;
+        let traj = pred.trajectories.first().context("a prediction without trajectories")?;
+        for (k, at) in traj.iter().enumerate().take(q.future_len()) {
+            let truth = scene.frames[ep.future_frame(k)].agent(ep.voi).context("the VoI is in its future frames")?;
+            let d = at - q.to_scoring(k, truth.position);
+            if sums.len() <= k {
+                sums.resize(k + 1, [0.0; 3]);
+            }
+            sums[k] = [sums[k][0] + d.x, sums[k][1] + d.y, sums[k][2] + 1.0];
+        }
+    }
+    Ok(sums.iter().map(|s| [s[0] / s[2], s[1] / s[2]]).collect())
 }
 
 const PANEL: u32 = 220;

@@ -7,10 +7,12 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_eval::{Episode, assign_folds, select_episodes, select_windows};
+use infer_model::checkpoint;
 use infer_model::data::ChannelSet;
 use infer_model::training::{DataRecord, Event, Loss};
 use infer_model::{
     AugmentConfig, Feedback, InferNetConfig, MapKind, ModelConfig, PriorConfig, Trainer, TrainingConfig, TrainingData,
+    Upsampling,
 };
 use infer_sim::Channel;
 
@@ -68,8 +70,10 @@ struct RecipeDefaults {
     prior: bool,
     turn_channel: bool,
     map: MapArg,
+    position: PositionArg,
     feedback: FeedbackArg,
     zero_classifier: bool,
+    upsampling: UpsamplingArg,
     lr: f64,
     batch_size: usize,
     epochs: usize,
@@ -90,8 +94,10 @@ impl Recipe {
                 prior: true,
                 turn_channel: true,
                 map: MapArg::Logits,
+                position: PositionArg::Peak,
                 feedback: FeedbackArg::Peak,
                 zero_classifier: true,
+                upsampling: UpsamplingArg::Transposed,
                 lr: 3e-4,
                 batch_size: 4,
                 epochs: 3,
@@ -108,8 +114,10 @@ impl Recipe {
                 prior: false,
                 turn_channel: false,
                 map: MapArg::Likelihood,
+                position: PositionArg::Peak,
                 feedback: FeedbackArg::MinMax,
                 zero_classifier: false,
+                upsampling: UpsamplingArg::Transposed,
                 lr: 1e-4,
                 batch_size: 1,
                 epochs: 60,
@@ -121,6 +129,25 @@ impl Recipe {
             },
         }
     }
+}
+
+/// How a logits map becomes a position, and so what trains it.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PositionArg {
+    /// The map's peak refined below the cell size; trained by cross-entropy to the label.
+    Peak,
+    /// The spatial softmax's expected position (soft-argmax); trained by its distance to the
+    /// truth (plus --ce-weight times the cross-entropy).
+    Mean,
+}
+
+/// How the decoder doubles the resolution.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UpsamplingArg {
+    /// Transposed convolutions, as the official code (each stage shifts the map by half a cell).
+    Transposed,
+    /// Nearest-neighbour doubling then a 3x3 convolution (stays aligned with the input grid).
+    NearestConv,
 }
 
 /// What the output map is.
@@ -181,6 +208,12 @@ pub struct TrainArgs {
     /// Recipe: what the output map is.
     #[arg(long, value_enum)]
     map: Option<MapArg>,
+    /// Recipe: how a logits map becomes a position (and what loss trains it).
+    #[arg(long, value_enum)]
+    position: Option<PositionArg>,
+    /// --position mean: weight of the cross-entropy beside the distance.
+    #[arg(long, default_value_t = 0.1)]
+    ce_weight: f64,
     /// Likelihood maps: factor on the MSE's label (default: cells per map, H x W, as the official code).
     #[arg(long)]
     label_scale: Option<f64>,
@@ -190,6 +223,9 @@ pub struct TrainArgs {
     /// Recipe: start the classifier at zero instead of the official init (`true`/`false`).
     #[arg(long, value_name = "BOOL")]
     zero_classifier: Option<bool>,
+    /// Recipe: how the decoder upsamples.
+    #[arg(long, value_enum)]
+    upsampling: Option<UpsamplingArg>,
     /// Adam's epsilon (PyTorch's and the official code's; burn's own default is 1e-5).
     #[arg(long, default_value_t = 1e-8)]
     adam_epsilon: f64,
@@ -289,6 +325,10 @@ pub struct TrainArgs {
     /// Continue the interrupted run in --out (its `last/` checkpoint; other options are ignored).
     #[arg(long)]
     resume: bool,
+    /// Start over in an --out that already holds a run: its `last/` and `best/` are deleted
+    /// first (without it such an --out is refused, so a finished run is never overwritten).
+    #[arg(long, conflicts_with = "resume")]
+    force: bool,
     /// Save `last/` every N optimiser steps.
     #[arg(long, default_value_t = 200)]
     checkpoint_every: usize,
@@ -300,9 +340,23 @@ pub struct TrainArgs {
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     let device = args.device.device()?;
     let (scenes, dataset) = args.data.load()?;
+    if !args.resume {
+        let held: Vec<PathBuf> =
+            [checkpoint::last(&args.out), checkpoint::best(&args.out)].into_iter().filter(|p| p.exists()).collect();
+        if !held.is_empty() && !args.force {
+            anyhow::bail!(
+                "{} already holds a training run ({}): --resume continues it, --force deletes it and starts over",
+                args.out.display(),
+                held.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+            );
+        }
+        for dir in held {
+            std::fs::remove_dir_all(&dir).with_context(|| format!("--force: deleting {}", dir.display()))?;
+        }
+    }
     let mut trainer = if args.resume {
-        Trainer::resume(&args.out.join("last"), &device)
-            .with_context(|| format!("resuming from {}", args.out.join("last").display()))?
+        Trainer::resume(&checkpoint::last(&args.out), &device)
+            .with_context(|| format!("resuming from {}", checkpoint::last(&args.out).display()))?
     } else {
         Trainer::new(config(&args, &dataset)?, args.init.as_deref(), &device)?
     };
@@ -441,7 +495,11 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
     let extra = prior.as_ref().map_or(0, PriorConfig::extra_channels);
     let net = InferNetConfig::new(args.architecture.into())
         .with_in_channels(channels.len() + extra)
-        .with_zero_classifier(Some(args.zero_classifier.unwrap_or(recipe.zero_classifier)));
+        .with_zero_classifier(Some(args.zero_classifier.unwrap_or(recipe.zero_classifier)))
+        .with_upsampling(Some(match args.upsampling.unwrap_or(recipe.upsampling) {
+            UpsamplingArg::Transposed => Upsampling::Transposed,
+            UpsamplingArg::NearestConv => Upsampling::NearestConv,
+        }));
     let grid_size = args.grid_size.unwrap_or(recipe.grid_size);
     let model = ModelConfig::new(net)
         .with_grid_size(grid_size)
@@ -450,7 +508,8 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
         .with_target_sigma(args.target_sigma.unwrap_or(recipe.target_sigma))
         .with_prior(prior)
         .with_map(Some(map))
-        .with_feedback(Some(feedback));
+        .with_feedback(Some(feedback))
+        .with_soft_argmax(Some(args.position.unwrap_or(recipe.position) == PositionArg::Mean));
     // Fine-tuning continues the checkpoint's network on its own grids (the recipe's model
     // defaults do not apply); grid options given explicitly must agree with it.
     let (model, init_loss) = match &args.init {
@@ -486,7 +545,16 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
         },
         MapKind::Logits => {
             anyhow::ensure!(args.label_scale.is_none(), "--label-scale is for --map likelihood (MSE)");
-            Loss::SoftmaxCe
+            if model.decodes_mean() {
+                anyhow::ensure!(
+                    args.ce_weight.is_finite() && args.ce_weight >= 0.0,
+                    "--ce-weight must be >= 0, got {}",
+                    args.ce_weight
+                );
+                Loss::SoftArgmax { ce_weight: args.ce_weight }
+            } else {
+                Loss::SoftmaxCe
+            }
         }
     };
     let stride = args.window_stride_s.unwrap_or(recipe.window_stride_s);
