@@ -66,6 +66,16 @@ fn sequence_folds_and_bad_requests() {
     let o = infer(&["eval", "--kitti-root", KITTI, "--folds", "0"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--folds must be at least 1"));
+    // Zero resamples would print zero-width intervals; zero jobs would run nothing.
+    for args in
+        [&["eval", "--bootstrap", "0"][..], &["compare", "cv", "frozen", "--bootstrap", "0"], &["eval", "-k", "0"]]
+    {
+        let o = infer(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains("must be at least 1"), "{}", stderr(&o));
+    }
+    let o = infer(&["generate", "scenarios/none.toml", "--out", "x", "--jobs", "0"]);
+    assert!(o.status.code() == Some(2) && stderr(&o).contains("--jobs <JOBS>"), "{}", stderr(&o));
     let o = infer(&["eval", "--data", "shards/", "--kitti-root", KITTI]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--data shards/"));

@@ -221,7 +221,7 @@ fn infer_train_reads_a_synthetic_dataset_and_resume_refuses_other_data() {
         "0",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains("done: 1 epochs"), "{}", stdout(&o));
+    assert!(stdout(&o).contains("done: 1 epoch,"), "{}", stdout(&o));
     let cfg = std::fs::read_to_string(run.join("best/config.json")).unwrap();
     assert!(cfg.contains("synthetic town-grid-rht"), "the data is recorded beside the weights: {cfg}");
     let o = infer(&["train", "--out", run_s, "--resume"]);

@@ -47,6 +47,14 @@ fn the_registered_map_lands_under_the_ego_in_the_rendered_grid() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // A frame past the end is refused before anything is written.
+    let bad = dir.path().join("bad");
+    let (root_s, bad_s) = (root.to_str().unwrap(), bad.to_str().unwrap());
+    let args = ["data", "render", "--kitti-root", root_s, "--sequence", "0000", "--frames", "0,999", "--out", bad_s];
+    let o = infer(&args);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("frame 999 is past the end of 0000"), "{}", stderr(&o));
+    assert!(!bad.join("0000_0000.png").exists(), "no PNG of the valid frame left behind");
     let img = image::open(out.join("0000_0040.png")).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (128, 128));
     let teal = |x: u32, y: u32| img.get_pixel(x, y).0 == [0, 150, 160];

@@ -43,9 +43,9 @@ impl ChannelSet {
         self.0.len()
     }
 
-    /// Never empty: the target is always there.
+    /// Whether no channel is listed (a valid set always holds the target).
     pub fn is_empty(&self) -> bool {
-        false
+        self.0.is_empty()
     }
 
     /// The context channels (all but the target), in order.

@@ -632,7 +632,9 @@ impl Trainer {
         cfg.bootstrap = 0;
         let data = DataDescription {
             dataset: "validation".into(),
-            filter: EpisodeFilter::LOOSE,
+            // The filter the validation episodes were selected with (runs without a data
+            // record: the loosest, which scores every horizon a track reaches).
+            filter: self.config.data.as_ref().map_or(EpisodeFilter::LOOSE, |d| d.filter),
             split: SplitKind::Trajectories,
             folds: 1,
             fold_seed: 0,

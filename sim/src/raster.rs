@@ -542,8 +542,8 @@ mod tests {
         // c = 18: x = 9.5, half-way between pixels 9 and 10; c = 19: x = 10 (road); c = 17: x = 9.
         let (mid, road, off) = at(Interpolation::Bilinear);
         assert!((mid - 0.5).abs() < 1e-6 && (road - 1.0).abs() < 1e-6 && off == 0.0, "{mid} {road} {off}");
-        let (mid, _, _) = at(Interpolation::Nearest);
-        assert!(mid == 0.0 || mid == 1.0);
+        // Nearest takes one pixel: x = 9.5 rounds to pixel 10 (road), x = 9 stays off-road.
+        assert_eq!(at(Interpolation::Nearest), (1.0, 1.0, 0.0));
     }
 
     #[test]

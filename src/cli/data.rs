@@ -182,14 +182,15 @@ fn render(
         let names: Vec<&str> = scenes.iter().map(|s| s.provenance.sequence.as_str()).collect();
         bail!("no sequence named {sequence}; available: {}", names.join(", "));
     };
+    // Every frame is checked before the first PNG is written: a bad list writes nothing.
+    if let Some(f) = frames.iter().find(|f| **f >= scene.frames.len()) {
+        bail!("frame {f} is past the end of {sequence} ({} frames)", scene.frames.len());
+    }
     let scene = if mirror { scene.mirrored() } else { scene.clone() };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let raster = Rasterizer::new(spec);
     let mut written = Vec::new();
     for &f in frames {
-        if f >= scene.frames.len() {
-            bail!("frame {f} is past the end of {sequence} ({} frames)", scene.frames.len());
-        }
         let grid = raster.render(&scene, f, voi.map(AgentId));
         let suffix = if mirror { "_mirrored" } else { "" };
         let path = out.join(format!("{sequence}_{f:04}{suffix}.png"));

@@ -41,13 +41,13 @@ pub struct EvalArgs {
     #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
     pub filter: FilterArg,
     /// K of the top-K metrics (per-step top-K as the paper; minADE_K/minFDE_K over trajectories).
-    #[arg(long, short, default_value_t = 5)]
+    #[arg(long, short, default_value_t = 5, value_parser = super::at_least_one)]
     pub k: usize,
     /// Seed of the fold assignment and the bootstrap.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Bootstrap resamples for the 95% intervals.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = super::at_least_one)]
     pub bootstrap: usize,
     /// Mirror every scene (right-hand KITTI becomes left-hand traffic).
     #[arg(long)]

@@ -29,7 +29,7 @@ pub struct GenerateArgs {
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Worker processes (one simulation each at a time).
-    #[arg(long, short, default_value_t = default_jobs())]
+    #[arg(long, short, default_value_t = default_jobs(), value_parser = super::at_least_one)]
     jobs: usize,
     /// Make this many shards instead of the scenario's `output.shards` (a quick look).
     #[arg(long, value_name = "N")]

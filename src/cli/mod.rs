@@ -144,6 +144,16 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
     }
 }
 
+/// A count option that must be at least 1 (`--bootstrap 0` would print zero-width intervals,
+/// `--jobs 0` run nothing): refused by the parser with the option's name.
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 /// Writes `text` to `path` through a temporary file and a rename, so no partial file is left.
 pub fn write_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
     use anyhow::Context;

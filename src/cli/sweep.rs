@@ -24,7 +24,7 @@ pub struct SweepArgs {
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Cells evaluated at once (one process each).
-    #[arg(long, short, default_value_t = super::generate::default_jobs())]
+    #[arg(long, short, default_value_t = super::generate::default_jobs(), value_parser = super::at_least_one)]
     jobs: usize,
     /// Ignore the cache (after changing the code; the cache key covers the sweep settings,
     /// the data manifests, the checkpoint files and the version, not the binary).

@@ -375,7 +375,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     }
     let cfg = &trainer.config;
     eprintln!(
-        "training {} on {} windows of {} vehicles (validation: {} tracks of {}; {} held out), grid {}x{} @ {} m, batch {}, {} epochs",
+        "training {} on {} windows of {} vehicles (validation: {} tracks of {}; {} held out), grid {}x{} @ {} m, batch {}, {}",
         cfg.model.net.architecture.name(),
         train.len(),
         train.iter().map(|e| (e.scene, e.voi)).collect::<std::collections::HashSet<_>>().len(),
@@ -386,7 +386,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         cfg.model.grid_size,
         cfg.model.resolution,
         cfg.batch_size,
-        cfg.epochs
+        plural(cfg.epochs, "epoch")
     );
     let bar = ProgressBar::new(0);
     bar.set_style(
@@ -427,12 +427,17 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         _ => "no best epoch".to_string(),
     };
     println!(
-        "done: {} epochs, {} steps; {best}; checkpoints in {}",
-        progress.history.len(),
-        progress.steps,
+        "done: {}, {}; {best}; checkpoints in {}",
+        plural(progress.history.len(), "epoch"),
+        plural(progress.steps, "step"),
         args.out.display()
     );
     Ok(0)
+}
+
+/// `1 epoch`, `2 epochs`.
+fn plural(n: usize, noun: &str) -> String {
+    if n == 1 { format!("1 {noun}") } else { format!("{n} {noun}s") }
 }
 
 /// Training windows and validation episodes of `rec`: folds are assigned over the scored

@@ -50,6 +50,11 @@ pub struct LabelRow {
 /// y2 h w l x y z ry`, 17 columns, an 18th score column allowed).
 pub fn parse_labels(path: &Path) -> Result<Vec<LabelRow>> {
     let text = read(path)?;
+    if text.trim().is_empty() {
+        // Every KITTI tracking sequence labels objects (DontCare rows at least): an empty file is
+        // a truncated copy, and reading it as "no vehicles" would silently drop the sequence.
+        return Err(EvalError::invalid(path, "empty label file (no rows): a truncated copy?"));
+    }
     let mut rows = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let ln = i + 1;
@@ -278,6 +283,9 @@ mod tests {
         assert!(msg.ends_with("p.txt:1: expected 12 numbers, found 11"), "{msg}");
         let p = write(&d, "det.txt", "0,2,1,2,3,4,0.9,1,1,1,1,1,1,1\n");
         assert!(parse_detections(&p).unwrap_err().to_string().contains("det.txt:1: expected 15"));
+        let p = write(&d, "0007.txt", "\n");
+        let msg = parse_labels(&p).unwrap_err().to_string();
+        assert!(msg.contains("0007.txt") && msg.contains("empty label file"), "{msg}");
         let missing = d.path().join("nope.txt");
         assert!(
             parse_poses(&missing).unwrap_err().to_string().starts_with(&format!("cannot read {}", missing.display()))
