@@ -83,10 +83,13 @@ pub fn save(
         std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
     }
     std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    let cfg = tmp.join("config.json");
-    config.save(&cfg).map_err(io(&cfg))?;
     let model = tmp.join("model.bpk");
     net.clone().save_file(&model).map_err(|e| record_error(&model, e))?;
+    let weights = std::fs::read(&model).map_err(io(&model))?;
+    let mut config = config.clone();
+    config.checkpoint_seal = Some(seal(&config, &weights));
+    let cfg = tmp.join("config.json");
+    config.save(&cfg).map_err(io(&cfg))?;
     if let Some(o) = optim {
         let p = tmp.join("optim.bpk");
         o.save(&p).map_err(|e| record_error(&p, e))?;
@@ -104,6 +107,12 @@ pub fn save(
         std::fs::remove_dir_all(&old).map_err(io(&old))?;
     }
     Ok(())
+}
+
+/// SHA-256 of the weights file's bytes and the JSON of the network and grids they were saved with.
+fn seal(config: &TrainingConfig, weights: &[u8]) -> String {
+    let model = serde_json::to_vec(&config.model).expect("a model config serialises");
+    infer_sim::synth::shard::sha256_hex(&[weights, &model].concat())
 }
 
 /// Reads `config.json` of a checkpoint folder.
@@ -127,6 +136,18 @@ pub fn load_net(dir: &Path, device: &Device) -> Result<(TrainingConfig, InferNet
         return Err(ModelError::Io { path: model, source: std::io::Error::from(std::io::ErrorKind::NotFound) });
     }
     let net = config.model.net.init(0, device).try_load_file(&model).map_err(|e| record_error(&model, e))?;
+    // After the shape check (which names the tensor that differs): what shapes cannot show.
+    if let Some(expected) = &config.checkpoint_seal {
+        let weights = std::fs::read(&model).map_err(io(&model))?;
+        if seal(&config, &weights) != *expected {
+            return Err(ModelError::Unpaired {
+                path: model,
+                message: "checkpoint_seal differs: weights from another checkpoint, or the network or grids in \
+                          config.json edited"
+                    .into(),
+            });
+        }
+    }
     Ok((config, net))
 }
 

@@ -31,6 +31,16 @@ pub enum ModelError {
         /// The parameter name.
         name: String,
     },
+    /// A checkpoint's weights and config.json do not belong together.
+    #[error(
+        "{path}: not the weights its config.json was saved with ({message}); refusing to score a network its config does not describe"
+    )]
+    Unpaired {
+        /// The weights file.
+        path: PathBuf,
+        /// What differs.
+        message: String,
+    },
     /// A tensor has the wrong shape or type for this network.
     #[error("{path}: tensor '{name}' is {found}, this network needs {expected}")]
     Mismatch {

@@ -171,6 +171,10 @@ pub struct TrainingConfig {
     pub freeze_encoder: bool,
     /// The data it was trained on.
     pub data: Option<DataRecord>,
+    /// Written by [`checkpoint::save`]: SHA-256 of `model.bpk` and of this file's `model`
+    /// section together, so [`checkpoint::load_net`] refuses weights from another checkpoint or
+    /// a network or grid edited after training (None: written before the seal existed).
+    pub checkpoint_seal: Option<String>,
 }
 
 /// The loss between an output map and its label.

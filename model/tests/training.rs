@@ -195,6 +195,20 @@ fn broken_checkpoints_say_which_file_and_what() {
     std::fs::write(&cfg_path, cfg.replace("InferSkip", "Infer")).unwrap();
     let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
     assert!(err.contains("model.bpk") && err.contains("shapes of the network in config.json"), "{err}");
+    // A sealed config edited after training (a grid the weights were not trained on, which
+    // no shape check can see), or weights from another checkpoint: refused.
+    std::fs::write(&cfg_path, cfg.replace("\"grid_size\": 32", "\"grid_size\": 64")).unwrap();
+    let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
+    assert!(err.contains("model.bpk") && err.contains("not the weights its config.json was saved with"), "{err}");
+    std::fs::write(&cfg_path, &cfg).unwrap();
+    assert!(checkpoint::load_net(&last, &dev).is_ok(), "the untouched checkpoint loads");
+    // One weight changed (the last byte is inside the last tensor's data).
+    let mut changed = bytes.clone();
+    *changed.last_mut().unwrap() ^= 0x10;
+    std::fs::write(&model, &changed).unwrap();
+    let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
+    assert!(err.contains("not the weights its config.json was saved with"), "{err}");
+    std::fs::write(&model, &bytes).unwrap();
     // A corrupt config.
     std::fs::write(&cfg_path, "{ not json").unwrap();
     let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
