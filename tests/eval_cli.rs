@@ -139,3 +139,40 @@ fn tracking_association_on_real_detections_scores_the_predictor_beside_constant_
         assert!(x["frames"].as_u64().unwrap() > 300 && x["undetected"].as_u64().unwrap() > 0);
     }
 }
+
+#[test]
+fn per_track_results_average_to_the_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let (csv, json) = (dir.path().join("t.csv"), dir.path().join("t.json"));
+    let r = eval_json(&["--predictor", "ctrv", "--only-fold", "0", "--per-track", csv.to_str().unwrap()]);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header[..5], ["sequence", "vehicle", "first_frame", "fold", "frame_rate_hz"]);
+    let col = header.iter().position(|h| *h == "ade_4s_m").unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len() as u64, r["n_tracks"].as_u64().unwrap());
+    assert!(rows.iter().all(|r| r[3] == "0"), "only fold 0");
+    let mean = rows.iter().map(|r| r[col].parse::<f64>().unwrap()).sum::<f64>() / rows.len() as f64;
+    assert!((mean - ade(&r)[3]).abs() < 1e-5, "{mean} vs {}", ade(&r)[3]);
+    // JSON adds every step's error; the 1 s ADE is the mean of the first ten.
+    let o = infer(&[
+        "eval",
+        "--kitti-root",
+        KITTI,
+        "--predictor",
+        "ctrv",
+        "--only-fold",
+        "0",
+        "--per-track",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let t = &j["tracks"][0];
+    let steps: Vec<f64> = t["step_errors_m"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert!((steps[..10].iter().sum::<f64>() / 10.0 - t["ade_m"][0].as_f64().unwrap()).abs() < 1e-9);
+    // A file name that says neither format is refused before scoring.
+    let o = infer(&["eval", "--kitti-root", KITTI, "--per-track", "t.txt"]);
+    assert!(o.status.code() == Some(2) && stderr(&o).contains("name a .csv or .json file"), "{}", stderr(&o));
+}

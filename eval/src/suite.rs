@@ -89,6 +89,42 @@ pub fn evaluate_observed(
     cfg: &SuiteConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<AdeReport> {
+    Ok(evaluate_tracks(predictor, scenes, observed, episodes, folds, data, cfg, progress)?.0)
+}
+
+/// One scored track's results, for statistics of one's own (`infer eval --per-track`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackResult {
+    /// Its sequence (KITTI sequence, raw drive or synthetic scene).
+    pub sequence: String,
+    /// Track id of the vehicle of interest.
+    pub vehicle: u32,
+    /// Index of the first observed frame in the scene.
+    pub first_frame: usize,
+    /// Its fold.
+    pub fold: usize,
+    /// The scene's frame rate, Hz.
+    pub frame_rate: f64,
+    /// Top-1 ADE at each of the suite's horizons (None where the track does not reach it).
+    pub ade_m: Vec<Option<f64>>,
+    /// Top-1 error at each horizon's last step (FDE).
+    pub fde_m: Vec<Option<f64>>,
+    /// Top-1 error at every future step, metres.
+    pub step_errors_m: Vec<f64>,
+}
+
+/// [`evaluate_observed`], also returning each track's results (in the order of `episodes`).
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate_tracks(
+    predictor: &dyn Predictor,
+    scenes: &[Scene],
+    observed: &[Scene],
+    episodes: &[Episode],
+    folds: &[usize],
+    data: &DataDescription,
+    cfg: &SuiteConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Result<(AdeReport, Vec<TrackResult>)> {
     if episodes.is_empty() {
         return Err(EvalError::Request(
             "no trajectories to score (check the data folder and the episode filter)".into(),
@@ -152,7 +188,44 @@ pub fn evaluate_observed(
     let fps = scenes[episodes[0].scene].frame_rate;
     let mut report = AdeReport::new(name, cfg, data, episodes.len(), fps, horizons, fold_rows);
     report.step_errors = ErrorHistogram::new(steps, 0.25, 41);
-    Ok(report)
+    let tracks = episodes
+        .iter()
+        .zip(folds)
+        .zip(errors.iter().zip(&per_track))
+        .map(|((ep, fold), (e, rows))| TrackResult {
+            sequence: ep.sequence.clone(),
+            vehicle: ep.voi.0,
+            first_frame: ep.first_frame,
+            fold: *fold,
+            frame_rate: scenes[ep.scene].frame_rate,
+            ade_m: rows.iter().map(|r| r.map(|r| r.ade)).collect(),
+            fde_m: rows.iter().map(|r| r.map(|r| r.fde)).collect(),
+            step_errors_m: e.top1.clone(),
+        })
+        .collect();
+    Ok((report, tracks))
+}
+
+/// Per-track results as CSV: one row per track, its ADE and FDE at each horizon (empty where
+/// the track does not reach it); per-step errors are in the JSON form only.
+pub fn tracks_csv(tracks: &[TrackResult], horizons_s: &[f64]) -> String {
+    let mut out = String::from("sequence,vehicle,first_frame,fold,frame_rate_hz");
+    for h in horizons_s {
+        out += &format!(",ade_{h}s_m");
+    }
+    for h in horizons_s {
+        out += &format!(",fde_{h}s_m");
+    }
+    out.push('\n');
+    let cell = |v: &Option<f64>| v.map_or(String::new(), |v| format!("{v:.6}"));
+    for t in tracks {
+        out += &format!("{},{},{},{},{}", t.sequence, t.vehicle, t.first_frame, t.fold, t.frame_rate);
+        for v in t.ade_m.iter().chain(&t.fde_m) {
+            out += &format!(",{}", cell(v));
+        }
+        out.push('\n');
+    }
+    out
 }
 
 /// The per-step errors of `predictor` on each of `episodes` (in order), observed through

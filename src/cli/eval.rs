@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, Frozen, MarkovFilter};
 use infer_eval::{
     AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, assign_folds, carry_folds,
-    evaluate_observed, select_episodes,
+    evaluate_tracks, select_episodes,
 };
 use infer_sim::{GridSpec, Scene};
 
@@ -91,6 +91,11 @@ pub struct EvalArgs {
     /// Also write the report as Markdown here.
     #[arg(long, value_name = "FILE")]
     pub markdown: Option<PathBuf>,
+    /// Also write every scored track's results here, for statistics of your own: `.csv` (one
+    /// row per track: sequence, vehicle, first frame, fold, frame rate, ADE and FDE per
+    /// horizon) or `.json` (the same plus the error at every future step).
+    #[arg(long, value_name = "FILE.csv|FILE.json")]
+    pub per_track: Option<PathBuf>,
 }
 
 /// What `--inputs` shows the predictor.
@@ -275,9 +280,18 @@ impl From<ProtocolArg> for Protocol {
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
+    // Checked before scoring, so a typo costs nothing.
+    let per_track_csv = match args.per_track.as_ref().map(|p| p.extension().and_then(|e| e.to_str())) {
+        None => None,
+        Some(Some("csv")) => Some(true),
+        Some(Some("json")) => Some(false),
+        Some(_) => {
+            anyhow::bail!("--per-track {}: name a .csv or .json file", args.per_track.as_ref().unwrap().display())
+        }
+    };
     let loaded = load_scenes(&args)?;
     let predictor = build_predictor(&args)?;
-    let report = score(
+    let (report, tracks) = score_tracks(
         &args,
         &loaded.name,
         &loaded.scenes,
@@ -287,6 +301,19 @@ pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     )?;
     print!("{}", report.to_table());
     write_outputs(&args, &report)?;
+    if let (Some(path), Some(csv)) = (&args.per_track, per_track_csv) {
+        let horizons = suite_config(&args).horizons_s;
+        let text = if csv {
+            infer_eval::tracks_csv(&tracks, &horizons)
+        } else {
+            serde_json::to_string_pretty(&serde_json::json!({
+                "predictor": report.predictor,
+                "horizons_s": horizons,
+                "tracks": tracks,
+            }))?
+        };
+        write_atomic(path, &text)?;
+    }
     Ok(0)
 }
 
@@ -388,6 +415,18 @@ pub fn score(
     observed: Option<&[Scene]>,
     predictor: &dyn Predictor,
 ) -> anyhow::Result<AdeReport> {
+    Ok(score_tracks(args, dataset, scenes, fold_reference, observed, predictor)?.0)
+}
+
+/// [`score`], also returning each track's results.
+pub fn score_tracks(
+    args: &EvalArgs,
+    dataset: &str,
+    scenes: &[Scene],
+    fold_reference: Option<&[Scene]>,
+    observed: Option<&[Scene]>,
+    predictor: &dyn Predictor,
+) -> anyhow::Result<(AdeReport, Vec<infer_eval::TrackResult>)> {
     let (filter, split) = (filter_of(args.filter), split_of(args.split));
     let (episodes, folds) = scored_episodes(args, scenes, fold_reference)?;
     let cfg = suite_config(args);
@@ -398,9 +437,9 @@ pub fn score(
     let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.seed };
     let bar = tracks_bar(episodes.len(), &predictor.name());
     let observed = observed.unwrap_or(scenes);
-    let report = evaluate_observed(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
+    let scored = evaluate_tracks(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    Ok(report)
+    Ok(scored)
 }
 
 /// The suite's settings from the arguments.
