@@ -13,7 +13,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use safetensors::SafeTensors;
 
 use crate::error::{ModelError, Result};
-use crate::network::{InferNet, InferNetConfig, Skip};
+use crate::network::{Architecture, InferNet, InferNetConfig, Skip};
 
 /// Order of the input channels the imported network expects.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -82,6 +82,60 @@ fn load_deconv(f: &TensorFile, prefix: &str, d: &mut ConvTranspose2d, device: &D
     Ok(())
 }
 
+/// The network a file of official weights holds, read from its tensor names (nothing is
+/// guessed): ConvLSTM skip cells (`skip1.conv.weight`) are INFER-Skip, a central ConvLSTM
+/// (`convlstm.conv.weight`) with 1x1 skips INFER, no ConvLSTM the encoder-decoder; the input
+/// channels are `conv1.weight`'s second dimension.
+pub fn official_config(path: &Path) -> Result<InferNetConfig> {
+    let bytes = std::fs::read(path).map_err(|e| ModelError::Io { path: path.into(), source: e })?;
+    let f = TensorFile::parse(path, &bytes)?;
+    let has = |name: &str| f.tensors.tensor(name).is_ok();
+    let architecture = match (has("convlstm.conv.weight"), has("skip1.conv.weight"), has("skip1.weight")) {
+        (true, true, _) => Architecture::InferSkip,
+        (true, false, true) => Architecture::Infer,
+        (false, false, true) => Architecture::EncoderDecoder,
+        _ => {
+            return Err(ModelError::Request(format!(
+                "{}: not an official INFER file (no convlstm.conv.weight / skip1.conv.weight / skip1.weight)",
+                path.display()
+            )));
+        }
+    };
+    let (_, shape) = f.get("conv1.weight", None)?;
+    let in_channels = *shape.get(1).ok_or_else(|| ModelError::Mismatch {
+        path: path.into(),
+        name: "conv1.weight".into(),
+        expected: "a 4-d convolution weight".into(),
+        found: format!("{shape:?}"),
+    })?;
+    Ok(InferNetConfig::new(architecture).with_in_channels(in_channels))
+}
+
+/// Imports a file of official weights as a checkpoint folder at `out` (config.json and sealed
+/// model.bpk) that reads this project's grids: the network from [`official_config`], its
+/// first convolution permuted to the grid channel order, and the official decoding (likelihood
+/// maps, min-max feedback) on `grid`'s cells. Returns the network's configuration.
+pub fn import_checkpoint(
+    weights: &Path,
+    out: &Path,
+    grid_size: usize,
+    resolution: f64,
+    target_sigma: f64,
+) -> Result<crate::config::ModelConfig> {
+    let net_config = official_config(weights)?;
+    let model = crate::config::ModelConfig::new(net_config.clone())
+        .with_grid_size(grid_size)
+        .with_resolution(resolution)
+        .with_target_sigma(target_sigma)
+        .with_map(Some(crate::config::MapKind::Likelihood))
+        .with_feedback(Some(crate::config::Feedback::MinMax));
+    model.validate().map_err(ModelError::Request)?;
+    let net = load_pytorch(weights, &net_config, InputOrder::Grid, &Device::flex())?;
+    let config = crate::training::TrainingConfig::new(model.clone());
+    crate::checkpoint::save(out, &config, &net, None, None)?;
+    Ok(model)
+}
+
 /// Builds the network of `config` and fills it with the PyTorch-named weights of `path`.
 ///
 /// With [`InputOrder::Grid`] the first convolution's input channels are permuted so the
@@ -132,7 +186,6 @@ pub fn load_pytorch(path: &Path, config: &InferNetConfig, order: InputOrder, dev
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::network::Architecture;
 
     const PARITY: &str = "../../shared/data/parity";
 
@@ -173,6 +226,35 @@ mod tests {
             let d = parity("infer_skip_64x64_3frames.safetensors", Architecture::InferSkip, order);
             assert!(d < 1e-4, "{order:?}: max |burn - pytorch| = {d}");
         }
+    }
+
+    #[test]
+    fn imported_checkpoints_read_their_architecture_from_the_file_and_reproduce_the_outputs() {
+        let dir = tempfile::tempdir().unwrap();
+        for (file, arch) in [
+            ("infer_64x64_3frames.safetensors", Architecture::Infer),
+            ("infer_skip_64x64_3frames.safetensors", Architecture::InferSkip),
+        ] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(PARITY).join(file);
+            let out = dir.path().join(arch.name());
+            let model = import_checkpoint(&path, &out, 64, 2.0, 2.0).unwrap();
+            assert_eq!((model.net.architecture, model.net.in_channels), (arch, 5));
+            // The checkpoint's network is the imported one: same outputs on the parity inputs.
+            let (_, net) = crate::checkpoint::load_net(&out, &Device::flex()).unwrap();
+            let device = Device::flex();
+            let bytes = std::fs::read(&path).unwrap();
+            let f = TensorFile::parse(&path, &bytes).unwrap();
+            let input: Tensor<5> = f.tensor("input", [3, 1, 5, 64, 64], &device).unwrap();
+            let expected: Tensor<5> = f.tensor("output", [3, 1, 1, 64, 64], &device).unwrap();
+            let x = input.narrow(0, 0, 1).reshape([1, 5, 64, 64]);
+            let x = Tensor::cat(GRID_FROM_OFFICIAL.iter().map(|&k| x.clone().narrow(1, k, 1)).collect(), 1);
+            let (y, _) = net.forward(x, &net.zero_state(1, 64, 64, &device));
+            let diff: f32 = (y - expected.narrow(0, 0, 1).reshape([1, 1, 64, 64])).abs().max().into_scalar();
+            assert!(diff < 1e-4, "{file}: {diff}");
+        }
+        let junk = dir.path().join("junk.safetensors");
+        std::fs::write(&junk, b"not a tensor file").unwrap();
+        assert!(official_config(&junk).unwrap_err().to_string().contains("junk.safetensors"));
     }
 
     #[test]

@@ -150,9 +150,10 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     let predictor = super::eval::predictor_from_spec(&args.model, &mut eval)?;
     let (ref_name, shift_name) = (args.train_domain.name(), args.test_domain.name());
     // Folds come from the data before either shift, so `--only-fold` is the same vehicles in both.
-    let a = score(&eval, &format!("{name} as {ref_name}"), &reference, Some(&scenes), None, predictor.as_ref())?;
+    let a = score(&eval, &format!("{name} as {ref_name}"), &reference, Some(&scenes), None, predictor.as_ref())?.0;
     let b =
-        score(&eval, &format!("{test_name} as {shift_name}"), &shifted, Some(&test_scenes), None, predictor.as_ref())?;
+        score(&eval, &format!("{test_name} as {shift_name}"), &shifted, Some(&test_scenes), None, predictor.as_ref())?
+            .0;
     let bounds = TransferBounds { max_ratio: args.max_ratio, max_gap_m: args.max_gap };
     let check = TransferCheck::new(&a, &b, &ref_name, &shift_name, bounds);
     print!("{}", check.to_table());

@@ -57,7 +57,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
         for predictor in [PredictorName::Cv, PredictorName::Ctrv, PredictorName::Markov, PredictorName::Frozen] {
             let mut run = EvalArgs { predictor, protocol, bootstrap: args.bootstrap, ..base.clone() };
             run.data.kitti = args.kitti.clone();
-            let report = score(&run, "kitti", &scenes, None, None, super::eval::build_predictor(&run)?.as_ref())?;
+            let report = score(&run, "kitti", &scenes, None, None, super::eval::build_predictor(&run)?.as_ref())?.0;
             print!("\n{}", report.to_table());
             let stem = format!("{}_{}", report.predictor, report.protocol.name());
             write_atomic(&args.out.join(format!("{stem}.json")), &report.to_json())?;
@@ -161,7 +161,7 @@ fn synthetic(args: &DemoArgs, base: &EvalArgs, raster: &infer_sim::Rasterizer) -
             let p = args.out.join("renders").join(format!("{}_{f:04}.png", scene.provenance.sequence));
             infer_sim::render::save_png(&infer_sim::render::to_rgb(&raster.render(scene, f, voi)), &p)?;
         }
-        let report = score(&run, &dataset, &scenes, None, None, super::eval::build_predictor(&run)?.as_ref())?;
+        let report = score(&run, &dataset, &scenes, None, None, super::eval::build_predictor(&run)?.as_ref())?.0;
         print!("\n{}", report.to_table());
         md += &format!("\n# Constant velocity on synthetic {name}\n\n{}", report.to_markdown());
     }

@@ -291,7 +291,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     };
     let loaded = load_scenes(&args)?;
     let predictor = build_predictor(&args)?;
-    let (report, tracks) = score_tracks(
+    let (report, tracks) = score(
         &args,
         &loaded.name,
         &loaded.scenes,
@@ -407,19 +407,8 @@ pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<LoadedScenes> {
 
 /// Runs the suite for one predictor on already loaded scenes. With `fold_reference` (the same
 /// scenes before a domain shift) folds are assigned there and carried over.
+/// Returns the report and every track's results.
 pub fn score(
-    args: &EvalArgs,
-    dataset: &str,
-    scenes: &[Scene],
-    fold_reference: Option<&[Scene]>,
-    observed: Option<&[Scene]>,
-    predictor: &dyn Predictor,
-) -> anyhow::Result<AdeReport> {
-    Ok(score_tracks(args, dataset, scenes, fold_reference, observed, predictor)?.0)
-}
-
-/// [`score`], also returning each track's results.
-pub fn score_tracks(
     args: &EvalArgs,
     dataset: &str,
     scenes: &[Scene],

@@ -9,6 +9,7 @@ mod device;
 mod diagnose;
 mod eval;
 mod generate;
+mod import_weights;
 mod report;
 mod sweep;
 mod track;
@@ -60,6 +61,9 @@ enum Command {
     /// Look at a trained network: per-step error curves against constant velocity and the copy
     /// solution (`frozen`), and strips of rolled-out maps of a few tracks (PNG).
     Diagnose(diagnose::DiagnoseArgs),
+    /// Import official PyTorch INFER / INFER-Skip weights (safetensors) as a checkpoint that
+    /// `eval`, `compare`, `diagnose` and `train --init` read.
+    ImportWeights(import_weights::ImportWeightsArgs),
     /// Write an HTML page with PNG plots of a sweep's results.json.
     Report(report::ReportArgs),
     /// Gates for CI: exit 1 with the reason when a bound is exceeded.
@@ -138,6 +142,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Track(a) => track::run(a),
         Command::Report(a) => report::run(a),
         Command::Diagnose(a) => diagnose::run(a),
+        Command::ImportWeights(a) => import_weights::run(a),
         Command::Check(c) => check::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),
