@@ -5,14 +5,17 @@
 # comparison of `infer compare`. Rows: the cv-prior recipe; without its prior (the paper's five
 # channels, logits, cross-entropy, clean-peak feedback); with the prior as input channels only
 # (no log-prior on the output); without the constant-turn-rate channel; with a broader
-# log-prior (gain 0.25). The committed checkpoints' runs are in
+# log-prior (gain 0.25); with the resize-convolution decoder (nearest-neighbour doubling then a
+# 3x3 convolution, aligned with the input grid), with and without the residual; with the
+# soft-argmax position (the spatial softmax's mean, trained by its distance to the truth), with
+# the residual and, on the resize decoder at lr 1e-3, without it. The committed checkpoints' runs are in
 # experiments/network-that-predicts.sh. About 4 minutes a row on 2 cores (80 s an epoch).
 # Usage: bash experiments/prediction-ablations.sh  (ROWS="cv-prior no-prior" to run a subset)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-out/prediction-ablations}
 EPOCHS=${EPOCHS:-3}
-ROWS=${ROWS:-"cv-prior no-prior channels-only no-turn-channel broad-residual nearest-conv channels-only-nearest-conv"}
+ROWS=${ROWS:-"cv-prior no-prior channels-only no-turn-channel broad-residual nearest-conv channels-only-nearest-conv soft-argmax channels-only-soft-argmax"}
 cargo build --release --quiet
 INFER=${INFER:-./target/release/infer}
 QUICK=(--train-filter paper --window-stride-s 0 --epochs "$EPOCHS" --curriculum-epochs 0 --checkpoint-every 1000)
@@ -25,6 +28,8 @@ for row in $ROWS; do
     broad-residual) flags=(--prior-gain 0.25) ;;
     nearest-conv) flags=(--upsampling nearest-conv) ;;
     channels-only-nearest-conv) flags=(--prior-gain 0 --upsampling nearest-conv) ;;
+    soft-argmax) flags=(--position mean) ;;
+    channels-only-soft-argmax) flags=(--position mean --prior-gain 0 --upsampling nearest-conv --lr 1e-3) ;;
     *) echo "unknown row $row" >&2; exit 2 ;;
   esac
   [ -e "$OUT/$row/best" ] || "$INFER" train --out "$OUT/$row" "${QUICK[@]}" "${flags[@]}"

@@ -7,6 +7,7 @@
 pub mod baselines;
 pub mod episodes;
 pub mod error;
+pub mod external;
 pub mod heatmap;
 pub mod kitti;
 pub mod metrics;

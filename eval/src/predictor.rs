@@ -76,6 +76,11 @@ impl<'a> Query<'a> {
         self.scene.frame_rate
     }
 
+    /// The episode being predicted (its sequence, vehicle and first frame identify it).
+    pub fn episode(&self) -> &'a Episode {
+        self.episode
+    }
+
     /// The vehicle of interest.
     pub fn voi(&self) -> AgentId {
         self.episode.voi

@@ -52,6 +52,11 @@ pub struct EvalArgs {
     /// Mirror every scene (right-hand KITTI becomes left-hand traffic).
     #[arg(long)]
     pub mirror: bool,
+    /// Score predictions made elsewhere instead of a predictor: a `.json` or `.csv` file of
+    /// ranked world positions per track and future step (formats in the README, "Bring your
+    /// own model"; `infer export` writes the tracks with their keys).
+    #[arg(long, value_name = "FILE", conflicts_with = "checkpoint")]
+    pub predictions: Option<PathBuf>,
     /// Checkpoint folder of a trained network (`--predictor infer|infer-skip|encoder-decoder`).
     #[arg(long, value_name = "DIR")]
     pub checkpoint: Option<PathBuf>,
@@ -206,11 +211,16 @@ impl PredictorName {
 
 /// The predictor the arguments ask for: a baseline, or a network loaded from --checkpoint.
 pub fn build_predictor(args: &EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
+    if let Some(path) = &args.predictions {
+        let p = infer_eval::external::ExternalPredictions::load(path)?;
+        anyhow::ensure!(!p.is_empty(), "{}: no tracks", path.display());
+        return Ok(Box::new(p));
+    }
     if let Some(p) = args.predictor.baseline() {
         anyhow::ensure!(
             args.checkpoint.is_none(),
-            "--checkpoint is for networks, not the {:?} baseline",
-            args.predictor
+            "--checkpoint is for networks, not the {} baseline",
+            args.predictor.to_possible_value().expect("no skipped variants").get_name()
         );
         return Ok(p);
     }

@@ -8,6 +8,7 @@ mod demo;
 mod device;
 mod diagnose;
 mod eval;
+mod export;
 mod generate;
 mod import_weights;
 mod report;
@@ -64,6 +65,9 @@ enum Command {
     /// Import official PyTorch INFER / INFER-Skip weights (safetensors) as a checkpoint that
     /// `eval`, `compare`, `diagnose` and `train --init` read.
     ImportWeights(import_weights::ImportWeightsArgs),
+    /// Write the scored episodes of a dataset as tensors for PyTorch (safetensors) with an
+    /// index of their keys, metric states and scoring poses.
+    Export(export::ExportArgs),
     /// Write an HTML page with PNG plots of a sweep's results.json.
     Report(report::ReportArgs),
     /// Gates for CI: exit 1 with the reason when a bound is exceeded.
@@ -143,6 +147,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Report(a) => report::run(a),
         Command::Diagnose(a) => diagnose::run(a),
         Command::ImportWeights(a) => import_weights::run(a),
+        Command::Export(a) => export::run(a),
         Command::Check(c) => check::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),
