@@ -137,6 +137,29 @@ fn output_frame_rates_are_exact_and_horizons_stay_in_seconds() {
         assert!(expected > 100.0, "{expected} m of motion");
         assert!((moved / expected - 1.0).abs() < 0.03, "moved {moved} m, speeds say {expected} m");
     }
+    // A dataset at two rates holds the same vehicles twice: eval refuses to pool it and scores
+    // one rate when asked, printing the rate exactly.
+    let two = dir.path().join("two-rates.toml");
+    let text = std::fs::read_to_string(scenario("town-grid-rht-5hz")).unwrap();
+    std::fs::write(&two, text.replace("frame_rates_hz = [5]", "frame_rates_hz = [5, 12.5]")).unwrap();
+    let both = dir.path().join("both");
+    let o = infer(&["generate", two.to_str().unwrap(), "--out", both.to_str().unwrap(), "--shards", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = infer(&["eval", "--data", both.to_str().unwrap(), "--filter", "loose"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("scenes at 5, 12.5 Hz") && stderr(&o).contains("--frame-rate"), "{}", stderr(&o));
+    let o = infer(&[
+        "eval",
+        "--data",
+        both.to_str().unwrap(),
+        "--filter",
+        "loose",
+        "--frame-rate",
+        "12.5",
+        "--bootstrap",
+        "10",
+    ]);
+    assert!(o.status.success() && stdout(&o).contains("(12.5 Hz,"), "{}{}", stdout(&o), stderr(&o));
 }
 
 #[test]

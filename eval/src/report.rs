@@ -188,10 +188,10 @@ impl AdeReport {
 
     fn heading(&self) -> String {
         format!(
-            "{} on {} ({:.0} Hz, {} tracks of >= {:.0} s, {} folds by {}, seed {}), protocol {}, K = {}, 95% bootstrap CI over tracks ({} resamples)",
+            "{} on {} ({} Hz, {} tracks of >= {:.0} s, {} folds by {}, seed {}), protocol {}, K = {}, 95% bootstrap CI over tracks ({} resamples)",
             self.predictor,
             self.dataset,
-            self.frame_rate,
+            infer_sim::synth::scenes::fmt_rate(self.frame_rate),
             self.n_tracks,
             self.filter.min_total_s,
             self.folds,

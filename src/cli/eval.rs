@@ -49,6 +49,10 @@ pub struct EvalArgs {
     /// Bootstrap resamples for the 95% intervals.
     #[arg(long, default_value_t = 1000, value_parser = super::at_least_one)]
     pub bootstrap: usize,
+    /// Score only the scenes recorded at this frame rate, Hz (a synthetic dataset made at
+    /// several rates holds the same vehicles at each, so it is scored one rate at a time).
+    #[arg(long, value_name = "HZ")]
+    pub frame_rate: Option<f64>,
     /// Mirror every scene (right-hand KITTI becomes left-hand traffic).
     #[arg(long)]
     pub mirror: bool,
@@ -375,6 +379,7 @@ pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<LoadedScenes> {
             (data.scenes, "kitti observed through det_02_pointrcnn".to_string(), Some(observed))
         }
     };
+    select_frame_rate(args.frame_rate, &name, &mut scenes, observed.as_mut())?;
     if args.position_noise > 0.0 {
         let base = observed.as_ref().unwrap_or(&scenes);
         observed = Some(
@@ -413,6 +418,39 @@ pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<LoadedScenes> {
         name += &format!(" without {}", names.join(", "));
     }
     Ok(LoadedScenes { scenes, name, fold_reference, observed })
+}
+
+/// Keeps the scenes at `--frame-rate` (and their observed copies), or refuses a dataset whose
+/// scenes have several rates: the same vehicles would be pooled once per rate under one header.
+fn select_frame_rate(
+    rate: Option<f64>,
+    name: &str,
+    scenes: &mut Vec<Scene>,
+    observed: Option<&mut Vec<Scene>>,
+) -> anyhow::Result<()> {
+    use infer_sim::synth::scenes::fmt_rate;
+    let mut rates: Vec<f64> = scenes.iter().map(|s| s.frame_rate).collect();
+    rates.sort_by(f64::total_cmp);
+    rates.dedup();
+    let list = rates.iter().map(|r| fmt_rate(*r)).collect::<Vec<_>>().join(", ");
+    let Some(want) = rate else {
+        anyhow::ensure!(
+            rates.len() <= 1,
+            "{name} has scenes at {list} Hz, the same vehicles at each rate: score one rate with --frame-rate HZ"
+        );
+        return Ok(());
+    };
+    let keep: Vec<bool> = scenes.iter().map(|s| (s.frame_rate - want).abs() < 1e-9).collect();
+    anyhow::ensure!(keep.iter().any(|k| *k), "--frame-rate {}: {name} has scenes at {list} Hz", fmt_rate(want));
+    let filter = |v: &mut Vec<Scene>| {
+        let mut k = keep.iter();
+        v.retain(|_| *k.next().expect("one flag per scene"));
+    };
+    filter(scenes);
+    if let Some(o) = observed {
+        filter(o);
+    }
+    Ok(())
 }
 
 /// Runs the suite for one predictor on already loaded scenes. With `fold_reference` (the same
