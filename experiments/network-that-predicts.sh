@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The two committed KITTI checkpoints and every table of their model cards: the best network
-# (the cv-prior recipe, `infer train`'s default) and the
+# The committed KITTI checkpoints and every table of their model cards: the best network
+# (the mean-position recipe, `infer train`'s default), the cv-prior network and the
 # paper-faithful INFER-Skip (`--recipe paper`), both 64 x 64 cells of 2 m, validation fold 1,
 # fold 0 held out; then each scored on fold 0 under both protocols, compared track by track
 # with constant velocity and the copy solution, and diagnosed (per-step curves, rollout strips).
@@ -16,9 +16,10 @@ train() { # name, flags...
   local name=$1; shift
   if [ -e "$OUT/$name/last" ]; then "$INFER" train --out "$OUT/$name" --resume; else "$INFER" train --out "$OUT/$name" "$@"; fi
 }
-train cv-prior
+train mean-position
+train cv-prior --recipe cv-prior
 train paper --recipe paper --epochs 8 --curriculum-epochs 3
-for name in cv-prior paper; do
+for name in mean-position cv-prior paper; do
   ckpt="$OUT/$name/best"
   for protocol in paper strict; do
     "$INFER" eval --predictor infer-skip --checkpoint "$ckpt" --only-fold 0 --protocol "$protocol" \

@@ -18,7 +18,7 @@ EPOCHS=${EPOCHS:-3}
 ROWS=${ROWS:-"cv-prior no-prior channels-only no-turn-channel broad-residual nearest-conv channels-only-nearest-conv soft-argmax channels-only-soft-argmax"}
 cargo build --release --quiet
 INFER=${INFER:-./target/release/infer}
-QUICK=(--train-filter paper --window-stride-s 0 --epochs "$EPOCHS" --curriculum-epochs 0 --checkpoint-every 1000)
+QUICK=(--recipe cv-prior --train-filter paper --window-stride-s 0 --epochs "$EPOCHS" --curriculum-epochs 0 --checkpoint-every 1000)
 for row in $ROWS; do
   case $row in
     cv-prior) flags=() ;;

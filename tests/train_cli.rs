@@ -73,7 +73,7 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
             "--protocol",
             protocol,
             "--bootstrap",
-            "0",
+            "10",
             "--json",
             json.to_str().unwrap(),
         ]);

@@ -16,7 +16,7 @@ pub struct DemoArgs {
     #[arg(long, value_name = "DIR", default_value = "out/demo")]
     out: PathBuf,
     /// Bootstrap resamples for the intervals.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = super::at_least_one)]
     bootstrap: usize,
     /// Folder of the shipped scenarios (the synthetic part uses town-grid-rht and -lht).
     #[arg(long, value_name = "DIR", default_value = "scenarios")]

@@ -349,6 +349,7 @@ fn labelled() -> String {
 /// Every cell of the sweep with its `infer eval` arguments and cache key.
 pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
     anyhow::ensure!(!sweep.models.is_empty(), "`model`: a sweep needs at least one [[model]]");
+    anyhow::ensure!(sweep.bootstrap >= 1, "`bootstrap`: must be at least 1 (zero resamples give zero-width intervals)");
     anyhow::ensure!(!sweep.test_sets.is_empty(), "`test_set`: a sweep needs at least one [[test_set]]");
     anyhow::ensure!(
         ["paper", "strict"].contains(&sweep.protocol.as_str()),

@@ -45,7 +45,17 @@ impl From<ArchArg> for infer_model::Architecture {
 /// unless given.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Recipe {
-    /// The best network here: INFER-Skip reading the constant-velocity and constant-turn-rate
+    /// The best network here (`models/infer-skip-mean-position-kitti-64`): INFER-Skip reading
+    /// the constant-velocity and constant-turn-rate positions and the observed track as three
+    /// extra channels drawn in each output's own view (no log-prior on the output), a decoder
+    /// that upsamples by nearest-neighbour doubling then a 3x3 convolution (aligned with the
+    /// input grid), the spatial softmax's expected position as the prediction, trained by its
+    /// distance to the truth plus 0.1 times the cross-entropy, a clean Gaussian at it fed back,
+    /// rollout from the first epoch, every run of at least 3 s of the training folds (windows
+    /// every 4 s), mirror augmentation; batch 4, lr 1e-3, 3 epochs (about 10 minutes each on 2
+    /// cores), the first 15 observed steps warm-up only.
+    MeanPosition,
+    /// INFER-Skip reading the constant-velocity and constant-turn-rate
     /// positions and the observed track as three extra channels (drawn in each output's own
     /// view), the constant-velocity log-prior added to its output (zero-initialised
     /// classifier: untrained, it is constant velocity), spatial-softmax logits trained by
@@ -53,7 +63,7 @@ pub enum Recipe {
     /// back, rollout from the first epoch (no one-step curriculum: teacher forcing taught it to
     /// trust the target channel over the prior), the scored training tracks (one window each),
     /// mirror augmentation; batch 4, lr 3e-4, 3 epochs, the first 15 observed steps warm-up
-    /// only. It ties constant velocity; it does not beat it yet (see the model card).
+    /// only (`models/infer-skip-cv-prior-kitti-64`; it ties constant velocity).
     CvPrior,
     /// The official INFER-Skip training, as its saved args show it (at 64 x 64 x 2 m on CPU):
     /// the paper's five channels, MSE on likelihood maps with labels scaled by H x W, the
@@ -73,6 +83,7 @@ struct RecipeDefaults {
     position: PositionArg,
     feedback: FeedbackArg,
     zero_classifier: bool,
+    prior_gain: f64,
     upsampling: UpsamplingArg,
     lr: f64,
     batch_size: usize,
@@ -87,6 +98,15 @@ struct RecipeDefaults {
 impl Recipe {
     fn defaults(self) -> RecipeDefaults {
         match self {
+            Recipe::MeanPosition => RecipeDefaults {
+                prior_gain: 0.0,
+                position: PositionArg::Mean,
+                upsampling: UpsamplingArg::NearestConv,
+                lr: 1e-3,
+                train_filter: FilterArg::Loose,
+                window_stride_s: 4.0,
+                ..Recipe::CvPrior.defaults()
+            },
             Recipe::CvPrior => RecipeDefaults {
                 grid_size: 64,
                 resolution: 2.0,
@@ -97,6 +117,7 @@ impl Recipe {
                 position: PositionArg::Peak,
                 feedback: FeedbackArg::Peak,
                 zero_classifier: true,
+                prior_gain: 1.0,
                 upsampling: UpsamplingArg::Transposed,
                 lr: 3e-4,
                 batch_size: 4,
@@ -117,6 +138,7 @@ impl Recipe {
                 position: PositionArg::Peak,
                 feedback: FeedbackArg::MinMax,
                 zero_classifier: false,
+                prior_gain: 1.0,
                 upsampling: UpsamplingArg::Transposed,
                 lr: 1e-4,
                 batch_size: 1,
@@ -176,7 +198,7 @@ pub struct TrainArgs {
     #[command(flatten)]
     data: DataArgs,
     /// The set of defaults for the options marked "recipe".
-    #[arg(long, value_enum, default_value_t = Recipe::CvPrior)]
+    #[arg(long, value_enum, default_value_t = Recipe::MeanPosition)]
     recipe: Recipe,
     /// Network.
     #[arg(long, value_enum, default_value_t = ArchArg::InferSkip)]
@@ -194,10 +216,10 @@ pub struct TrainArgs {
     /// Recipe: read the constant-velocity prior and observed-track channels (`true`/`false`).
     #[arg(long, value_name = "BOOL")]
     prior: Option<bool>,
-    /// Weight of the constant-velocity log-prior added to the output logits (0: input channels
-    /// only; 1: as sharp as the label).
-    #[arg(long, default_value_t = 1.0)]
-    prior_gain: f64,
+    /// Recipe: weight of the constant-velocity log-prior added to the output logits (0: input
+    /// channels only; 1: as sharp as the label).
+    #[arg(long)]
+    prior_gain: Option<f64>,
     /// Seconds of observed track drawn in the history channel (0: no history channel).
     #[arg(long, default_value_t = 2.0)]
     history_s: f64,
@@ -485,7 +507,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
     let channels = ChannelSet::without(&removed);
     let prior = args.prior.unwrap_or(recipe.prior).then(|| {
         PriorConfig::new()
-            .with_residual_gain(args.prior_gain)
+            .with_residual_gain(args.prior_gain.unwrap_or(recipe.prior_gain))
             .with_history_s(args.history_s)
             .with_turn_channel(Some(args.turn_channel.unwrap_or(recipe.turn_channel)))
     });
