@@ -121,6 +121,27 @@ fn a_bad_sweep_file_names_the_file_and_the_problem() {
     std::fs::write(&p, "name = \"x\"\nmodels = []\n").unwrap();
     let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
     assert!(stderr(&o).contains("unknown field `models`"), "{}", stderr(&o));
+    // A checkpoint of an architecture no network has is an error naming the model (it was
+    // scored as the encoder-decoder), and zero bootstrap resamples are refused.
+    let ckpt = dir.path().join("ckpt");
+    std::fs::create_dir_all(&ckpt).unwrap();
+    let cfg = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/models/infer-skip-kitti-64/config.json"))
+        .unwrap();
+    std::fs::write(ckpt.join("config.json"), cfg.replace("\"InferSkip\"", "\"Lstm\"")).unwrap();
+    std::fs::write(ckpt.join("model.bpk"), b"").unwrap();
+    let body = |bootstrap: usize| {
+        format!(
+            "name = \"x\"\nbootstrap = {bootstrap}\n[[model]]\nname = \"odd\"\ncheckpoint = \"{}\"\n[[test_set]]\nname = \"k\"\ndata = \"kitti\"\n",
+            ckpt.display()
+        )
+    };
+    std::fs::write(&p, body(10)).unwrap();
+    let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("model odd") && stderr(&o).contains("config.json"), "{}", stderr(&o));
+    std::fs::write(&p, body(0)).unwrap();
+    let o = infer(&["sweep", p.to_str().unwrap(), "--out", dir.path().join("o").to_str().unwrap()]);
+    assert!(stderr(&o).contains("`bootstrap`: must be at least 1"), "{}", stderr(&o));
 }
 
 /// Chromium's flags for a headless run on a closed network (no background connections).

@@ -397,14 +397,14 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
                     .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
                 let weights = std::fs::read(dir.join("model.bpk"))
                     .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
-                let arch = serde_json::from_slice::<serde_json::Value>(&cfg)?["model"]["net"]["architecture"]
-                    .as_str()
-                    .map(|a| match a {
-                        "Infer" => "infer",
-                        "InferSkip" => "infer-skip",
-                        _ => "encoder-decoder",
-                    })
-                    .unwrap_or("infer-skip")
+                // The architecture the checkpoint's typed config names (an unreadable or unknown
+                // one is an error naming the model, never a default).
+                let arch = infer_model::checkpoint::load_config(&dir)
+                    .with_context(|| format!("model {}", m.name))?
+                    .model
+                    .net
+                    .architecture
+                    .name()
                     .to_string();
                 let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
                 (args, sha256_hex(&[cfg, weights].concat()))
