@@ -201,3 +201,28 @@ fn the_report_page_renders_with_its_plots_in_headless_chromium() {
     let dark = img.pixels().filter(|p| p.0.iter().all(|c| *c < 80)).count();
     assert!(dark > 2000, "the page's text rendered ({dark} dark pixels)");
 }
+
+#[test]
+fn cached_cells_go_stale_when_the_kitti_folder_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = write_fixture(&dir.path().join("kitti"), 80);
+    let file = dir.path().join("s.toml");
+    let text = format!(
+        "name = \"c\"\nbootstrap = 10\nfilter = \"loose\"\nfolds = 2\nkitti_root = \"{}\"\n[[model]]\nname = \"cv\"\nbaseline = \"cv\"\n\
+         [[test_set]]\nname = \"kitti\"\ndata = \"kitti\"\n",
+        root.display()
+    );
+    std::fs::write(&file, text).unwrap();
+    let out = dir.path().join("out");
+    let run = || infer(&["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = run();
+    assert!(stdout(&o).contains("1 cells (1 computed, 0 cached)"), "{}{}", stdout(&o), stderr(&o));
+    assert!(stdout(&run()).contains("(0 computed, 1 cached)"));
+    // The same path with other content: the cached cell no longer stands for it.
+    let labels = root.join("tracking/training/label_02/0000.txt");
+    let mut text = std::fs::read_to_string(&labels).unwrap();
+    text += "0 -1 DontCare -1 -1 -10 0 0 1 1 -1000 -1000 -1000 -10 -1 -1 -1\n";
+    std::fs::write(&labels, text).unwrap();
+    let o = run();
+    assert!(stdout(&o).contains("(1 computed, 0 cached)"), "{}{}", stdout(&o), stderr(&o));
+}

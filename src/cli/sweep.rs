@@ -380,6 +380,7 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
     let inputs = if sweep.axes.inputs.is_empty() { vec!["labels".to_string()] } else { sweep.axes.inputs.clone() };
     let inputs: Vec<(String, Vec<String>)> =
         inputs.into_iter().map(|v| inputs_args(&v).map(|a| (v, a))).collect::<anyhow::Result<_>>()?;
+    let build = build_hash()?;
     let mut cells = Vec::new();
     for m in &sweep.models {
         let (model_args, model_hash) = match (&m.baseline, &m.checkpoint) {
@@ -418,8 +419,10 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
                 } else {
                     base.join(&sweep.kitti_root)
                 };
+                let hash =
+                    tree_hash(&root).with_context(|| format!("test set {}: hashing {}", t.name, root.display()))?;
                 let root = root.display().to_string();
-                (vec!["--data".into(), "kitti".into(), "--kitti-root".into(), root.clone()], format!("kitti:{root}"))
+                (vec!["--data".into(), "kitti".into(), "--kitti-root".into(), root], format!("kitti:{hash}"))
             } else {
                 let dir = if Path::new(&t.data).is_absolute() { PathBuf::from(&t.data) } else { base.join(&t.data) };
                 let manifest = std::fs::read(dir.join("manifest.json"))
@@ -453,10 +456,8 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
                             args.extend(["--drop".into(), layer.to_string()]);
                         }
                         args.extend(input_args.iter().cloned());
-                        let key = sha256_hex(
-                            format!("{}|{model_hash}|{data_hash}|{}", env!("CARGO_PKG_VERSION"), args.join(" "))
-                                .as_bytes(),
-                        )[..24]
+                        let key = sha256_hex(format!("{build}|{model_hash}|{data_hash}|{}", args.join(" ")).as_bytes())
+                            [..24]
                             .to_string();
                         cells.push(Cell {
                             model: m.name.clone(),
@@ -475,6 +476,34 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
         }
     }
     Ok(cells)
+}
+
+/// SHA-256 over every file under `root` (relative paths and contents, in sorted order): the
+/// content a cached cell was computed from, so an edited KITTI folder recomputes its cells.
+fn tree_hash(root: &Path) -> anyhow::Result<String> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+        for entry in std::fs::read_dir(dir)? {
+            let path = entry?.path();
+            if path.is_dir() { walk(&path, out)? } else { out.push(path) }
+        }
+        Ok(())
+    }
+    let mut files = Vec::new();
+    walk(root, &mut files).with_context(|| format!("reading {}", root.display()))?;
+    files.sort();
+    let mut all = Vec::new();
+    for f in files {
+        all.extend_from_slice(f.strip_prefix(root).unwrap_or(&f).to_string_lossy().as_bytes());
+        all.push(0);
+        all.extend(std::fs::read(&f).with_context(|| format!("reading {}", f.display()))?);
+    }
+    Ok(sha256_hex(&all))
+}
+
+/// The running binary's content hash: cached cells are only reused by the build that made them.
+fn build_hash() -> anyhow::Result<String> {
+    let exe = std::env::current_exe().context("locating the running binary")?;
+    Ok(sha256_hex(&std::fs::read(&exe).with_context(|| format!("reading {}", exe.display()))?))
 }
 
 /// Mean ADE at the longest horizon every cell reaches, by model domain and test domain (the
