@@ -256,7 +256,7 @@ fn matrix_plot(results: &SweepResults, path: &Path) -> anyhow::Result<()> {
 /// the ground-truth future green, the top-K predicted trajectories in colour (top-1 thickest),
 /// and a 10 m scale bar. Predictions are re-run from each model's first cell.
 fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<(String, String)>> {
-    use infer_eval::{Protocol, Query, select_episodes};
+    use infer_eval::{Protocol, Query};
     use infer_sim::{GridSpec, Rasterizer};
     let spec = GridSpec::PAPER;
     let raster = Rasterizer::new(spec);
@@ -267,14 +267,21 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
             continue;
         }
         seen.push(c.cell.model.clone());
-        let eval = super::eval::EvalArgs::from_argv(&c.cell.args).context("re-reading a cell's arguments")?;
-        let super::eval::LoadedScenes { scenes, name: dataset, .. } = super::eval::load_scenes(&eval)?;
+        let mut eval = super::eval::EvalArgs::from_argv(&c.cell.args).context("re-reading a cell's arguments")?;
+        // A checkpoint's figures come from the fold it was trained without, never its training tracks.
+        if let (None, Some(dir)) = (eval.only_fold, &eval.checkpoint) {
+            let cfg = infer_model::checkpoint::load_config(dir).with_context(|| format!("reading {}", dir.display()))?;
+            eval.only_fold = cfg.data.and_then(|d| d.test_fold.filter(|_| d.folds == eval.folds));
+        }
+        let super::eval::LoadedScenes { scenes, name: dataset, fold_reference, .. } = super::eval::load_scenes(&eval)?;
         let predictor = super::eval::build_predictor(&eval)?;
-        let mut episodes = select_episodes(&scenes, &super::eval::filter_of(eval.filter), &spec);
+        // The tracks and protocol the cell was scored on.
+        let (mut episodes, _) = super::eval::scored_episodes(&eval, &scenes, fold_reference.as_deref())?;
+        let protocol: Protocol = eval.protocol.into();
         episodes.sort_by(|a, b| b.travel(&scenes).total_cmp(&a.travel(&scenes)));
         for (n, ep) in episodes.iter().take(2).enumerate() {
             let scene = &scenes[ep.scene];
-            let query = Query::new(scene, ep, Protocol::Strict);
+            let query = Query::new(scene, ep, protocol);
             let pred = predictor.predict(&query)?;
             let last = ep.last_observed();
             let ego = scene.frames[last].ego;
@@ -296,7 +303,9 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
                     .collect();
                 for (j, t) in pred.trajectories.iter().enumerate().rev() {
                     let color = PALETTE[j % PALETTE.len()];
-                    let pts: Vec<(i32, i32)> = t.iter().map(|p| px(*p)).collect();
+                    // Each step is in its own scoring view (the future ego's under `paper`).
+                    let pts: Vec<(i32, i32)> =
+                        t.iter().enumerate().map(|(k, p)| world_px(query.scoring_pose(k).to_world(*p))).collect();
                     root.draw(&PathElement::new(pts, color.stroke_width(if j == 0 { 3 } else { 1 }))).map_err(e)?;
                 }
                 root.draw(&PathElement::new(truth.clone(), RGBColor(60, 230, 60).stroke_width(3))).map_err(e)?;
