@@ -68,11 +68,6 @@ impl ExternalPredictions {
         Ok(Self { name, path: path.into(), tracks })
     }
 
-    /// Number of tracks in the file.
-    pub fn len(&self) -> usize {
-        self.tracks.len()
-    }
-
     /// Whether the file holds no track.
     pub fn is_empty(&self) -> bool {
         self.tracks.is_empty()

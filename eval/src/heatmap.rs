@@ -80,6 +80,15 @@ impl Heatmap {
         self.top_k(1)[0]
     }
 
+    /// The map read as logits, as probabilities (a spatial softmax): for peak finding and display.
+    pub fn softmax(&self) -> Heatmap {
+        let max = self.data.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let mut data: Vec<f32> = self.data.iter().map(|v| (v - max).exp()).collect();
+        let sum: f32 = data.iter().sum();
+        data.iter_mut().for_each(|v| *v /= sum);
+        Heatmap { spec: self.spec, view: self.view, data }
+    }
+
     /// Expected world position under the map's spatial softmax, the map read as logits (the
     /// "soft-argmax": differentiable, so a network can be trained on its distance to the truth).
     pub fn softmax_mean_world(&self) -> Point2<f64> {

@@ -25,7 +25,5 @@ pub use heatmap::Heatmap;
 pub use paired::{PairedComparison, PairedRow, compare};
 pub use predictor::{Prediction, Predictor, Protocol, Query};
 pub use report::AdeReport;
-pub use suite::{
-    DataDescription, SuiteConfig, TrackResult, evaluate, evaluate_observed, evaluate_tracks, track_errors, tracks_csv,
-};
+pub use suite::{DataDescription, SuiteConfig, TrackResult, evaluate, evaluate_observed, track_errors, tracks_csv};
 pub use transfer::{TransferBounds, TransferCheck};

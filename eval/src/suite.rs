@@ -73,23 +73,7 @@ pub fn evaluate(
     cfg: &SuiteConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<AdeReport> {
-    evaluate_observed(predictor, scenes, scenes, episodes, folds, data, cfg, progress)
-}
-
-/// [`evaluate`] where the predictor observes `observed[i]` (a degraded copy of `scenes[i]`, see
-/// [`crate::observation`]) while it is scored against `scenes[i]`.
-#[allow(clippy::too_many_arguments)]
-pub fn evaluate_observed(
-    predictor: &dyn Predictor,
-    scenes: &[Scene],
-    observed: &[Scene],
-    episodes: &[Episode],
-    folds: &[usize],
-    data: &DataDescription,
-    cfg: &SuiteConfig,
-    progress: &(dyn Fn() + Sync),
-) -> Result<AdeReport> {
-    Ok(evaluate_tracks(predictor, scenes, observed, episodes, folds, data, cfg, progress)?.0)
+    Ok(evaluate_observed(predictor, scenes, scenes, episodes, folds, data, cfg, progress)?.0)
 }
 
 /// One scored track's results, for statistics of one's own (`infer eval --per-track`).
@@ -113,9 +97,11 @@ pub struct TrackResult {
     pub step_errors_m: Vec<f64>,
 }
 
-/// [`evaluate_observed`], also returning each track's results (in the order of `episodes`).
+/// [`evaluate`] where the predictor observes `observed[i]` (a degraded copy of `scenes[i]`, see
+/// [`crate::observation`]) while it is scored against `scenes[i]`; also returns each track's
+/// results (in the order of `episodes`).
 #[allow(clippy::too_many_arguments)]
-pub fn evaluate_tracks(
+pub fn evaluate_observed(
     predictor: &dyn Predictor,
     scenes: &[Scene],
     observed: &[Scene],

@@ -56,14 +56,11 @@ pub fn export_episodes(
     protocol: Protocol,
     out: &Path,
 ) -> Result<usize> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| ModelError::Io { path, source }
-    };
-    std::fs::create_dir_all(out).map_err(io(out))?;
+    std::fs::create_dir_all(out).map_err(|source| ModelError::Io { path: out.into(), source })?;
     let builder = InputBuilder::for_model(model);
     let (n, c) = (model.grid_size, builder.channels.len());
-    let mut tensors: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
+    // Name, shape and little-endian bytes of every tensor (the safetensors payload).
+    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     let mut index = Vec::new();
     for (i, (ep, fold)) in episodes.iter().zip(folds).enumerate() {
         let scene = &scenes[ep.scene];
@@ -75,7 +72,8 @@ pub fn export_episodes(
             let mut shape = vec![frames.len()];
             shape.extend(channels);
             shape.extend([n, n]);
-            tensors.push((format!("{key}/{name}"), shape, frames.concat()));
+            let bytes = frames.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
+            tensors.push((format!("{key}/{name}"), shape, bytes));
         };
         push("observed", &inputs.observed, Some(c));
         push("future_context", &inputs.future_context, Some(c - 1));
@@ -100,23 +98,18 @@ pub fn export_episodes(
             scoring_poses: (0..ep.future).map(|k| pose(&q.scoring_pose(k))).collect(),
         });
     }
-    let bytes: Vec<Vec<u8>> =
-        tensors.iter().map(|(_, _, v)| v.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
     let views = tensors
         .iter()
-        .zip(&bytes)
-        .map(|((name, shape, _), b)| {
+        .map(|(name, shape, b)| {
             let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b)
                 .expect("shape and bytes agree by construction");
             (name.clone(), view)
         })
         .collect::<Vec<_>>();
     let file = out.join("episodes.safetensors");
-    let tmp = file.with_extension("safetensors.tmp");
     let written = safetensors::serialize(views, None)
         .map_err(|e| ModelError::Request(format!("serialising {}: {e}", file.display())))?;
-    std::fs::write(&tmp, &written).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, &file).map_err(io(&file))?;
+    write_atomic(&file, &written)?;
     let json = serde_json::json!({
         "format": "infer episodes v1",
         "protocol": protocol.name(),
@@ -125,9 +118,18 @@ pub fn export_episodes(
         "tensors": "episodes.safetensors",
         "episodes": index,
     });
-    let path = out.join("index.json");
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&json).expect("the index serialises")).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    write_atomic(
+        &out.join("index.json"),
+        serde_json::to_string_pretty(&json).expect("the index serialises").as_bytes(),
+    )?;
     Ok(written.len())
+}
+
+/// Writes `bytes` under a temporary name, then renames it into place.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(|source| ModelError::Io { path: tmp.clone(), source })?;
+    std::fs::rename(&tmp, path).map_err(|source| ModelError::Io { path: path.into(), source })
 }

@@ -87,8 +87,15 @@ fn load_deconv(f: &TensorFile, prefix: &str, d: &mut ConvTranspose2d, device: &D
 /// (`convlstm.conv.weight`) with 1x1 skips INFER, no ConvLSTM the encoder-decoder; the input
 /// channels are `conv1.weight`'s second dimension.
 pub fn official_config(path: &Path) -> Result<InferNetConfig> {
-    let bytes = std::fs::read(path).map_err(|e| ModelError::Io { path: path.into(), source: e })?;
-    let f = TensorFile::parse(path, &bytes)?;
+    let bytes = read(path)?;
+    config_of(&TensorFile::parse(path, &bytes)?)
+}
+
+fn read(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| ModelError::Io { path: path.into(), source: e })
+}
+
+fn config_of(f: &TensorFile) -> Result<InferNetConfig> {
     let has = |name: &str| f.tensors.tensor(name).is_ok();
     let architecture = match (has("convlstm.conv.weight"), has("skip1.conv.weight"), has("skip1.weight")) {
         (true, true, _) => Architecture::InferSkip,
@@ -97,16 +104,19 @@ pub fn official_config(path: &Path) -> Result<InferNetConfig> {
         _ => {
             return Err(ModelError::Request(format!(
                 "{}: not an official INFER file (no convlstm.conv.weight / skip1.conv.weight / skip1.weight)",
-                path.display()
+                f.path.display()
             )));
         }
     };
-    let (_, shape) = f.get("conv1.weight", None)?;
-    let in_channels = *shape.get(1).ok_or_else(|| ModelError::Mismatch {
-        path: path.into(),
+    let conv1 = f
+        .tensors
+        .tensor("conv1.weight")
+        .map_err(|_| ModelError::Missing { path: f.path.into(), name: "conv1.weight".into() })?;
+    let in_channels = *conv1.shape().get(1).ok_or_else(|| ModelError::Mismatch {
+        path: f.path.into(),
         name: "conv1.weight".into(),
         expected: "a 4-d convolution weight".into(),
-        found: format!("{shape:?}"),
+        found: format!("{:?}", conv1.shape()),
     })?;
     Ok(InferNetConfig::new(architecture).with_in_channels(in_channels))
 }
@@ -122,7 +132,9 @@ pub fn import_checkpoint(
     resolution: f64,
     target_sigma: f64,
 ) -> Result<crate::config::ModelConfig> {
-    let net_config = official_config(weights)?;
+    let bytes = read(weights)?;
+    let f = TensorFile::parse(weights, &bytes)?;
+    let net_config = config_of(&f)?;
     let model = crate::config::ModelConfig::new(net_config.clone())
         .with_grid_size(grid_size)
         .with_resolution(resolution)
@@ -130,7 +142,7 @@ pub fn import_checkpoint(
         .with_map(Some(crate::config::MapKind::Likelihood))
         .with_feedback(Some(crate::config::Feedback::MinMax));
     model.validate().map_err(ModelError::Request)?;
-    let net = load_pytorch(weights, &net_config, InputOrder::Grid, &Device::flex())?;
+    let net = fill(&f, &net_config, InputOrder::Grid, &Device::flex())?;
     let config = crate::training::TrainingConfig::new(model.clone());
     crate::checkpoint::save(out, &config, &net, None, None)?;
     Ok(model)
@@ -141,20 +153,25 @@ pub fn import_checkpoint(
 /// With [`InputOrder::Grid`] the first convolution's input channels are permuted so the
 /// network reads this project's grids directly (5-channel networks only).
 pub fn load_pytorch(path: &Path, config: &InferNetConfig, order: InputOrder, device: &Device) -> Result<InferNet> {
-    let bytes = std::fs::read(path).map_err(|e| ModelError::Io { path: path.into(), source: e })?;
-    let f = TensorFile::parse(path, &bytes)?;
+    let bytes = read(path)?;
+    fill(&TensorFile::parse(path, &bytes)?, config, order, device)
+}
+
+/// The network of `config` with the weights of an opened file.
+fn fill(f: &TensorFile, config: &InferNetConfig, order: InputOrder, device: &Device) -> Result<InferNet> {
+    let path = f.path;
     let mut net = config.init(0, device);
     let parts = net.parts_mut();
-    load_conv(&f, "conv1", parts.conv1, device)?;
-    load_conv(&f, "conv2", parts.conv2, device)?;
-    load_conv(&f, "conv3", parts.conv3, device)?;
+    load_conv(f, "conv1", parts.conv1, device)?;
+    load_conv(f, "conv2", parts.conv2, device)?;
+    load_conv(f, "conv3", parts.conv3, device)?;
     if let Some(cell) = parts.lstm {
-        load_conv(&f, "convlstm.conv", &mut cell.conv, device)?;
+        load_conv(f, "convlstm.conv", &mut cell.conv, device)?;
     }
     for (name, skip) in [("skip1", parts.skip1), ("skip2", parts.skip2)] {
         match skip {
-            Skip::Conv(c) => load_conv(&f, name, c, device)?,
-            Skip::Lstm(cell) => load_conv(&f, &format!("{name}.conv"), &mut cell.conv, device)?,
+            Skip::Conv(c) => load_conv(f, name, c, device)?,
+            Skip::Lstm(cell) => load_conv(f, &format!("{name}.conv"), &mut cell.conv, device)?,
         }
     }
     for (name, d) in [("deconv3", parts.deconv3), ("deconv2", parts.deconv2), ("deconv1", parts.deconv1)] {
@@ -165,9 +182,9 @@ pub fn load_pytorch(path: &Path, config: &InferNetConfig, order: InputOrder, dev
                 path.display()
             ))
         })?;
-        load_deconv(&f, name, d, device)?;
+        load_deconv(f, name, d, device)?;
     }
-    load_conv(&f, "classifier", parts.classifier, device)?;
+    load_conv(f, "classifier", parts.classifier, device)?;
     if order == InputOrder::Grid {
         if config.in_channels != 5 {
             return Err(ModelError::Request(format!(

@@ -139,7 +139,7 @@ impl InferPredictor {
         // Peaks of a likelihood map are its positive cells; logits are made positive first.
         let peak_map = match self.config.map_kind() {
             MapKind::Likelihood => first_map.clone(),
-            MapKind::Logits => softmax_map(&first_map),
+            MapKind::Logits => first_map.softmax(),
         };
         let mut seeds = vec![self.maps(self.feedback(out)).remove(0)];
         for p in peak_map.peaks(self.decoding.rollouts, self.decoding.nms_radius).into_iter().skip(1) {
@@ -170,15 +170,6 @@ impl InferPredictor {
     pub fn inputs(&self, q: &Query) -> EpisodeInputs {
         self.builder.inputs(q)
     }
-}
-
-/// A logits map as probabilities (a spatial softmax), for peak finding and display.
-pub fn softmax_map(map: &Heatmap) -> Heatmap {
-    let max = map.data.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let mut data: Vec<f32> = map.data.iter().map(|v| (v - max).exp()).collect();
-    let sum: f32 = data.iter().sum();
-    data.iter_mut().for_each(|v| *v /= sum);
-    Heatmap { spec: map.spec, view: map.view, data }
 }
 
 /// For each output map, a clean target Gaussian at its decoded position (in the same grid): what

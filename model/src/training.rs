@@ -331,16 +331,15 @@ fn cell_centres(n: usize, resolution: f64) -> Vec<f32> {
 /// coordinates of [`cell_centres`]: the truth the soft-argmax is trained towards (the label's
 /// centre, up to its truncation at the grid's edge).
 fn label_means(labels: &[f32], n: usize, resolution: f64) -> Vec<f32> {
-    let centres = cell_centres(n, resolution);
     labels
         .chunks(n * n)
         .flat_map(|row| {
             let (mut u, mut v) = (0.0f64, 0.0f64);
             for (i, p) in row.iter().enumerate() {
-                u += *p as f64 * centres[2 * i] as f64;
-                v += *p as f64 * centres[2 * i + 1] as f64;
+                u += *p as f64 * ((i % n) as f64 + 0.5);
+                v += *p as f64 * ((i / n) as f64 + 0.5);
             }
-            [u as f32, v as f32]
+            [(u * resolution) as f32, (v * resolution) as f32]
         })
         .collect()
 }
@@ -492,6 +491,9 @@ impl Trainer {
         let cells = n * n;
         let channels = self.config.model.input_channels();
         let loss_kind = self.config.loss.unwrap_or(Loss::default_for(self.config.model.map_kind()));
+        // The cell centres the soft-argmax averages, once per batch rather than per step.
+        let centres = matches!(loss_kind, Loss::SoftArgmax { .. })
+            .then(|| Tensor::<2>::from_data(TensorData::new(cell_centres(n, resolution), [n * n, 2]), &self.device));
         let decoding = Decoding::for_model(&self.config.model);
         let b = tracks.len();
         let steps = tracks.iter().map(|t| t.steps).max().unwrap_or(0);
@@ -579,11 +581,8 @@ impl Trainer {
                     let safety = (q.clone() * obst).sum_dim(1).reshape([b]);
                     let err = match (loss_kind, truth) {
                         (Loss::SoftArgmax { ce_weight }, Some(truth)) => {
-                            let centres = Tensor::<2>::from_data(
-                                TensorData::new(cell_centres(n, resolution), [cells, 2]),
-                                &self.device,
-                            );
                             let truth = Tensor::<2>::from_data(TensorData::new(truth, [b, 2]), &self.device);
+                            let centres = centres.clone().expect("built for the soft-argmax loss");
                             let mean = q.matmul(centres);
                             // sqrt(|d|^2 + eps): the distance, with a finite gradient at zero.
                             let dist = ((mean - truth).powf_scalar(2.0).sum_dim(1) + 1e-6).sqrt().reshape([b]);

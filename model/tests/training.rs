@@ -215,6 +215,19 @@ fn broken_checkpoints_say_which_file_and_what() {
     assert!(err.contains("config.json: corrupt or truncated config JSON"), "{err}");
 }
 
+/// Trains `cfg` into `dir`; returns the trainer and each epoch's training loss.
+fn epoch_losses(cfg: TrainingConfig, data: &TrainingData, dir: &Path) -> (Trainer, Vec<f64>) {
+    let mut t = Trainer::new(cfg, None, &Device::flex()).unwrap();
+    let mut losses = Vec::new();
+    t.run(data, dir, &mut |e| {
+        if let Event::Epoch(r) = e {
+            losses.push(r.train_loss);
+        }
+    })
+    .unwrap();
+    (t, losses)
+}
+
 /// The `cv-prior` recipe's settings on the tiny grids.
 fn prior_config(epochs: usize) -> TrainingConfig {
     use infer_model::training::Loss;
@@ -256,14 +269,7 @@ fn the_cv_prior_network_starts_at_constant_velocity_and_learns() {
         }
     }
     let dir = tempfile::tempdir().unwrap();
-    let mut t = Trainer::new(prior_config(4), None, &Device::flex()).unwrap();
-    let mut losses = Vec::new();
-    t.run(&data, dir.path(), &mut |e| {
-        if let Event::Epoch(r) = e {
-            losses.push(r.train_loss);
-        }
-    })
-    .unwrap();
+    let (t, losses) = epoch_losses(prior_config(4), &data, dir.path());
     assert!(losses.iter().all(|l| l.is_finite() && *l >= 0.0), "a KL divergence: {losses:?}");
     assert!(losses[3] < losses[0], "{losses:?}");
     let saved = checkpoint::load_config(&dir.path().join("best")).unwrap();
@@ -307,14 +313,7 @@ fn a_soft_argmax_network_starts_at_constant_velocity_and_learns() {
         }
     }
     let dir = tempfile::tempdir().unwrap();
-    let mut t = Trainer::new(cfg(4), None, &Device::flex()).unwrap();
-    let mut losses = Vec::new();
-    t.run(&data, dir.path(), &mut |e| {
-        if let Event::Epoch(r) = e {
-            losses.push(r.train_loss);
-        }
-    })
-    .unwrap();
+    let (_, losses) = epoch_losses(cfg(4), &data, dir.path());
     assert!(losses.iter().all(|l| l.is_finite() && *l >= 0.0) && losses[3] < losses[0], "{losses:?}");
     // A soft-argmax loss on a network that decodes its peak is refused.
     let err = Trainer::new(prior_config(1).with_loss(Some(Loss::SoftArgmax { ce_weight: 0.1 })), None, &Device::flex())

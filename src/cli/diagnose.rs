@@ -181,7 +181,7 @@ fn strip(
     for (p, &k) in steps.iter().enumerate() {
         let map = &maps[k];
         let shown = match model.map_kind() {
-            MapKind::Logits => infer_model::inference::softmax_map(map),
+            MapKind::Logits => map.softmax(),
             MapKind::Likelihood => map.clone(),
         };
         let truth = scene.frames[ep.future_frame(k)].agent(ep.voi).context("the VoI is in its future frames")?.position;

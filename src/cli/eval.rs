@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, Frozen, MarkovFilter};
 use infer_eval::{
     AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, assign_folds, carry_folds,
-    evaluate_tracks, select_episodes,
+    evaluate_observed, select_episodes,
 };
 use infer_sim::{GridSpec, Scene};
 
@@ -294,14 +294,13 @@ impl From<ProtocolArg> for Protocol {
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
-    // Checked before scoring, so a typo costs nothing.
-    let per_track_csv = match args.per_track.as_ref().map(|p| p.extension().and_then(|e| e.to_str())) {
+    // The file name is checked before scoring, so a typo costs nothing.
+    let per_track = match &args.per_track {
         None => None,
-        Some(Some("csv")) => Some(true),
-        Some(Some("json")) => Some(false),
-        Some(_) => {
-            anyhow::bail!("--per-track {}: name a .csv or .json file", args.per_track.as_ref().unwrap().display())
-        }
+        Some(p) => match p.extension().and_then(|e| e.to_str()) {
+            Some(ext @ ("csv" | "json")) => Some((p, ext == "csv")),
+            _ => anyhow::bail!("--per-track {}: name a .csv or .json file", p.display()),
+        },
     };
     let loaded = load_scenes(&args)?;
     let predictor = build_predictor(&args)?;
@@ -315,7 +314,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     )?;
     print!("{}", report.to_table());
     write_outputs(&args, &report)?;
-    if let (Some(path), Some(csv)) = (&args.per_track, per_track_csv) {
+    if let Some((path, csv)) = per_track {
         let horizons = suite_config(&args).horizons_s;
         let text = if csv {
             infer_eval::tracks_csv(&tracks, &horizons)
@@ -474,7 +473,7 @@ pub fn score(
     let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.seed };
     let bar = tracks_bar(episodes.len(), &predictor.name());
     let observed = observed.unwrap_or(scenes);
-    let scored = evaluate_tracks(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
+    let scored = evaluate_observed(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
     bar.finish_and_clear();
     Ok(scored)
 }

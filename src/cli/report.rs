@@ -270,7 +270,8 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
         let mut eval = super::eval::EvalArgs::from_argv(&c.cell.args).context("re-reading a cell's arguments")?;
         // A checkpoint's figures come from the fold it was trained without, never its training tracks.
         if let (None, Some(dir)) = (eval.only_fold, &eval.checkpoint) {
-            let cfg = infer_model::checkpoint::load_config(dir).with_context(|| format!("reading {}", dir.display()))?;
+            let cfg =
+                infer_model::checkpoint::load_config(dir).with_context(|| format!("reading {}", dir.display()))?;
             eval.only_fold = cfg.data.and_then(|d| d.test_fold.filter(|_| d.folds == eval.folds));
         }
         let super::eval::LoadedScenes { scenes, name: dataset, fold_reference, .. } = super::eval::load_scenes(&eval)?;

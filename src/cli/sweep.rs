@@ -381,39 +381,49 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
     let inputs: Vec<(String, Vec<String>)> =
         inputs.into_iter().map(|v| inputs_args(&v).map(|a| (v, a))).collect::<anyhow::Result<_>>()?;
     let build = build_hash()?;
-    let mut cells = Vec::new();
-    for m in &sweep.models {
-        let (model_args, model_hash) = match (&m.baseline, &m.checkpoint) {
-            (Some(b), None) => {
-                anyhow::ensure!(
-                    ["cv", "ctrv", "markov", "frozen"].contains(&b.as_str()),
-                    "model {}: baseline {b:?} is not cv, ctrv, markov or frozen",
-                    m.name
-                );
-                (vec!["--predictor".to_string(), b.clone()], b.clone())
-            }
-            (None, Some(c)) => {
-                let dir = if c.is_absolute() { c.clone() } else { base.join(c) };
-                let cfg = std::fs::read(dir.join("config.json"))
-                    .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
-                let weights = std::fs::read(dir.join("model.bpk"))
-                    .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
-                // The architecture the checkpoint's typed config names (an unreadable or unknown
-                // one is an error naming the model, never a default).
-                let arch = infer_model::checkpoint::load_config(&dir)
-                    .with_context(|| format!("model {}", m.name))?
-                    .model
-                    .net
-                    .architecture
-                    .name()
-                    .to_string();
-                let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
-                (args, sha256_hex(&[cfg, weights].concat()))
-            }
-            _ => bail!("model {}: give exactly one of `baseline` or `checkpoint`", m.name),
-        };
-        for t in &sweep.test_sets {
-            let (data_args, data_hash) = if t.data == "kitti" {
+    // Each model's arguments and content hash, checked before any test set.
+    let models = sweep
+        .models
+        .iter()
+        .map(|m| -> anyhow::Result<(&ModelEntry, Vec<String>, String)> {
+            let (args, hash) = match (&m.baseline, &m.checkpoint) {
+                (Some(b), None) => {
+                    anyhow::ensure!(
+                        ["cv", "ctrv", "markov", "frozen"].contains(&b.as_str()),
+                        "model {}: baseline {b:?} is not cv, ctrv, markov or frozen",
+                        m.name
+                    );
+                    (vec!["--predictor".to_string(), b.clone()], b.clone())
+                }
+                (None, Some(c)) => {
+                    let dir = if c.is_absolute() { c.clone() } else { base.join(c) };
+                    let cfg = std::fs::read(dir.join("config.json"))
+                        .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
+                    let weights = std::fs::read(dir.join("model.bpk"))
+                        .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
+                    // The architecture the checkpoint's typed config names (an unreadable or
+                    // unknown one is an error naming the model, never a default).
+                    let arch = infer_model::checkpoint::load_config(&dir)
+                        .with_context(|| format!("model {}", m.name))?
+                        .model
+                        .net
+                        .architecture
+                        .name()
+                        .to_string();
+                    let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
+                    (args, sha256_hex(&[cfg, weights].concat()))
+                }
+                _ => bail!("model {}: give exactly one of `baseline` or `checkpoint`", m.name),
+            };
+            Ok((m, args, hash))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    // Each test set's data arguments and content hash, once (the KITTI folder is read whole).
+    let test_sets = sweep
+        .test_sets
+        .iter()
+        .map(|t| -> anyhow::Result<(&TestSet, Vec<String>, String)> {
+            let (args, hash) = if t.data == "kitti" {
                 let root = if Path::new(&sweep.kitti_root).is_absolute() {
                     PathBuf::from(&sweep.kitti_root)
                 } else {
@@ -429,6 +439,12 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
                     .with_context(|| format!("test set {}: {} is not a dataset folder", t.name, dir.display()))?;
                 (vec!["--data".into(), dir.display().to_string()], sha256_hex(&manifest))
             };
+            Ok((t, args, hash))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut cells = Vec::new();
+    for (m, model_args, model_hash) in &models {
+        for (t, data_args, data_hash) in &test_sets {
             for h in opt(&sweep.axes.handedness) {
                 for r in &rates {
                     for (c, (input, input_args)) in channels.iter().flat_map(|c| inputs.iter().map(move |i| (c, i))) {
