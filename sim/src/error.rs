@@ -28,6 +28,14 @@ pub enum SimError {
     /// A SUMO tool or libsumo failed.
     #[error("SUMO: {0}")]
     Sumo(String),
+    /// A file brought in by the user (a tracks table, a map, a scene) is malformed.
+    #[error("{path}: {message}")]
+    Input {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, naming the line, column or key.
+        message: String,
+    },
     /// A shard or manifest is unreadable or inconsistent.
     #[error("{path}: {message}")]
     Shard {

@@ -8,9 +8,10 @@ use nalgebra::{Matrix2, Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
 /// A position and heading in the world frame (an ego pose, a grid's viewpoint, an agent's pose).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Pose2 {
-    /// Position in metres.
+    /// Position `[x, y]` in metres, world frame.
+    #[schemars(with = "[f64; 2]")]
     pub position: Point2<f64>,
     /// Heading in radians, counter-clockwise from world `+x`.
     pub heading: f64,
@@ -75,11 +76,13 @@ pub fn wrap_angle(a: f64) -> f64 {
 
 /// A general 2D affine map `p -> linear * p + translation` (similarities with or without
 /// reflection, georeferences of rasters).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Affine2 {
-    /// The linear part.
+    /// The linear part, `[m00, m10, m01, m11]` (column-major, as nalgebra stores it).
+    #[schemars(with = "[f64; 4]")]
     pub linear: Matrix2<f64>,
-    /// The translation part.
+    /// The translation part `[x, y]`.
+    #[schemars(with = "[f64; 2]")]
     pub translation: Vector2<f64>,
 }
 

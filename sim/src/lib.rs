@@ -25,10 +25,12 @@
 pub mod error;
 pub mod geometry;
 pub mod grid;
+pub mod import;
 pub mod raster;
 pub mod render;
 pub mod scene;
 pub mod synth;
+pub mod validate;
 
 pub use error::{Result, SimError};
 pub use geometry::{Affine2, Pose2, wrap_angle};

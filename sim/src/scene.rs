@@ -8,16 +8,17 @@
 use std::sync::Arc;
 
 use nalgebra::Point2;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Affine2, Pose2, reflect_x_axis, wrap_angle};
 
 /// Identifier of an agent, unique within a scene.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, JsonSchema)]
 pub struct AgentId(pub u32);
 
 /// Object class of an agent, following KITTI's vocabulary.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 pub enum AgentClass {
     /// Passenger car.
     Car,
@@ -70,13 +71,14 @@ impl AgentClass {
 }
 
 /// The state of one agent in one frame, in world coordinates.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AgentState {
     /// Which agent.
     pub id: AgentId,
     /// Object class.
     pub class: AgentClass,
-    /// Centre of the footprint, metres.
+    /// Centre of the footprint `[x, y]`, metres, world frame.
+    #[schemars(with = "[f64; 2]")]
     pub position: Point2<f64>,
     /// Heading of the footprint's length axis, radians counter-clockwise from `+x`.
     pub heading: f64,
@@ -89,7 +91,7 @@ pub struct AgentState {
 }
 
 /// One time step: the ego pose and every agent present.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Frame {
     /// Seconds since the first frame of the scene.
     pub time: f64,
@@ -107,7 +109,7 @@ impl Frame {
 }
 
 /// Which side of the road traffic keeps to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Handedness {
     /// Right-hand traffic (KITTI, most of the world).
@@ -127,7 +129,7 @@ impl Handedness {
 }
 
 /// Where a scene came from.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Provenance {
     /// Dataset name (`kitti-tracking`, `kitti-raw`, a scenario name, ...).
     pub dataset: String,
@@ -147,7 +149,7 @@ impl Provenance {
 }
 
 /// A static semantic layer of the map, i.e. a grid channel that does not move with agents.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 pub enum StaticChannel {
     /// Drivable road surface.
     Road,
@@ -158,16 +160,18 @@ pub enum StaticChannel {
 }
 
 /// A closed polygon in world coordinates (vertices in order, not repeated at the end).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Polygon {
-    /// Vertices, metres.
+    /// Vertices `[x, y]`, metres, world frame.
+    #[schemars(with = "Vec<[f64; 2]>")]
     pub vertices: Vec<Point2<f64>>,
 }
 
 /// A polyline with a stroke width, optionally dashed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Polyline {
-    /// Points along the line, metres.
+    /// Points `[x, y]` along the line, metres, world frame.
+    #[schemars(with = "Vec<[f64; 2]>")]
     pub points: Vec<Point2<f64>>,
     /// Stroke width in metres; strokes thinner than a grid cell are drawn one cell wide.
     pub width: f64,
@@ -176,7 +180,7 @@ pub struct Polyline {
 }
 
 /// A layer given as geometry.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct VectorLayer {
     /// The channel this layer fills.
     pub channel: StaticChannel,
@@ -187,7 +191,7 @@ pub struct VectorLayer {
 }
 
 /// How a raster is sampled into the grid.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub enum Interpolation {
     /// Class of the nearest pixel: right for categorical maps at a finer or equal resolution.
     Nearest,
@@ -196,7 +200,7 @@ pub enum Interpolation {
 }
 
 /// A class-id image: one byte per pixel, row-major. Serialised run-length encoded.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(into = "RunLengthRaster", try_from = "RunLengthRaster")]
 pub struct ClassRaster {
     /// Pixels per row.
@@ -218,7 +222,7 @@ impl ClassRaster {
 }
 
 /// The stored form of a [`ClassRaster`]: `(class, run length)` pairs in row-major order.
-#[derive(Serialize, Deserialize)]
+#[derive(Serialize, Deserialize, JsonSchema)]
 struct RunLengthRaster {
     width: usize,
     height: usize,
@@ -255,7 +259,7 @@ impl TryFrom<RunLengthRaster> for ClassRaster {
 
 /// How world coordinates map onto a raster's pixel coordinates. Pixel centres sit at integer
 /// coordinates `(col, row)`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub enum Georef {
     /// One map for the whole scene.
     Fixed(Affine2),
@@ -281,7 +285,7 @@ impl Georef {
 }
 
 /// A layer given as a georeferenced class raster (such as KITTI's top-view semantic maps).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct RasterLayer {
     /// The class image, shared between a scene and its transformed copies.
     pub classes: Arc<ClassRaster>,
@@ -294,7 +298,7 @@ pub struct RasterLayer {
 }
 
 /// A static map layer.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub enum MapLayer {
     /// Polygons and polylines.
     Vector(VectorLayer),
@@ -303,7 +307,7 @@ pub enum MapLayer {
 }
 
 /// A driving scene over time.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Scene {
     /// Where it came from.
     pub provenance: Provenance,

@@ -1,4 +1,4 @@
-//! `infer data summary` and `infer data render`.
+//! `infer data summary`, `infer data render` and `infer data import`.
 
 use std::path::PathBuf;
 
@@ -7,7 +7,8 @@ use clap::Subcommand;
 
 use infer_eval::kitti::KittiDataset;
 use infer_eval::{EpisodeFilter, select_episodes};
-use infer_sim::{AgentId, GridSpec, Rasterizer, Scene, StaticChannel};
+use infer_sim::import::TracksCsvOptions;
+use infer_sim::{AgentId, GridSpec, Handedness, Rasterizer, Scene, StaticChannel};
 
 use super::DataArgs;
 
@@ -50,6 +51,73 @@ pub enum DataCommand {
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
     },
+    /// Bring your own recordings: a tracks table and optional GeoJSON map layers become a
+    /// dataset folder (manifest, hash-checked shard, the sources copied) that every command
+    /// reads with `--data DIR`, as a synthetic one.
+    ///
+    /// The table: a header, then one row per agent per frame with columns scene, frame (or
+    /// time, seconds), agent, ego (1 on the ego's row), class, x, y, heading (metres and
+    /// radians counter-clockwise from +x, one world frame per scene), optional length, width,
+    /// speed. Map features: Polygon / LineString with properties layer (road, lane, obstacles),
+    /// optional scene, and width in metres for lines. Full format: README, "Bring your own data".
+    ///
+    /// Example: `infer data import --format tracks-csv tests/fixtures/import/left-hand.csv
+    /// --map tests/fixtures/import/left-hand.geojson --frame-rate 10 --handedness left --out out/mine`
+    Import {
+        /// What the input is (`tracks-csv`: the table above).
+        #[arg(long, value_enum)]
+        format: ImportFormat,
+        /// The tracks table.
+        #[arg(value_name = "TRACKS.csv")]
+        tracks: PathBuf,
+        /// A GeoJSON FeatureCollection of map layers; repeat for several files.
+        #[arg(long = "map", value_name = "FILE.geojson")]
+        maps: Vec<PathBuf>,
+        /// Frames per second of the recordings (frame indices count at this rate; times must
+        /// fall on its grid).
+        #[arg(long, value_name = "HZ")]
+        frame_rate: f64,
+        /// Which side traffic keeps to in the recordings: `right` or `left` (`rht` / `lht`).
+        #[arg(long, value_name = "right|left", value_parser = parse_handedness)]
+        handedness: Handedness,
+        /// Dataset name in the manifest and reports (default: the output folder's name).
+        #[arg(long)]
+        name: Option<String>,
+        /// Output dataset folder (built under a temporary name, then renamed).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Replace an existing output folder.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Check scene documents against the scene format (`schemas/scene.schema.json`) and what a
+    /// schema cannot say (times increase, agent ids unique per frame, sizes positive); every
+    /// problem is printed with its path inside the document. Exit 1 if any.
+    ///
+    /// Each PATH is a scene as JSON (`.json`), a shard (`.json.gz`) or a dataset folder
+    /// (manifest and every shard, hash-checked).
+    Validate {
+        /// Files or dataset folders.
+        #[arg(value_name = "PATH", required = true)]
+        paths: Vec<PathBuf>,
+    },
+    /// Print the JSON Schema of a scene document (the committed `schemas/scene.schema.json`).
+    Schema,
+}
+
+/// Input formats of `infer data import`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImportFormat {
+    /// One row per agent per frame (see `infer data import --help`).
+    TracksCsv,
+}
+
+fn parse_handedness(s: &str) -> Result<Handedness, String> {
+    match s {
+        "right" | "rht" => Ok(Handedness::Right),
+        "left" | "lht" => Ok(Handedness::Left),
+        _ => Err(format!("`{s}`: expected right or left")),
+    }
 }
 
 pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
@@ -83,7 +151,98 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
             }
             Ok(0)
         }
+        DataCommand::Validate { paths } => validate(&paths),
+        DataCommand::Schema => {
+            print!("{}", infer_sim::validate::scene_schema());
+            Ok(0)
+        }
+        DataCommand::Import {
+            format: ImportFormat::TracksCsv,
+            tracks,
+            maps,
+            frame_rate,
+            handedness,
+            name,
+            out,
+            force,
+        } => {
+            let dataset = match name {
+                Some(n) => n,
+                None => out
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .with_context(|| format!("--out {}: name the dataset with --name", out.display()))?,
+            };
+            let opts = TracksCsvOptions { dataset, frame_rate, handedness };
+            let s = infer_sim::import::import_tracks_csv(&tracks, &maps, &opts, &out, force)?;
+            let (_, scenes) =
+                infer_sim::synth::load_dataset(&out).with_context(|| format!("reading back {}", out.display()))?;
+            print!("{}", synthetic_table(&dataset_name(&s.manifest, scenes.len()), &scenes));
+            println!("wrote {} ({} scenes, {} frames)", out.display(), s.manifest.scenes, s.manifest.frames);
+            Ok(0)
+        }
     }
+}
+
+/// `infer data validate`: every problem of every path, then the exit code (1 if any).
+fn validate(paths: &[PathBuf]) -> anyhow::Result<i32> {
+    use infer_sim::validate::{Problem, parse_scene, scene_problems};
+    let mut failed = 0;
+    for path in paths {
+        let mut problems: Vec<(String, Problem)> = Vec::new();
+        let mut scenes = 0;
+        let mut check = |prefix: String, scene: &Scene| {
+            problems.extend(scene_problems(scene).into_iter().map(|p| (prefix.clone(), p)));
+        };
+        if path.is_dir() {
+            let (manifest, all) = infer_sim::synth::load_dataset(path)?;
+            for (i, s) in all.iter().enumerate() {
+                check(format!("scene {i} ({})", s.provenance.sequence), s);
+            }
+            scenes = all.len();
+            if all.iter().any(|s| s.handedness != manifest.handedness) {
+                problems.push((
+                    String::new(),
+                    Problem { at: "manifest.handedness".into(), message: "differs from a scene's".into() },
+                ));
+            }
+        } else if path.to_string_lossy().ends_with(".json.gz") {
+            let shard = infer_sim::synth::shard::read_shard(path, None)?;
+            for (i, s) in shard.scenes.iter().enumerate() {
+                check(format!("scenes[{i}]"), s);
+            }
+            scenes = shard.scenes.len();
+        } else {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            match parse_scene(path, &text)? {
+                Ok(scene) => {
+                    check(String::new(), &scene);
+                    scenes = 1;
+                }
+                Err(p) => problems.extend(p.into_iter().map(|p| (String::new(), p))),
+            }
+        }
+        if problems.is_empty() {
+            println!("{}: ok ({scenes} scene{})", path.display(), if scenes == 1 { "" } else { "s" });
+        } else {
+            failed += 1;
+            for (prefix, p) in &problems {
+                let sep = if prefix.is_empty() { String::new() } else { format!("{prefix}: ") };
+                println!("{}: {sep}{p}", path.display());
+            }
+        }
+    }
+    Ok(if failed == 0 { 0 } else { 1 })
+}
+
+/// The one-line name of a dataset folder in tables and reports.
+pub fn dataset_name(m: &infer_sim::synth::Manifest, scenes: usize) -> String {
+    let kind = if m.source.is_some() { "imported" } else { "synthetic" };
+    let side = match m.handedness {
+        Handedness::Right => "right",
+        Handedness::Left => "left",
+    };
+    format!("{kind} {} ({scenes} scenes, {side}-hand)", m.name)
 }
 
 /// The summary table printed by `infer data summary`.

@@ -119,7 +119,7 @@ impl DataArgs {
         let dir = std::path::Path::new(&self.data);
         let (manifest, scenes) = infer_sim::synth::load_dataset(dir)
             .with_context(|| format!("--data {}: reading the synthetic dataset", dir.display()))?;
-        let name = format!("synthetic {} ({} scenes, {:?}-hand)", manifest.name, scenes.len(), manifest.handedness);
+        let name = data::dataset_name(&manifest, scenes.len());
         Ok((scenes, name))
     }
 }

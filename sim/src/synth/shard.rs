@@ -106,6 +106,9 @@ pub struct Manifest {
     pub scenes: usize,
     /// Frames over all shards made.
     pub frames: usize,
+    /// Where an imported dataset came from (`infer data import`); absent on generated ones.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<crate::import::ImportSource>,
 }
 
 impl Manifest {
@@ -125,6 +128,7 @@ impl Manifest {
             shards: Vec::new(),
             scenes: 0,
             frames: 0,
+            source: None,
         }
     }
 

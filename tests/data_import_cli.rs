@@ -1,0 +1,162 @@
+//! `infer data import --format tracks-csv`: a user's recordings and GeoJSON maps become a
+//! dataset every command reads, in left- and right-hand traffic.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::*;
+
+const FIXTURES: &str = "tests/fixtures/import";
+
+fn import(side: &str, out: &Path) -> std::process::Output {
+    let name = format!("{side}-hand");
+    let csv = format!("{FIXTURES}/{name}.csv");
+    let map = format!("{FIXTURES}/{name}.geojson");
+    infer(&[
+        "data",
+        "import",
+        "--format",
+        "tracks-csv",
+        &csv,
+        "--map",
+        &map,
+        "--frame-rate",
+        "10",
+        "--handedness",
+        side,
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
+/// The ADE rows of `infer eval` (its table, without the header naming the dataset).
+fn cv_table(data: &Path) -> String {
+    let o = infer(&["eval", "--data", data.to_str().unwrap(), "--predictor", "cv", "--protocol", "strict"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    stdout(&o).lines().filter(|l| l.starts_with("ADE") || l.starts_with("fold")).collect::<Vec<_>>().join("\n")
+}
+
+#[test]
+fn imported_recordings_are_a_dataset_that_every_command_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let (lh, rh): (PathBuf, PathBuf) = (dir.path().join("lh"), dir.path().join("rh"));
+    for (side, out) in [("left", &lh), ("right", &rh)] {
+        let o = import(side, out);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(
+            stdout(&o)
+                .contains(&format!("imported {} (4 scenes, {side}-hand)", out.file_name().unwrap().to_str().unwrap()))
+        );
+        assert!(stdout(&o).contains("12 by the paper filter"), "{}", stdout(&o));
+        let manifest: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+        assert_eq!(manifest["handedness"], side);
+        assert_eq!(manifest["source"]["files"].as_array().unwrap().len(), 2, "the table and the map are copied");
+    }
+    // The right-hand fixture is the left-hand one mirrored (and timed in seconds, not frames):
+    // constant velocity, scored without the paper protocol's cell snapping, cannot tell them apart.
+    let table = cv_table(&lh);
+    assert!(table.contains("ADE top-1"), "{table}");
+    assert_eq!(table, cv_table(&rh));
+
+    // The map reaches the grids: the side road to the ego's left is drawn left of it in the
+    // left-hand scene (ego-left is towards row 0), and to its right in the mirrored one.
+    for (data, road_row) in [(&lh, 100), (&rh, 411)] {
+        let png = dir.path().join("png");
+        let o = infer(&[
+            "data",
+            "render",
+            "--data",
+            data.to_str().unwrap(),
+            "--sequence",
+            "s1",
+            "--frames",
+            "0",
+            "--out",
+            png.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let img = image::open(png.join("s1_0000.png")).unwrap().to_rgb8();
+        // Side road at x 60..67 m, ego at x 10 m: 50..57 m ahead, columns 200..228.
+        let (left, right) = (img.get_pixel(214, 100), img.get_pixel(214, 411));
+        let teal = |p: &image::Rgb<u8>| p[1] > 100 && p[2] > 100 && p[0] < 50;
+        assert!(teal(if road_row == 100 { left } else { right }), "road drawn at row {road_row}");
+        assert!(!teal(if road_row == 100 { right } else { left }), "and not mirrored");
+    }
+
+    // Export and the paired comparison read it like any dataset.
+    let ex = dir.path().join("export");
+    let o = infer(&[
+        "export",
+        "--data",
+        lh.to_str().unwrap(),
+        "--grid-size",
+        "16",
+        "--resolution",
+        "8",
+        "--out",
+        ex.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("exported 12 episodes"), "{}", stdout(&o));
+    let o = infer(&["compare", "cv", "frozen", "--data", lh.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("cv better"), "{}", stdout(&o));
+
+    // The dataset and a scene taken out of it as JSON validate; a typo in a key and a negative
+    // size are each reported with their path inside the document (exit 1).
+    let o = infer(&["data", "validate", lh.to_str().unwrap()]);
+    assert!(o.status.success() && stdout(&o).contains("ok (4 scenes)"), "{}{}", stdout(&o), stderr(&o));
+    let shard = std::fs::read(lh.join("shard-00000.json.gz")).unwrap();
+    let mut json = String::new();
+    std::io::Read::read_to_string(&mut flate2::read::GzDecoder::new(&shard[..]), &mut json).unwrap();
+    let mut scene = serde_json::from_str::<serde_json::Value>(&json).unwrap()["scenes"][0].clone();
+    let file = dir.path().join("scene.json");
+    std::fs::write(&file, scene.to_string()).unwrap();
+    let o = infer(&["data", "validate", file.to_str().unwrap()]);
+    assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
+    scene["frames"][2]["agents"][1]["width"] = serde_json::json!(-1.0);
+    scene["frames"][5]["ego"]["heding"] = serde_json::json!(0.0);
+    std::fs::write(&file, scene.to_string()).unwrap();
+    let o = infer(&["data", "validate", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}{}", stdout(&o), stderr(&o));
+    assert!(stdout(&o).contains("scene.json: frames[5].ego.heding: unknown key"), "{}", stdout(&o));
+    scene["frames"][5]["ego"].as_object_mut().unwrap().remove("heding");
+    std::fs::write(&file, scene.to_string()).unwrap();
+    let o = infer(&["data", "validate", file.to_str().unwrap()]);
+    assert!(stdout(&o).contains("scene.json: frames[2].agents[1].length: footprint"), "{}", stdout(&o));
+
+    // Importing over an existing dataset needs --force.
+    let o = import("left", &lh);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("exists; pass --force"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_bad_table_is_refused_with_its_line_and_leaves_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("t.csv");
+    let good = std::fs::read_to_string(format!("{FIXTURES}/left-hand.csv")).unwrap();
+    let mut lines: Vec<String> = good.lines().map(String::from).collect();
+    lines[7] = lines[7].replacen(",car,", ",boat,", 1);
+    std::fs::write(&csv, lines.join("\n")).unwrap();
+    let out = dir.path().join("ds");
+    let o = infer(&[
+        "data",
+        "import",
+        "--format",
+        "tracks-csv",
+        csv.to_str().unwrap(),
+        "--frame-rate",
+        "10",
+        "--handedness",
+        "left",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("t.csv: line 8: unknown class `boat`"), "{}", stderr(&o));
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(left, vec![std::ffi::OsString::from("t.csv")], "no partial dataset");
+}
