@@ -52,6 +52,24 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     forced.push("--force");
     let o = infer(&forced);
     assert!(o.status.success() && stdout(&o).contains("done: 2 epochs"), "{}", stderr(&o));
+    assert!(std::fs::read(out.join("best/model.bpk")).unwrap() == before, "the same seed writes the same bytes");
+    // A finished 1-epoch run extended by `--resume --epochs 2` is the 2-epoch run, byte for byte.
+    let short = dir.path().join("short");
+    let mut one = args.clone();
+    (one[4], one[6]) = (short.to_str().unwrap(), "1");
+    let o = infer(&one);
+    assert!(o.status.success() && stdout(&o).contains("done: 1 epoch,"), "{}", stderr(&o));
+    let short_s = short.to_str().unwrap();
+    let o = infer(&["train", "--kitti-root", root, "--out", short_s, "--resume", "--epochs", "2"]);
+    assert!(o.status.success() && stdout(&o).contains("done: 2 epochs"), "{}{}", stdout(&o), stderr(&o));
+    // (Equal weights after the second epoch mean the Adam moments carried over too; the optimiser
+    // file itself lists its tensors in hash-map order.)
+    for f in ["last/model.bpk", "best/model.bpk"] {
+        assert!(std::fs::read(short.join(f)).unwrap() == std::fs::read(out.join(f)).unwrap(), "{f} differs");
+    }
+    let o = infer(&["train", "--kitti-root", root, "--out", short_s, "--resume", "--epochs", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("has already finished 2 epochs"), "{}", stderr(&o));
 
     let best = out.join("best");
     let json = dir.path().join("r.json");

@@ -15,7 +15,8 @@ use crate::episodes::Episode;
 use crate::error::{EvalError, Result};
 use crate::metrics::{Estimate, TrackErrors, bootstrap_mean, track_horizon};
 use crate::predictor::{Predictor, Protocol};
-use crate::suite::{SuiteConfig, track_errors};
+use crate::setup::SuiteConfig;
+use crate::suite::track_errors;
 
 /// One horizon of a paired comparison (top-1 ADE, metres).
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -5,7 +5,7 @@ use serde::Serialize;
 use crate::episodes::{EpisodeFilter, SplitKind};
 use crate::metrics::Estimate;
 use crate::predictor::Protocol;
-use crate::suite::{DataDescription, SuiteConfig};
+use crate::setup::{DataDescription, SuiteConfig};
 
 /// Pooled metrics at one horizon, with 95% bootstrap intervals over tracks.
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -1,9 +1,65 @@
 //! The transfer gate: a predictor's ADE on a shifted domain (other handedness, other frame
-//! rate) against its ADE on the reference domain, with bounds that make a CI job fail.
+//! rate) against its ADE on the reference domain, with bounds that make a CI job fail; and the
+//! [`Domain`]s data is brought to.
 
+use infer_sim::{Handedness, Scene};
 use serde::Serialize;
 
+use crate::error::{EvalError, Result};
 use crate::report::AdeReport;
+
+/// A domain data can be brought to: a traffic side (scenes of the other side are mirrored) or a
+/// frame rate (scenes resampled). Spelled `rht` / `lht` (or `right` / `left`) and `RATEhz`
+/// (`5hz`, `7.5hz`) on every command that takes one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Domain {
+    /// Traffic keeps to this side.
+    Traffic(Handedness),
+    /// Frames per second.
+    Rate(f64),
+}
+
+impl std::str::FromStr for Domain {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "rht" | "right" => Ok(Domain::Traffic(Handedness::Right)),
+            "lht" | "left" => Ok(Domain::Traffic(Handedness::Left)),
+            other => other
+                .strip_suffix("hz")
+                .and_then(|r| r.parse::<f64>().ok())
+                .filter(|r| r.is_finite() && *r > 0.0)
+                .map(Domain::Rate)
+                .ok_or_else(|| format!("'{s}' is not a domain: use rht, lht or a rate such as 5hz")),
+        }
+    }
+}
+
+impl Domain {
+    /// The domain's spelling (`rht`, `lht`, `12.5hz`).
+    pub fn name(&self) -> String {
+        match self {
+            Domain::Traffic(Handedness::Right) => "rht".into(),
+            Domain::Traffic(Handedness::Left) => "lht".into(),
+            Domain::Rate(r) => format!("{}hz", infer_sim::synth::scenes::fmt_rate(*r)),
+        }
+    }
+
+    /// The scenes of this domain made from `scenes`.
+    pub fn apply(&self, scenes: &[Scene]) -> Result<Vec<Scene>> {
+        let out: Vec<Scene> = match *self {
+            Domain::Traffic(h) => {
+                scenes.iter().map(|s| if s.handedness == h { s.clone() } else { s.mirrored() }).collect()
+            }
+            // Integer factors thin exactly; any other rate (faster too) interpolates.
+            Domain::Rate(r) => scenes.iter().map(|s| s.resampled(r)).collect(),
+        };
+        if out.is_empty() {
+            return Err(EvalError::Request(format!("no scene to bring to {}", self.name())));
+        }
+        Ok(out)
+    }
+}
 
 /// Bounds on the degradation from the reference to the shifted domain, at every horizon.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -155,6 +211,16 @@ mod tests {
     use crate::metrics::Estimate;
     use crate::report::HorizonRow;
     use crate::{EpisodeFilter, Protocol, SplitKind};
+
+    #[test]
+    fn domains_have_one_spelling_each_way() {
+        for (text, name) in [("rht", "rht"), ("Right", "rht"), ("left", "lht"), ("12.5Hz", "12.5hz"), ("5hz", "5hz")] {
+            assert_eq!(text.parse::<Domain>().unwrap().name(), name);
+        }
+        for bad in ["up", "0hz", "-5hz", "fasthz"] {
+            assert!(bad.parse::<Domain>().unwrap_err().contains("use rht, lht or a rate such as 5hz"), "{bad}");
+        }
+    }
 
     fn report(ades: &[f64]) -> AdeReport {
         let est = |mean| Estimate { mean, ci_low: mean, ci_high: mean };

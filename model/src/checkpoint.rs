@@ -12,9 +12,9 @@ use burn::store::RecordError;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
+use crate::config::TrainingConfig;
 use crate::error::{ModelError, Result};
 use crate::network::InferNet;
-use crate::training::TrainingConfig;
 
 /// One epoch's record in `progress.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

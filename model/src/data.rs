@@ -14,45 +14,11 @@
 //! Step `s` of an episode predicts frame `s + 1`; its label is that frame's Gaussian in the
 //! frame's scoring view.
 
-use serde::{Deserialize, Serialize};
-
 use infer_eval::{Episode, Protocol, Query};
 use infer_sim::{Channel, Grid, Pose2, Rasterizer, Scene};
 
-use crate::config::ModelConfig;
+use crate::config::{ChannelSet, ModelConfig};
 use crate::prior::PriorConfig;
-
-/// The grid channels a network reads, always starting with the target; a subset of the five
-/// for channel ablations.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ChannelSet(pub Vec<Channel>);
-
-impl ChannelSet {
-    /// All five channels in grid order.
-    pub fn all() -> Self {
-        Self(Channel::ALL.to_vec())
-    }
-
-    /// All channels but `removed` (the target cannot be removed).
-    pub fn without(removed: &[Channel]) -> Self {
-        Self(Channel::ALL.iter().copied().filter(|c| *c == Channel::Target || !removed.contains(c)).collect())
-    }
-
-    /// Number of channels.
-    pub fn len(&self) -> usize {
-        self.0.len()
-    }
-
-    /// Whether no channel is listed (a valid set always holds the target).
-    pub fn is_empty(&self) -> bool {
-        self.0.is_empty()
-    }
-
-    /// The context channels (all but the target), in order.
-    pub fn context(&self) -> impl Iterator<Item = Channel> + '_ {
-        self.0.iter().copied().filter(|c| *c != Channel::Target)
-    }
-}
 
 fn copy_channels(grid: &Grid, channels: impl Iterator<Item = Channel>, out: &mut Vec<f32>) {
     for c in channels {

@@ -143,7 +143,7 @@ pub fn import_checkpoint(
         .with_feedback(Some(crate::config::Feedback::MinMax));
     model.validate().map_err(ModelError::Request)?;
     let net = fill(&f, &net_config, InputOrder::Grid, &Device::flex())?;
-    let config = crate::training::TrainingConfig::new(model.clone());
+    let config = crate::config::TrainingConfig::new(model.clone());
     crate::checkpoint::save(out, &config, &net, None, None)?;
     Ok(model)
 }

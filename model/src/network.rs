@@ -11,7 +11,7 @@
 //! * [`Architecture::EncoderDecoder`]: INFER without the ConvLSTM (1x1 skips, no memory).
 
 use burn::config::Config;
-use burn::module::{Module, Param};
+use burn::module::{Module, ModuleMapper, Param, ParamId};
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
@@ -339,7 +339,7 @@ impl InferNetConfig {
         let mut skip = |c: usize| if lstm_skips { Skip::Lstm(init.lstm(c, c)) } else { Skip::Conv(init.conv(c, c, 1)) };
         let (skip1, skip2) = (skip(16), skip(32));
         let transposed = self.upsampling_kind() == Upsampling::Transposed;
-        InferNet {
+        let net = InferNet {
             conv1,
             conv2,
             conv3,
@@ -361,7 +361,21 @@ impl InferNetConfig {
                 c
             },
             skip_relu: self.official_skip_relu,
-        }
+        };
+        net.map(&mut SequentialIds(0))
+    }
+}
+
+/// Numbers the parameters in module order. burn draws parameter ids at random and checkpoints
+/// store them (the optimiser state is keyed by them), so without this two runs of the same
+/// seed would train the same weights but write different bytes.
+struct SequentialIds(u64);
+
+impl ModuleMapper for SequentialIds {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let (_, tensor, mapper) = param.consume();
+        self.0 += 1;
+        Param::from_mapped_value(ParamId::from(self.0), tensor, mapper)
     }
 }
 

@@ -19,200 +19,24 @@
 use std::path::Path;
 use std::time::Instant;
 
-use burn::config::Config;
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 
-use infer_eval::{DataDescription, Episode, EpisodeFilter, Protocol, Query, SplitKind, SuiteConfig, evaluate};
+use infer_eval::{DataDescription, Episode, EpisodeFilter, Query, SplitKind, SuiteConfig, evaluate};
 use infer_sim::{Pose2, Scene};
 
 use crate::checkpoint::{self, EpochRecord, Progress};
-use crate::config::{Feedback, MapKind, ModelConfig};
+pub use crate::config::{AugmentConfig, DataRecord, Loss, TrainingConfig};
+use crate::config::{Feedback, MapKind};
 use crate::data::{EpisodeInputs, EpisodeTargets, InputBuilder};
 use crate::error::{ModelError, Result};
 use crate::inference::{Decoding, InferPredictor, min_max, peak_feedback};
 use crate::network::InferNet;
 use crate::prior;
-
-/// Data augmentation, each switchable.
-#[derive(Config, Debug, PartialEq)]
-pub struct AugmentConfig {
-    /// Probability of mirroring a track's scene (right-hand traffic becomes left-hand).
-    #[config(default = 0.0)]
-    pub mirror: f64,
-    /// Largest random rotation of the view, degrees (uniform in ±).
-    #[config(default = 0.0)]
-    pub rotation_deg: f64,
-    /// Largest random shift of the view along each axis, metres (uniform in ±).
-    #[config(default = 0.0)]
-    pub shift_m: f64,
-    /// Probability of blanking each context channel (vehicles, road, lane, obstacles) of a track.
-    #[config(default = 0.0)]
-    pub channel_dropout: f64,
-}
-
-/// What the run was trained on (recorded for reproducibility; chosen by the caller).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct DataRecord {
-    /// Dataset label (`kitti`, a shard folder).
-    pub dataset: String,
-    /// Episode filter.
-    pub filter: EpisodeFilter,
-    /// Number of folds.
-    pub folds: usize,
-    /// The fold used for validation and best-model selection, if any.
-    pub val_fold: Option<usize>,
-    /// The fold held out of training and validation (the test fold), if any.
-    pub test_fold: Option<usize>,
-    /// Fold split.
-    pub split: SplitKind,
-    /// Seed of the fold assignment.
-    pub fold_seed: u64,
-    /// Share of the training folds' tracks used (a seeded subset for learning curves: the
-    /// tracks are shuffled with `fold_seed` and a prefix kept, so smaller shares are subsets of
-    /// larger ones).
-    #[serde(default = "full_share")]
-    pub train_fraction: f64,
-    /// Where training windows come from: runs passing this filter (None: the scored episodes
-    /// of the training folds, one per run). Runs of a vehicle that has an episode in the
-    /// validation or test fold never train, whatever the filter.
-    #[serde(default)]
-    pub train_filter: Option<EpisodeFilter>,
-    /// A further training window every this many seconds along each run (None: one per run).
-    #[serde(default)]
-    pub window_stride_s: Option<f64>,
-    /// Training tracks (windows).
-    pub train_tracks: usize,
-    /// Validation tracks.
-    pub val_tracks: usize,
-}
-
-fn full_share() -> f64 {
-    1.0
-}
-
-impl DataRecord {
-    /// The training subset of `train` this record selects (all of it at `train_fraction` 1).
-    pub fn training_subset<T: Clone>(&self, train: &[T]) -> Vec<T> {
-        if self.train_fraction >= 1.0 {
-            return train.to_vec();
-        }
-        let mut order: Vec<usize> = (0..train.len()).collect();
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(self.fold_seed ^ 0x7472_6169_6e5f_7375));
-        let keep = ((self.train_fraction * train.len() as f64).ceil() as usize).clamp(1, train.len().max(1));
-        let mut kept: Vec<usize> = order.into_iter().take(keep).collect();
-        kept.sort_unstable();
-        kept.into_iter().map(|i| train[i].clone()).collect()
-    }
-}
-
-/// Every knob of a training run; saved as `config.json` in each checkpoint.
-#[derive(Config, Debug)]
-pub struct TrainingConfig {
-    /// The network and its grids.
-    pub model: ModelConfig,
-    /// Future-information protocol used to build inputs (and to validate).
-    #[config(default = "Protocol::Paper")]
-    pub protocol: Protocol,
-    /// Epochs.
-    #[config(default = 60)]
-    pub epochs: usize,
-    /// Epochs of one-step prediction from ground truth before autoregressive rollout.
-    #[config(default = 10)]
-    pub curriculum_epochs: usize,
-    /// Epochs over which the rollout phase is phased in after the curriculum (scheduled
-    /// sampling): in the `k`-th rollout epoch each future step feeds back the network's output
-    /// with probability `(k + 1) / (rollout_ramp_epochs + 1)`, the ground truth otherwise.
-    /// None or 0 is the paper: full rollout from the first epoch after the curriculum (an
-    /// `Option` so that checkpoints from before this knob still load).
-    pub rollout_ramp_epochs: Option<usize>,
-    /// Tracks per batch.
-    #[config(default = 1)]
-    pub batch_size: usize,
-    /// Steps between truncated-BPTT updates.
-    #[config(default = 5)]
-    pub tbptt: usize,
-    /// Adam learning rate.
-    #[config(default = 1e-4)]
-    pub learning_rate: f64,
-    /// Global gradient-norm clip.
-    #[config(default = 10.0)]
-    pub grad_clip: f64,
-    /// Weight of the safety loss (predicted mass on obstacle cells). The official runs left it
-    /// out of the loss (commented out in `train.py`).
-    #[config(default = 0.0)]
-    pub safety_weight: f64,
-    /// The first this many steps of each track only warm the recurrent state up: no loss, no
-    /// backpropagation (about a third of the cost of a trained step). Capped at the observed
-    /// frames but one. None or 0: the paper, every step trains.
-    pub warmup_steps: Option<usize>,
-    /// Adam's epsilon. None: burn's default 1e-5 (what runs before this knob used); PyTorch's,
-    /// and the official code's, is 1e-8. With a mean-over-cells MSE of order 1e-4 the
-    /// gradients' second moments are tiny and 1e-5 damps every step.
-    pub adam_epsilon: Option<f64>,
-    /// The training loss (None: MSE with labels scaled by 1, what runs before this knob used).
-    pub loss: Option<Loss>,
-    /// Seed of the initial weights, shuffles and augmentation.
-    #[config(default = 0)]
-    pub seed: u64,
-    /// Augmentation.
-    #[config(default = "AugmentConfig::new()")]
-    pub augment: AugmentConfig,
-    /// Save `last/` every this many optimiser steps (and at every epoch end).
-    #[config(default = 200)]
-    pub checkpoint_every: usize,
-    /// Freeze the encoder (fine-tuning).
-    #[config(default = false)]
-    pub freeze_encoder: bool,
-    /// The data it was trained on.
-    pub data: Option<DataRecord>,
-    /// Written by [`checkpoint::save`]: SHA-256 of `model.bpk` and of this file's `model`
-    /// section together, so [`checkpoint::load_net`] refuses weights from another checkpoint or
-    /// a network or grid edited after training (None: written before the seal existed).
-    pub checkpoint_seal: Option<String>,
-}
-
-/// The loss between an output map and its label.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Loss {
-    /// Mean over cells of the squared error to the label Gaussian times `label_scale` (the
-    /// official code: `nn.MSELoss` with labels most likely multiplied by H x W, see the
-    /// protocol notes). An all-zero map is a strong local optimum when the scale is small.
-    Mse {
-        /// Factor on the label (1: the plain Gaussian of peak 1).
-        label_scale: f64,
-    },
-    /// Cross-entropy of the map's spatial softmax against the label Gaussian normalised to
-    /// sum 1, reported as the KL divergence (0 for a perfect map). For
-    /// [`MapKind::Logits`] networks.
-    SoftmaxCe,
-    /// The distance (metres) from the spatial softmax's expected position to the label's
-    /// centre, plus `ce_weight` times [`Loss::SoftmaxCe`] to keep the map a distribution shaped
-    /// like the label (DSNT, Nibali et al. 2018). Cross-entropy alone rewards a map that hedges
-    /// over where constant velocity errs, which moves its peak on the tracks it got right; this
-    /// loss is the ADE itself. For logits networks decoding their mean
-    /// ([`ModelConfig::soft_argmax`](crate::ModelConfig::soft_argmax)).
-    SoftArgmax {
-        /// Weight of the cross-entropy term.
-        ce_weight: f64,
-    },
-}
-
-impl Loss {
-    /// The loss of a model whose maps are `kind`.
-    pub fn default_for(kind: MapKind) -> Self {
-        match kind {
-            MapKind::Likelihood => Loss::Mse { label_scale: 1.0 },
-            MapKind::Logits => Loss::SoftmaxCe,
-        }
-    }
-}
 
 /// Burn's Adam epsilon, which runs saved before [`TrainingConfig::adam_epsilon`] used.
 const BURN_ADAM_EPSILON: f64 = 1e-5;

@@ -3,11 +3,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::{Args, Subcommand};
 
+use infer_eval::transfer::Domain;
 use infer_eval::{TransferBounds, TransferCheck};
-use infer_sim::{Handedness, Scene};
 
 use super::DataArgs;
 use super::eval::{EvalArgs, FilterArg, ProtocolArg, score};
@@ -69,56 +69,6 @@ pub struct TransferArgs {
     /// Also write the check as JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
-}
-
-/// A domain of the transfer gate.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Domain {
-    /// Traffic keeps to this side.
-    Traffic(Handedness),
-    /// Frames per second.
-    Rate(f64),
-}
-
-impl std::str::FromStr for Domain {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "rht" | "right" => Ok(Domain::Traffic(Handedness::Right)),
-            "lht" | "left" => Ok(Domain::Traffic(Handedness::Left)),
-            other => other
-                .strip_suffix("hz")
-                .and_then(|r| r.parse::<f64>().ok())
-                .filter(|r| r.is_finite() && *r > 0.0)
-                .map(Domain::Rate)
-                .ok_or_else(|| format!("'{s}' is not a domain: use rht, lht or a rate such as 5hz")),
-        }
-    }
-}
-
-impl Domain {
-    pub fn name(&self) -> String {
-        match self {
-            Domain::Traffic(Handedness::Right) => "rht".into(),
-            Domain::Traffic(Handedness::Left) => "lht".into(),
-            Domain::Rate(r) => format!("{}hz", infer_sim::synth::scenes::fmt_rate(*r)),
-        }
-    }
-
-    /// The scenes of this domain made from `scenes`.
-    pub fn apply(&self, scenes: &[Scene]) -> anyhow::Result<Vec<Scene>> {
-        let out: Vec<Scene> = match *self {
-            Domain::Traffic(h) => {
-                scenes.iter().map(|s| if s.handedness == h { s.clone() } else { s.mirrored() }).collect()
-            }
-            // Integer factors thin exactly; any other rate (faster too) interpolates.
-            Domain::Rate(r) => scenes.iter().map(|s| s.resampled(r)).collect(),
-        };
-        if out.is_empty() {
-            bail!("no scene to bring to {}", self.name());
-        }
-        Ok(out)
-    }
 }
 
 pub fn run(cmd: CheckCommand) -> anyhow::Result<i32> {

@@ -80,7 +80,7 @@ pub struct EvalArgs {
     /// are mirrored) or a frame rate such as `5hz` or `7.5hz` (scenes resampled to it);
     /// repeatable.
     #[arg(long, value_name = "rht|lht|RATEhz")]
-    pub domain: Vec<super::check::Domain>,
+    pub domain: Vec<infer_eval::transfer::Domain>,
     /// Test-time channel ablation: remove these static layers from every scene.
     #[arg(long, value_enum, value_delimiter = ',', value_name = "LAYER,...")]
     pub drop: Vec<DropLayer>,

@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_eval::{Episode, assign_folds, select_episodes, select_windows};
 use infer_model::checkpoint;
-use infer_model::data::ChannelSet;
+use infer_model::config::ChannelSet;
 use infer_model::training::{DataRecord, Event, Loss};
 use infer_model::{
     AugmentConfig, Feedback, InferNetConfig, MapKind, ModelConfig, PriorConfig, Trainer, TrainingConfig, TrainingData,
@@ -344,7 +344,10 @@ pub struct TrainArgs {
     /// Freeze the encoder while fine-tuning.
     #[arg(long)]
     freeze_encoder: bool,
-    /// Continue the interrupted run in --out (its `last/` checkpoint; other options are ignored).
+    /// Continue the interrupted run in --out (its `last/` checkpoint). Every other option is
+    /// taken from the run, except `--epochs`, which extends it (a finished run included:
+    /// `--resume --epochs 8` trains a 3-epoch run's epochs 3 to 7, exactly as an 8-epoch run
+    /// would have, Adam state and best model carried over).
     #[arg(long)]
     resume: bool,
     /// Start over in an --out that already holds a run: its `last/` and `best/` are deleted
@@ -382,6 +385,16 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     } else {
         Trainer::new(config(&args, &dataset)?, args.init.as_deref(), &device)?
     };
+    if let (true, Some(n)) = (args.resume, args.epochs) {
+        let done = trainer.progress.epoch;
+        anyhow::ensure!(
+            n >= done,
+            "--resume --epochs {n}: the run in {} has already finished {}",
+            args.out.display(),
+            plural(done, "epoch")
+        );
+        trainer.config.epochs = n;
+    }
     let cfg = &trainer.config;
     let rec = cfg.data.clone().context("the checkpoint records no data selection")?;
     anyhow::ensure!(
