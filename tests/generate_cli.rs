@@ -111,6 +111,73 @@ fn shards_are_byte_identical_across_worker_counts_and_an_interrupted_run_resumes
         infer(&["generate", scenario("arterial-rht").to_str().unwrap(), "--out", b.to_str().unwrap(), "--shards", "1"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("holds a dataset of another scenario"), "{}", stderr(&o));
+    // Fewer shards than the folder holds is refused, not a silently smaller dataset; --force
+    // shrinks it.
+    let lht = scenario("arterial-lht");
+    let o = infer(&["generate", lht.to_str().unwrap(), "--out", b.to_str().unwrap(), "--shards", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("holds 2 shards; making 1 would drop shards 1"), "{}", stderr(&o));
+    assert_eq!(load_dataset(&b).unwrap().0.shards.len(), 2);
+    let log = generate("arterial-lht", &b, &["--shards", "1", "--force"]);
+    assert!(log.contains("shrinking to 1 shards") && log.contains("1 shards (0 new)"), "{log}");
+    assert!(!b.join("shard-00001.json.gz").exists());
+    // A corrupt manifest is an error that says how to recover; --force starts over.
+    std::fs::write(b.join("manifest.json"), b"{\"format\": 1, \"na").unwrap();
+    let o = infer(&["generate", lht.to_str().unwrap(), "--out", b.to_str().unwrap(), "--shards", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("not a manifest") && stderr(&o).contains("--force deletes"), "{}", stderr(&o));
+    let log = generate("arterial-lht", &b, &["--shards", "1", "--force"]);
+    assert!(log.contains("--force: starting over") && log.contains("1 shards (1 new)"), "{log}");
+    assert!(read(&a, "shard-00000.json.gz") == read(&b, "shard-00000.json.gz"));
+}
+
+/// Processes whose command line mentions `needle`.
+fn processes_mentioning(needle: &str) -> Vec<String> {
+    let o = std::process::Command::new("pgrep").args(["-af", needle]).output().unwrap();
+    String::from_utf8_lossy(&o.stdout).lines().map(String::from).collect()
+}
+
+#[test]
+fn a_killed_worker_stops_its_sumo_tools_cleans_up_and_says_so_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed");
+    let path = scenario("town-grid-rht");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_infer"))
+        .args(["generate", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shards", "2", "--jobs", "1"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the first worker to be simulating, then kill it as the out-of-memory killer would.
+    let worker = format!("generate-shard --shard 0 --out {}", out.display());
+    let started = std::time::Instant::now();
+    while !out.join(".work-00000").exists() || processes_mentioning(&worker).is_empty() {
+        assert!(started.elapsed().as_secs() < 120, "the worker never started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let pid = processes_mentioning(&worker)[0].split_whitespace().next().unwrap().to_string();
+    assert!(std::process::Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
+    let o = run.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = stderr(&o);
+    let message: Vec<&str> = err.lines().filter(|l| l.contains("failed")).collect();
+    assert_eq!(message.len(), 1, "{err}");
+    assert!(
+        message[0].contains("shard 0 failed (killed by signal 9)") && message[0].contains("rerun to resume"),
+        "{err}"
+    );
+    assert!(!err.contains("Traceback"), "{err}");
+    let left: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(".work-") || n.contains(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    assert_eq!(processes_mentioning(&out.display().to_string()), Vec::<String>::new(), "processes left running");
+    // The rerun makes both shards.
+    let log = generate("town-grid-rht", &out, &["--shards", "2", "--jobs", "1"]);
+    assert!(log.contains("2 shards (2 new)"), "{log}");
 }
 
 #[test]

@@ -7,6 +7,7 @@
 //! rerun after an interruption makes only the shards the manifest lacks.
 
 use std::io::BufRead;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::mpsc;
@@ -31,10 +32,12 @@ pub struct GenerateArgs {
     /// Worker processes (one simulation each at a time).
     #[arg(long, short, default_value_t = default_jobs(), value_parser = super::at_least_one)]
     jobs: usize,
-    /// Make this many shards instead of the scenario's `output.shards` (a quick look).
+    /// Make this many shards instead of the scenario's `output.shards` (a quick look). Fewer
+    /// than --out already holds is refused unless --force (which deletes the extra shards).
     #[arg(long, value_name = "N")]
     shards: Option<u32>,
-    /// Replace a dataset of a different scenario found in --out.
+    /// Replace a dataset of a different scenario found in --out, start over where its manifest
+    /// is unreadable, or shrink it to --shards.
     #[arg(long)]
     force: bool,
 }
@@ -83,7 +86,15 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
     let install = SumoInstall::locate()?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     shard::remove_temporaries(&args.out)?;
-    let mut manifest = match shard::read_manifest(&args.out)? {
+    let found = match shard::read_manifest(&args.out) {
+        Ok(m) => m,
+        Err(e) if args.force => {
+            eprintln!("--force: starting over ({e})");
+            None
+        }
+        Err(e) => bail!("{e}\nthe manifest is unreadable: --force deletes the dataset's shards and starts over"),
+    };
+    let mut manifest = match found {
         Some(m) if m.scenario_sha256 == shard::sha256_hex(&bytes) => m,
         Some(m) if !args.force => bail!(
             "{} holds a dataset of another scenario ({}, sha256 {}); use another --out, or --force to replace it",
@@ -92,20 +103,31 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
             &m.scenario_sha256[..12]
         ),
         _ => {
-            for e in std::fs::read_dir(&args.out)?.flatten() {
-                if e.file_name().to_string_lossy().starts_with("shard-") {
-                    std::fs::remove_file(e.path())?;
-                }
-            }
+            remove_shard_files(&args.out, |_| true)?;
             Manifest::new(&scenario, &bytes, install.version())
         }
     };
-    manifest.shards_planned = scenario.output.shards;
+    // Fewer shards than the folder holds would silently shrink the dataset.
+    let planned = scenario.output.shards;
+    let extra: Vec<u32> = manifest.shards.iter().map(|e| e.index).filter(|i| *i >= planned).collect();
+    if !extra.is_empty() {
+        if !args.force {
+            bail!(
+                "{} holds {} shards; making {planned} would drop shards {}: use another --out, or --force to shrink it",
+                args.out.display(),
+                manifest.shards.len(),
+                fmt_indices(&extra)
+            );
+        }
+        eprintln!("--force: shrinking to {planned} shards (deleting shards {})", fmt_indices(&extra));
+        remove_shard_files(&args.out, |i| i >= planned)?;
+    }
+    manifest.shards_planned = planned;
     // Keep only listed shards whose file is there with the recorded hash.
     let listed = std::mem::take(&mut manifest.shards);
     for e in listed {
         let ok = std::fs::read(args.out.join(&e.file)).is_ok_and(|b| shard::sha256_hex(&b) == e.sha256);
-        if ok && e.index < scenario.output.shards {
+        if ok && e.index < planned {
             manifest.record(e);
         }
     }
@@ -140,11 +162,14 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
     loop {
         while running.len() < jobs {
             let Some(i) = queue.next() else { break };
+            // Each worker leads its own process group, so stopping it stops the SUMO tools
+            // it started too.
             let mut child = Command::new(&exe)
                 .args(["generate-shard", "--shard", &i.to_string(), "--out"])
                 .arg(&args.out)
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())
+                .process_group(0)
                 .spawn()
                 .context("starting a generate worker")?;
             let out = child.stdout.take().expect("piped");
@@ -182,18 +207,26 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
             }
             None => {
                 let (_, child, _) = running.remove(slot);
+                let pid = child.id();
                 let output = child.wait_with_output().context("waiting for a generate worker")?;
                 if !output.status.success() {
+                    // A worker that died (killed, out of memory) leaves the SUMO tools it
+                    // started running in its group.
+                    kill_group(pid);
                     bar.abandon();
-                    for (_, mut c, _) in running {
+                    for (j, mut c, _) in running {
+                        kill_group(c.id());
                         let _ = c.kill();
+                        let _ = c.wait();
+                        let _ = std::fs::remove_dir_all(work_dir(&args.out, j));
                     }
-                    let err = String::from_utf8_lossy(&output.stderr);
+                    let _ = std::fs::remove_dir_all(work_dir(&args.out, i));
+                    let _ = shard::remove_temporaries(&args.out);
                     bail!(
-                        "shard {i} failed ({}); the {} finished shards are kept, rerun to resume:\n{}",
-                        output.status,
+                        "shard {i} failed ({}){}; the {} finished shards are kept, rerun to resume",
+                        describe_exit(&output.status),
+                        last_line(&String::from_utf8_lossy(&output.stderr)).map_or(String::new(), |l| format!(": {l}")),
                         manifest.shards.len(),
-                        err.trim_end()
                     );
                 }
             }
@@ -227,6 +260,54 @@ pub fn run_shard(args: ShardArgs) -> anyhow::Result<i32> {
     let entry = shard::write_shard(&args.out, &file)?;
     emit(&WorkerMessage::Done(entry, format!("{} (eclipse-sumo {})", file.sumo_version, install.version())));
     Ok(0)
+}
+
+/// Sends SIGKILL to the process group `pgid` (a worker and the SUMO tools it started), through
+/// kill(1) since the crate has no unsafe code; a group that is gone is no error.
+fn kill_group(pgid: u32) {
+    let _ = Command::new("kill")
+        .args(["-KILL", "--", &format!("-{pgid}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status();
+}
+
+/// How a worker ended, in words (`exit status 1`, `killed by signal 9`).
+fn describe_exit(status: &std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit status {c}"),
+        (None, Some(sig)) => format!("killed by signal {sig}"),
+        _ => status.to_string(),
+    }
+}
+
+/// The last non-empty line of a worker's stderr (an error's message, a traceback's exception).
+fn last_line(stderr: &str) -> Option<String> {
+    let line = stderr.lines().map(str::trim).rfind(|l| !l.is_empty())?;
+    Some(line.strip_prefix("Error: ").unwrap_or(line).to_string())
+}
+
+/// Shard `1, 3` or `2-9`: a list of indices, ranges collapsed.
+fn fmt_indices(v: &[u32]) -> String {
+    match v {
+        [] => String::new(),
+        [one] => one.to_string(),
+        _ if v.windows(2).all(|w| w[1] == w[0] + 1) => format!("{}-{}", v[0], v[v.len() - 1]),
+        _ => v.iter().map(u32::to_string).collect::<Vec<_>>().join(", "),
+    }
+}
+
+/// Deletes the shard files of `dir` whose index passes `pick`.
+fn remove_shard_files(dir: &Path, pick: impl Fn(u32) -> bool) -> anyhow::Result<()> {
+    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let index = name.strip_prefix("shard-").and_then(|r| r.split('.').next()).and_then(|n| n.parse::<u32>().ok());
+        if index.is_some_and(&pick) {
+            std::fs::remove_file(e.path()).with_context(|| format!("deleting {}", e.path().display()))?;
+        }
+    }
+    Ok(())
 }
 
 /// SUMO's scratch files for shard `i` (removed when it is done).

@@ -418,12 +418,64 @@ impl Scenario {
         Self::parse(&text, path)
     }
 
-    /// Parses and validates scenario text; `path` names it in errors.
+    /// Parses and validates scenario text; `path` names it in errors. Every problem of the
+    /// file is reported at once: unknown keys and wrong types (each offending key is set aside
+    /// and the rest parsed again), then the ranges of what parsed.
     pub fn parse(text: &str, path: &Path) -> Result<Scenario> {
         let err = |message: String| SimError::Scenario { path: path.to_path_buf(), message };
-        let scenario: Scenario = toml::from_str(text).map_err(|e| err(e.to_string().trim_end().to_string()))?;
-        scenario.validate().map_err(err)?;
-        Ok(scenario)
+        let mut value: toml::Table = toml::from_str(text).map_err(|e| err(e.to_string().trim_end().to_string()))?;
+        let mut problems = Vec::new();
+        // A required key of the wrong type is set aside and stood in for by a value of some
+        // type that parses, so the rest of the file is still checked (and the stand-in is not).
+        let stand_ins = [
+            toml::Value::Integer(1),
+            toml::Value::Float(1.0),
+            toml::Value::String(String::new()),
+            toml::Value::Boolean(false),
+            toml::Value::Array(Vec::new()),
+        ];
+        let mut standing: std::collections::HashMap<Vec<String>, usize> = Default::default();
+        let mut set_aside: Vec<Vec<String>> = Vec::new();
+        let scenario = loop {
+            match serde_path_to_error::deserialize::<_, Scenario>(toml::Value::Table(value.clone())) {
+                Ok(s) => break Some(s),
+                Err(e) => {
+                    let message = e.inner().to_string();
+                    let mut keys: Vec<String> = e.path().iter().map(|s| s.to_string()).collect();
+                    let named = |prefix: &str| message.strip_prefix(prefix).and_then(|m| m.split('`').next());
+                    if let Some(k) = named("unknown field `").or(named("missing field `"))
+                        && keys.last().is_none_or(|last| last != k)
+                    {
+                        keys.push(k.to_string());
+                    }
+                    let next = standing.get(&keys).copied().or(set_aside.contains(&keys).then_some(0));
+                    if let Some(i) = next
+                        && i < stand_ins.len()
+                    {
+                        insert_key(&mut value, &keys, stand_ins[i].clone());
+                        standing.insert(keys, i + 1);
+                        continue;
+                    }
+                    let line = line_of(text, &keys).map_or(String::new(), |n| format!(" (line {n})"));
+                    problems.push(format!("`{}`{line}: {}", keys.join("."), message.lines().next().unwrap_or("")));
+                    if message.starts_with("missing field") || problems.len() >= 100 || !remove_key(&mut value, &keys) {
+                        break None;
+                    }
+                    set_aside.push(keys);
+                }
+            }
+        };
+        if let Some(s) = &scenario
+            && let Err(ranges) = s.validate()
+        {
+            let stood_in: Vec<String> = standing.keys().map(|k| format!("`{}`", k.join("."))).collect();
+            problems
+                .extend(ranges.split("; ").filter(|p| !stood_in.iter().any(|k| p.starts_with(k))).map(String::from));
+        }
+        match scenario {
+            Some(s) if problems.is_empty() => Ok(s),
+            _ => Err(err(problems.join("; "))),
+        }
     }
 
     /// Checks every value's range and the consistency between keys; the message names the key.
@@ -572,6 +624,52 @@ impl Scenario {
     }
 }
 
+/// The 1-based line where `path`'s key is written: under its table's `[header]` (or at the top
+/// level), the first line starting with the key; `None` where it cannot be found that way
+/// (dotted or inline-table keys).
+fn line_of(text: &str, path: &[String]) -> Option<usize> {
+    let (last, parents) = path.split_last()?;
+    let table = parents.join(".");
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let l = line.trim();
+        if let Some(h) = l.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
+            current = h.trim().to_string();
+        } else if current == table
+            && l.strip_prefix(last.as_str()).is_some_and(|rest| rest.trim_start().starts_with('='))
+        {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+/// Sets the key at `path` of `table` to `v` (its parent tables must exist).
+fn insert_key(table: &mut toml::Table, path: &[String], v: toml::Value) {
+    let Some((last, parents)) = path.split_last() else { return };
+    let mut here = table;
+    for k in parents {
+        match here.get_mut(k) {
+            Some(toml::Value::Table(t)) => here = t,
+            _ => return,
+        }
+    }
+    here.insert(last.clone(), v);
+}
+
+/// Removes the key at `path` (table keys; array indices as numbers) from `table`.
+fn remove_key(table: &mut toml::Table, path: &[String]) -> bool {
+    let Some((last, parents)) = path.split_last() else { return false };
+    let mut here = table;
+    for k in parents {
+        match here.get_mut(k) {
+            Some(toml::Value::Table(t)) => here = t,
+            _ => return false,
+        }
+    }
+    here.remove(last).is_some()
+}
+
 /// Collects every violation so one run reports them all.
 #[derive(Default)]
 struct Checker {
@@ -652,6 +750,24 @@ shards = 1
         assert!(e.contains("scenarios/t.toml"), "{e}");
         assert!(e.contains("vehicles_per_minute"), "{e}");
         assert!(e.contains("line"), "{e}");
+    }
+
+    #[test]
+    fn every_problem_of_a_file_is_reported_at_once() {
+        let text = MINIMAL
+            .replace("[demand]\n", "[demand]\nvehicles_per_minute = 3\n")
+            .replace("lanes = 2", "lanes = \"two\"")
+            .replace("scenes_per_shard = 2", "scenes_per_shard = 2\nshard = 4")
+            .replace("duration_s = 30", "duration_s = -30");
+        let e = parse(&text).unwrap_err().to_string();
+        for want in [
+            "`network.lanes` (line 7): invalid type: string \"two\"",
+            "`demand.vehicles_per_minute` (line 12): unknown field `vehicles_per_minute`",
+            "`output.shard` (line 21): unknown field `shard`",
+            "`simulation.duration_s` = -30 is out of range",
+        ] {
+            assert!(e.contains(want), "{want} missing from: {e}");
+        }
     }
 
     #[test]
