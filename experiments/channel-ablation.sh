@@ -22,7 +22,7 @@ RECIPE=("${LEGACY[@]}" --grid-size 64 --resolution 2 --target-sigma 2 --batch-si
         --val-fold 1 --test-fold 0 --checkpoint-every 1000)
 for variant in all no-road no-obstacles no-lane; do
   flag=()
-  [ "$variant" = all ] || flag=("--$variant")
+  [ "$variant" = all ] || flag=(--drop "${variant#no-}")
   [ -e "$OUT/$variant/best" ] || "$INFER" train --out "$OUT/$variant" "${flag[@]}" "${RECIPE[@]}"
 done
 "$INFER" sweep sweeps/channel-ablation.toml --out "$OUT/sweep"

@@ -83,11 +83,15 @@ fn sequence_folds_and_bad_requests() {
 
 #[test]
 fn the_same_seed_gives_the_same_bytes() {
-    let a = eval_json(&["--predictor", "markov", "--seed", "7"]);
-    let b = eval_json(&["--predictor", "markov", "--seed", "7"]);
+    let a = eval_json(&["--predictor", "markov", "--fold-seed", "7"]);
+    let b = eval_json(&["--predictor", "markov", "--fold-seed", "7"]);
     assert_eq!(a, b);
-    let c = eval_json(&["--predictor", "markov", "--seed", "8"]);
+    let c = eval_json(&["--predictor", "markov", "--fold-seed", "8"]);
     assert_ne!(a["per_fold"], c["per_fold"]);
+    // The bootstrap seed moves the intervals, not the folds or the means.
+    let d = eval_json(&["--predictor", "markov", "--fold-seed", "7", "--bootstrap-seed", "3"]);
+    assert_eq!(a["per_fold"], d["per_fold"]);
+    assert_ne!(a["horizons"], d["horizons"]);
 }
 
 #[test]
@@ -175,4 +179,25 @@ fn per_track_results_average_to_the_table() {
     // A file name that says neither format is refused before scoring.
     let o = infer(&["eval", "--kitti-root", KITTI, "--per-track", "t.txt"]);
     assert!(o.status.code() == Some(2) && stderr(&o).contains("name a .csv or .json file"), "{}", stderr(&o));
+}
+
+#[test]
+fn the_kitti_folder_can_come_from_the_environment_and_any_working_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = std::fs::canonicalize(KITTI).unwrap();
+    let run = |env: Option<&std::path::Path>| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_infer"));
+        c.args(["eval", "--predictor", "cv", "--only-fold", "0", "--bootstrap", "10"]).current_dir(dir.path());
+        if let Some(r) = env {
+            c.env("INFER_KITTI_ROOT", r);
+        }
+        c.env_remove("RUST_LOG").output().unwrap()
+    };
+    let o = run(Some(&root));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("ADE top-1"), "{}", stdout(&o));
+    // Without it, the relative default does not resolve from elsewhere: an error naming the folder.
+    let o = run(None);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("shared/data/kitti"), "{}", stderr(&o));
 }

@@ -63,9 +63,12 @@ pub struct TransferArgs {
     /// Score only this fold.
     #[arg(long, value_name = "FOLD")]
     only_fold: Option<usize>,
-    /// Seed of folds and bootstrap.
+    /// Seed of the fold assignment (as `infer eval --fold-seed`).
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    fold_seed: u64,
+    /// Seed of the bootstrap (as `infer eval --bootstrap-seed`).
+    #[arg(long, default_value_t = 0)]
+    bootstrap_seed: u64,
     /// Also write the check as JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -95,7 +98,8 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     eval.filter = args.filter;
     eval.folds = args.folds;
     eval.only_fold = args.only_fold;
-    eval.seed = args.seed;
+    eval.fold_seed = args.fold_seed;
+    eval.bootstrap_seed = args.bootstrap_seed;
     eval.bootstrap = 200;
     let predictor = super::eval::predictor_from_spec(&args.model, &mut eval)?;
     let (ref_name, shift_name) = (args.train_domain.name(), args.test_domain.name());

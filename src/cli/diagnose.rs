@@ -34,9 +34,9 @@ pub struct DiagnoseArgs {
     /// Tracks to draw rollout strips of (those that travel furthest).
     #[arg(long, default_value_t = 4)]
     strips: usize,
-    /// A TrueType font for the plots' text.
-    #[arg(long, value_name = "FILE", default_value = super::report::DEFAULT_FONT)]
-    font: PathBuf,
+    /// A TrueType font for the plots' text (default: DejaVu Sans, built into the binary).
+    #[arg(long, value_name = "FILE")]
+    font: Option<PathBuf>,
     #[command(flatten)]
     eval: EvalArgs,
 }
@@ -54,7 +54,7 @@ fn per_step(errors: &[infer_eval::metrics::TrackErrors]) -> Vec<f64> {
 
 pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     anyhow::ensure!(args.eval.checkpoint.is_none(), "infer diagnose takes the checkpoint as its argument");
-    super::report::register_font(&args.font)?;
+    super::report::register_font(args.font.as_deref())?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let device = args.eval.device.device()?;
     let (cfg, net) = infer_model::checkpoint::load_net(&args.checkpoint, &device)

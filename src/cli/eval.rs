@@ -43,9 +43,15 @@ pub struct EvalArgs {
     /// K of the top-K metrics (per-step top-K as the paper; minADE_K/minFDE_K over trajectories).
     #[arg(long, short, default_value_t = 5, value_parser = super::at_least_one)]
     pub k: usize,
-    /// Seed of the fold assignment and the bootstrap.
+    /// Seed of the fold assignment (the same as `infer train --fold-seed`).
     #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    pub fold_seed: u64,
+    /// Seed of the bootstrap resampling of the intervals.
+    #[arg(long, default_value_t = 0)]
+    pub bootstrap_seed: u64,
+    /// Seed of the --position-noise draws.
+    #[arg(long, default_value_t = 0)]
+    pub noise_seed: u64,
     /// Bootstrap resamples for the 95% intervals.
     #[arg(long, default_value_t = 1000, value_parser = super::at_least_one)]
     pub bootstrap: usize,
@@ -91,7 +97,7 @@ pub struct EvalArgs {
     #[arg(long, value_enum, default_value_t = InputsArg::Labels)]
     pub inputs: InputsArg,
     /// Sensor noise: Gaussian noise of this many metres on every observed agent position
-    /// (and a quarter of it, in radians, on headings), per frame, seeded by --seed.
+    /// (and a quarter of it, in radians, on headings), per frame, seeded by --noise-seed.
     #[arg(long, default_value_t = 0.0, value_name = "METRES")]
     pub position_noise: f64,
     /// Also write the report as JSON here.
@@ -382,7 +388,9 @@ pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<LoadedScenes> {
     if args.position_noise > 0.0 {
         let base = observed.as_ref().unwrap_or(&scenes);
         observed = Some(
-            base.iter().map(|s| infer_eval::observation::noisy_scene(s, args.position_noise, args.seed)).collect(),
+            base.iter()
+                .map(|s| infer_eval::observation::noisy_scene(s, args.position_noise, args.noise_seed))
+                .collect(),
         );
         name += &format!(" with {} m position noise", args.position_noise);
     }
@@ -470,7 +478,7 @@ pub fn score(
     if let Some(f) = args.only_fold {
         dataset += &format!(", fold {f} only");
     }
-    let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.seed };
+    let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.fold_seed };
     let bar = tracks_bar(episodes.len(), &predictor.name());
     let observed = observed.unwrap_or(scenes);
     let scored = evaluate_observed(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
@@ -483,7 +491,7 @@ pub fn suite_config(args: &EvalArgs) -> SuiteConfig {
     let mut cfg = SuiteConfig::new(args.protocol.into());
     cfg.k = args.k;
     cfg.bootstrap = args.bootstrap;
-    cfg.seed = args.seed;
+    cfg.seed = args.bootstrap_seed;
     cfg
 }
 
@@ -511,10 +519,10 @@ pub fn scored_episodes(
     let mut folds = match fold_reference.filter(|_| split == SplitKind::Trajectories) {
         Some(reference) => {
             let ref_episodes = select_episodes(reference, &filter, &GridSpec::PAPER);
-            let ref_folds = assign_folds(&ref_episodes, args.folds, split, args.seed)?;
+            let ref_folds = assign_folds(&ref_episodes, args.folds, split, args.fold_seed)?;
             carry_folds(reference, &ref_episodes, &ref_folds, scenes, &episodes, args.folds)
         }
-        None => assign_folds(&episodes, args.folds, split, args.seed)?,
+        None => assign_folds(&episodes, args.folds, split, args.fold_seed)?,
     };
     if let Some(only) = args.only_fold {
         anyhow::ensure!(only < args.folds, "--only-fold {only} must be below --folds {}", args.folds);

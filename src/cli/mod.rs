@@ -85,8 +85,10 @@ enum Command {
 /// Where the KITTI folder is.
 #[derive(clap::Args, Debug, Clone)]
 pub struct KittiArgs {
-    /// Folder with the KITTI layout (tracking/training/{label_02,poses,...}, raw/trajectories.json, raw/maps).
-    #[arg(long, value_name = "DIR", default_value = infer_eval::kitti::DEFAULT_ROOT)]
+    /// Folder with the KITTI layout (tracking/training/{label_02,poses,...}, raw/trajectories.json,
+    /// raw/maps). Relative paths are from the working directory; set INFER_KITTI_ROOT once to
+    /// run from anywhere.
+    #[arg(long, value_name = "DIR", env = "INFER_KITTI_ROOT", default_value = infer_eval::kitti::DEFAULT_ROOT)]
     pub kitti_root: PathBuf,
     /// Leave out the raw drives that have no tracking labels (ego = track_0).
     #[arg(long)]

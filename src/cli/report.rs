@@ -17,21 +17,26 @@ pub struct ReportArgs {
     /// Output folder: index.html and its PNGs.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// A TrueType font for the plots' text (default: DejaVu Sans from Debian's fonts-dejavu-core).
-    #[arg(long, value_name = "FILE", default_value = DEFAULT_FONT)]
-    font: PathBuf,
+    /// A TrueType font for the plots' text (default: DejaVu Sans, built into the binary).
+    #[arg(long, value_name = "FILE")]
+    font: Option<PathBuf>,
 }
 
-/// DejaVu Sans from Debian's fonts-dejavu-core.
-pub const DEFAULT_FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+/// DejaVu Sans (assets/, with its licence), so plots look the same on every machine.
+const EMBEDDED_FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
-/// Makes `font` the plots' "sans-serif".
-pub fn register_font(font: &Path) -> anyhow::Result<()> {
-    let bytes = std::fs::read(font).with_context(|| {
-        format!("reading the font {} (install Debian's fonts-dejavu-core or pass --font FILE)", font.display())
-    })?;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
-        .map_err(|_| anyhow::anyhow!("{}: not a TrueType font", font.display()))
+/// Makes `font` (or the embedded DejaVu Sans) the plots' "sans-serif".
+pub fn register_font(font: Option<&Path>) -> anyhow::Result<()> {
+    let bytes: &'static [u8] = match font {
+        None => EMBEDDED_FONT,
+        Some(f) => {
+            let b = std::fs::read(f).with_context(|| format!("reading the font {}", f.display()))?;
+            Box::leak(b.into_boxed_slice())
+        }
+    };
+    let name = font.map_or("the embedded DejaVu Sans".to_string(), |f| f.display().to_string());
+    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+        .map_err(|_| anyhow::anyhow!("{name}: not a TrueType font"))
 }
 
 const W: u32 = 760;
@@ -51,7 +56,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
     let text = std::fs::read_to_string(&args.results).with_context(|| format!("reading {}", args.results.display()))?;
     let results: SweepResults = serde_json::from_str(&text)
         .with_context(|| format!("{}: not the results.json of `infer sweep`", args.results.display()))?;
-    register_font(&args.font)?;
+    register_font(args.font.as_deref())?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
 
     let mut sections = Vec::new();

@@ -49,9 +49,12 @@ pub struct SweepFile {
     pub folds: usize,
     /// Score only this fold (a checkpoint's held-out fold).
     pub only_fold: Option<usize>,
-    /// Seed of folds and bootstrap.
+    /// Seed of the fold assignment of every cell.
     #[serde(default)]
-    pub seed: u64,
+    pub fold_seed: u64,
+    /// Seed of the bootstrap of every cell.
+    #[serde(default)]
+    pub bootstrap_seed: u64,
     /// Bootstrap resamples.
     #[serde(default = "bootstrap")]
     pub bootstrap: usize,
@@ -454,7 +457,8 @@ pub fn plan(sweep: &SweepFile, base: &Path) -> anyhow::Result<Vec<Cell>> {
                             ("--protocol", sweep.protocol.clone()),
                             ("--filter", sweep.filter.clone()),
                             ("--folds", sweep.folds.to_string()),
-                            ("--seed", sweep.seed.to_string()),
+                            ("--fold-seed", sweep.fold_seed.to_string()),
+                            ("--bootstrap-seed", sweep.bootstrap_seed.to_string()),
                             ("--bootstrap", sweep.bootstrap.to_string()),
                         ] {
                             args.extend([k.to_string(), v]);

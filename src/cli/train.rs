@@ -153,6 +153,19 @@ impl Recipe {
     }
 }
 
+/// An input channel `infer train --drop` leaves out.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DropChannel {
+    /// The road surface.
+    Road,
+    /// Lane markings.
+    Lane,
+    /// Obstacles.
+    Obstacles,
+    /// The other vehicles.
+    Vehicles,
+}
+
 /// How a logits map becomes a position, and so what trains it.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PositionArg {
@@ -251,18 +264,10 @@ pub struct TrainArgs {
     /// Adam's epsilon (PyTorch's and the official code's; burn's own default is 1e-5).
     #[arg(long, default_value_t = 1e-8)]
     adam_epsilon: f64,
-    /// Channel ablation: drop the road channel.
-    #[arg(long)]
-    no_road: bool,
-    /// Channel ablation: drop the lane channel.
-    #[arg(long)]
-    no_lane: bool,
-    /// Channel ablation: drop the obstacle channel.
-    #[arg(long)]
-    no_obstacles: bool,
-    /// Channel ablation: drop the other-vehicles channel.
-    #[arg(long)]
-    no_vehicles: bool,
+    /// Channel ablation: train without these input channels (the network does not read them),
+    /// comma-separated; the same spelling as `infer eval --drop`.
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "CHANNEL,...")]
+    drop: Vec<DropChannel>,
     /// Future-information protocol the inputs are built under.
     #[arg(long, value_enum, default_value_t = ProtocolArg::Paper)]
     protocol: ProtocolArg,
@@ -506,17 +511,16 @@ fn training_split(scenes: &[infer_sim::Scene], rec: &DataRecord) -> anyhow::Resu
 
 fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
     let recipe = args.recipe.defaults();
-    let mut removed = Vec::new();
-    for (flag, ch) in [
-        (args.no_road, Channel::Road),
-        (args.no_lane, Channel::Lane),
-        (args.no_obstacles, Channel::Obstacles),
-        (args.no_vehicles, Channel::Vehicles),
-    ] {
-        if flag {
-            removed.push(ch);
-        }
-    }
+    let removed: Vec<Channel> = args
+        .drop
+        .iter()
+        .map(|d| match d {
+            DropChannel::Road => Channel::Road,
+            DropChannel::Lane => Channel::Lane,
+            DropChannel::Obstacles => Channel::Obstacles,
+            DropChannel::Vehicles => Channel::Vehicles,
+        })
+        .collect();
     let channels = ChannelSet::without(&removed);
     let prior = args.prior.unwrap_or(recipe.prior).then(|| {
         PriorConfig::new()
