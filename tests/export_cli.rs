@@ -115,3 +115,25 @@ fn constant_velocity_computed_outside_the_harness_scores_the_cv_table_exactly() 
     let o = infer(&["eval", "--kitti-root", KITTI, "--only-fold", "0", "--predictions", few.to_str().unwrap()]);
     assert!(stderr(&o).contains("no predictions for track (sequence"), "{}", stderr(&o));
 }
+
+#[test]
+fn saved_predictions_rescore_to_the_same_table_and_name_a_model_everywhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let saved = dir.path().join("ctrv.json");
+    let run = |extra: &[&str]| {
+        let mut a = vec!["eval", "--kitti-root", KITTI, "--only-fold", "0", "--bootstrap", "50"];
+        a.extend_from_slice(extra);
+        let o = infer(&a);
+        assert!(o.status.success(), "{}", stderr(&o));
+        stdout(&o).lines().filter(|l| !l.contains("predictor")).collect::<Vec<_>>().join("\n")
+    };
+    let direct = run(&["--model", "ctrv", "--save-predictions", saved.to_str().unwrap()]);
+    let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&saved).unwrap()).unwrap();
+    assert_eq!(f["predictor"], "ctrv");
+    assert_eq!(f["tracks"].as_array().unwrap().len(), 20);
+    // The file is a model: eval and compare read it where they read a baseline or checkpoint.
+    assert_eq!(run(&["--model", saved.to_str().unwrap()]), direct);
+    let o = infer(&["compare", saved.to_str().unwrap(), "ctrv", "--kitti-root", KITTI, "--only-fold", "0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("+0.000 [+0.000, +0.000]"), "{}", stdout(&o));
+}

@@ -120,4 +120,15 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     assert_eq!(o.status.code(), Some(2));
     let o = infer(&["eval", "--kitti-root", root, "--predictor", "infer-skip", "--folds", "4"]);
     assert!(stderr(&o).contains("networks need --checkpoint"), "{}", stderr(&o));
+    // `--model DIR` (the spelling of compare and check) reads the architecture from the
+    // checkpoint and prints the same table as the long form.
+    let table = |model: &[&str]| {
+        let mut a = vec!["eval", "--kitti-root", root, "--folds", "4", "--only-fold", "0", "--bootstrap", "10"];
+        a.extend_from_slice(model);
+        let o = infer(&a);
+        assert!(o.status.success(), "{}", stderr(&o));
+        stdout(&o)
+    };
+    let best_s = best.to_str().unwrap();
+    assert_eq!(table(&["--model", best_s]), table(&["--predictor", "infer-skip", "--checkpoint", best_s]));
 }

@@ -8,12 +8,16 @@
 //!   "first_frame": 217, "trajectories": [[[x, y], ...one per future step], ...ranked]}]}`
 //! * CSV: a header `sequence,vehicle,first_frame,rank,step,x,y`, then one row per position
 //!   (`rank` 0 is the top-1 hypothesis, `step` 0 the first future frame).
+//!
+//! [`Recorder`] writes any predictor's predictions in the JSON form (`infer eval
+//! --save-predictions`), so a run can be rescored, ensembled or plotted elsewhere.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use nalgebra::Point2;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{EvalError, Result};
 use crate::predictor::{Prediction, Predictor, Query};
@@ -27,13 +31,13 @@ pub struct ExternalPredictions {
     tracks: HashMap<Key, Vec<Vec<Point2<f64>>>>,
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 struct JsonFile {
     predictor: Option<String>,
     tracks: Vec<JsonTrack>,
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, Serialize)]
 struct JsonTrack {
     sequence: String,
     vehicle: u32,
@@ -170,5 +174,66 @@ impl Predictor for ExternalPredictions {
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Prediction { trajectories, heatmaps: None })
+    }
+}
+
+/// A predictor that keeps what `inner` predicts, in world metres, for [`Recorder::to_json`].
+pub struct Recorder<'a> {
+    inner: &'a dyn Predictor,
+    seen: Mutex<BTreeMap<Key, Vec<Vec<[f64; 2]>>>>,
+}
+
+impl<'a> Recorder<'a> {
+    /// Records `inner`'s predictions.
+    pub fn new(inner: &'a dyn Predictor) -> Self {
+        Self { inner, seen: Mutex::new(BTreeMap::new()) }
+    }
+
+    /// The recorded predictions as the JSON that [`ExternalPredictions::load`] reads, tracks in
+    /// key order.
+    pub fn to_json(&self) -> String {
+        let seen = self.seen.lock().expect("no panic while recording");
+        let tracks = seen
+            .iter()
+            .map(|((sequence, vehicle, first_frame), t)| JsonTrack {
+                sequence: sequence.clone(),
+                vehicle: *vehicle,
+                first_frame: *first_frame,
+                trajectories: t.clone(),
+            })
+            .collect();
+        let mut text = serde_json::to_string(&JsonFile { predictor: Some(self.inner.name()), tracks })
+            .expect("predictions serialise");
+        text.push('\n');
+        text
+    }
+}
+
+impl Predictor for Recorder<'_> {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+
+    fn predict(&self, q: &Query) -> Result<Prediction> {
+        let p = self.inner.predict(q)?;
+        let ep = q.episode();
+        let world: Vec<Vec<[f64; 2]>> = p
+            .trajectories
+            .iter()
+            .map(|t| {
+                t.iter()
+                    .enumerate()
+                    .map(|(k, local)| {
+                        let w = q.scoring_pose(k).to_world(*local);
+                        [w.x, w.y]
+                    })
+                    .collect()
+            })
+            .collect();
+        self.seen
+            .lock()
+            .expect("no panic while recording")
+            .insert((ep.sequence.clone(), ep.voi.0, ep.first_frame), world);
+        Ok(p)
     }
 }

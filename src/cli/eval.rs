@@ -20,7 +20,13 @@ use super::{DataArgs, write_atomic};
 pub struct EvalArgs {
     #[command(flatten)]
     pub data: DataArgs,
-    /// Which predictor.
+    /// The model, named as every command names one: a baseline (`cv`, `ctrv`, `markov`,
+    /// `frozen`), a checkpoint folder, whose architecture is read from its config.json, or a
+    /// predictions file (`.json` / `.csv`, as --predictions).
+    #[arg(long, value_name = "BASELINE|CHECKPOINT", conflicts_with_all = ["predictor", "checkpoint", "predictions"])]
+    pub model: Option<String>,
+    /// Which predictor (the long form of --model: a baseline, or an architecture with
+    /// --checkpoint, checked against the checkpoint's own).
     #[arg(long, value_enum, default_value_t = PredictorName::Cv)]
     pub predictor: PredictorName,
     /// What the predictor may see of the future (see `infer eval --help`).
@@ -111,6 +117,11 @@ pub struct EvalArgs {
     /// horizon) or `.json` (the same plus the error at every future step).
     #[arg(long, value_name = "FILE.csv|FILE.json")]
     pub per_track: Option<PathBuf>,
+    /// Also write every scored track's predicted positions (world metres, ranked) as the JSON
+    /// that `--predictions` reads, to rescore, ensemble or plot them elsewhere. (For networks
+    /// with likelihood maps the suite scores the maps; the file holds the network's decoding.)
+    #[arg(long, value_name = "FILE.json")]
+    pub save_predictions: Option<PathBuf>,
 }
 
 /// What `--inputs` shows the predictor.
@@ -221,6 +232,9 @@ impl PredictorName {
 
 /// The predictor the arguments ask for: a baseline, or a network loaded from --checkpoint.
 pub fn build_predictor(args: &EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
+    if let Some(m) = &args.model {
+        return predictor_from_spec(m, &mut EvalArgs { model: None, ..args.clone() });
+    }
     if let Some(path) = &args.predictions {
         let p = infer_eval::external::ExternalPredictions::load(path)?;
         anyhow::ensure!(!p.is_empty(), "{}: no tracks", path.display());
@@ -253,7 +267,8 @@ pub fn build_predictor(args: &EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
 }
 
 /// A model named the one way every command names it: a baseline (`cv`, `ctrv`, `markov`,
-/// `frozen`) or a checkpoint folder, whose architecture is read from its `config.json`.
+/// `frozen`), a checkpoint folder, whose architecture is read from its `config.json`, or a file
+/// of predictions made elsewhere (`.json` / `.csv`, see `--predictions`).
 /// Sets `eval.predictor` (and `eval.checkpoint`) to match and builds the predictor.
 pub fn predictor_from_spec(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
     if let Some(b) = PredictorName::from_str(spec, false).ok().filter(|p| p.baseline().is_some()) {
@@ -262,9 +277,14 @@ pub fn predictor_from_spec(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Bo
         return Ok(b.baseline().expect("a baseline"));
     }
     let dir = PathBuf::from(spec);
+    if dir.is_file() && matches!(dir.extension().and_then(|e| e.to_str()), Some("json" | "csv")) {
+        eval.predictions = Some(dir);
+        eval.checkpoint = None;
+        return build_predictor(eval);
+    }
     anyhow::ensure!(
         dir.join("config.json").exists(),
-        "model {spec:?}: neither a baseline (cv, ctrv, markov, frozen) nor a checkpoint folder with config.json"
+        "model {spec:?}: neither a baseline (cv, ctrv, markov, frozen), a checkpoint folder with config.json, nor a predictions file (.json or .csv)"
     );
     let cfg = infer_model::checkpoint::load_config(&dir).with_context(|| format!("reading {}", dir.display()))?;
     eval.predictor = match cfg.model.net.architecture {
@@ -299,27 +319,36 @@ impl From<ProtocolArg> for Protocol {
     }
 }
 
-pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
+pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
     // The file name is checked before scoring, so a typo costs nothing.
-    let per_track = match &args.per_track {
+    let per_track = match args.per_track.clone() {
         None => None,
         Some(p) => match p.extension().and_then(|e| e.to_str()) {
-            Some(ext @ ("csv" | "json")) => Some((p, ext == "csv")),
+            Some(ext @ ("csv" | "json")) => Some((p.clone(), ext == "csv")),
             _ => anyhow::bail!("--per-track {}: name a .csv or .json file", p.display()),
         },
     };
+    // `--model` resolves into --predictor / --checkpoint here, so what follows (the report's
+    // description, the checkpoint's fold) reads the architecture the checkpoint holds.
+    let predictor = match args.model.take() {
+        Some(m) => predictor_from_spec(&m, &mut args)?,
+        None => build_predictor(&args)?,
+    };
     let loaded = load_scenes(&args)?;
-    let predictor = build_predictor(&args)?;
+    let recorder = infer_eval::external::Recorder::new(predictor.as_ref());
     let (report, tracks) = score(
         &args,
         &loaded.name,
         &loaded.scenes,
         loaded.fold_reference.as_deref(),
         loaded.observed.as_deref(),
-        predictor.as_ref(),
+        &recorder,
     )?;
     print!("{}", report.to_table());
     write_outputs(&args, &report)?;
+    if let Some(path) = &args.save_predictions {
+        write_atomic(path, &recorder.to_json())?;
+    }
     if let Some((path, csv)) = per_track {
         let horizons = suite_config(&args).horizons_s;
         let text = if csv {
@@ -331,7 +360,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
                 "tracks": tracks,
             }))?
         };
-        write_atomic(path, &text)?;
+        write_atomic(&path, &text)?;
     }
     Ok(0)
 }
