@@ -127,6 +127,68 @@ fn imported_recordings_are_a_dataset_that_every_command_reads() {
     let o = infer(&["data", "validate", file.to_str().unwrap()]);
     assert!(stdout(&o).contains("scene.json: frames[2].agents[1].length: footprint"), "{}", stdout(&o));
 
+    // Training, the network's diagnosis and the transfer gate read it too: a short run on the
+    // left-hand set, its per-step curves, and the gate from the left-hand set to the mirrored one.
+    let run = dir.path().join("run");
+    let o = infer(&[
+        "train",
+        "--data",
+        lh.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--grid-size",
+        "16",
+        "--resolution",
+        "8",
+        "--epochs",
+        "1",
+        "--folds",
+        "3",
+        "--val-fold",
+        "1",
+        "--test-fold",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("training infer-skip on"), "{}", stderr(&o));
+    let best = run.join("best");
+    let diag = dir.path().join("diag");
+    let o = infer(&[
+        "diagnose",
+        best.to_str().unwrap(),
+        "--data",
+        lh.to_str().unwrap(),
+        "--folds",
+        "3",
+        "--only-fold",
+        "0",
+        "--out",
+        diag.to_str().unwrap(),
+        "--strips",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(diag.join("per-step.png").exists() && diag.join("per-step.json").exists());
+    let o = infer(&[
+        "check",
+        "transfer",
+        "--model",
+        "cv",
+        "--data",
+        lh.to_str().unwrap(),
+        "--test-data",
+        rh.to_str().unwrap(),
+        "--train-domain",
+        "lht",
+        "--test-domain",
+        "rht",
+        "--protocol",
+        "strict",
+        "--max-ratio",
+        "1.0001",
+    ]);
+    assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
+
     // Importing over an existing dataset needs --force.
     let o = import("left", &lh);
     assert_eq!(o.status.code(), Some(2));

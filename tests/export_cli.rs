@@ -56,6 +56,17 @@ fn constant_velocity_computed_outside_the_harness_scores_the_cv_table_exactly() 
     let (fwd, left) = (dx * h.cos() + dy * h.sin(), -dx * h.sin() + dy * h.cos());
     assert_eq!((peak % 16, peak / 16), ((fwd / 8.0) as usize, (8.0 - left / 8.0) as usize), "grid convention");
 
+    // Python's safetensors reader (the one behind `safetensors.torch.load_file`) sees the same.
+    let py = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
+    let script = "import sys; from safetensors.numpy import load_file; t = load_file(sys.argv[1]); \
+                  print(len(t), list(t['ep00000/observed'].shape), t['ep00000/labels'].dtype)";
+    let o = std::process::Command::new(&py)
+        .args(["-c", script, out.join("episodes.safetensors").to_str().unwrap()])
+        .output()
+        .expect("the project's .venv (bash .ci/setup) has Python with safetensors");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), format!("60 [{obs}, 5, 16, 16] float32"));
+
     // Constant velocity from the exported states (0.5 s baseline), written as world positions.
     let tracks: Vec<serde_json::Value> = episodes
         .iter()

@@ -65,6 +65,13 @@ pub enum Recipe {
     /// mirror augmentation; batch 4, lr 3e-4, 3 epochs, the first 15 observed steps warm-up
     /// only (`models/infer-skip-cv-prior-kitti-64`; it ties constant velocity).
     CvPrior,
+    /// The paper's network and inputs trained the way that works here
+    /// (`models/infer-skip-paper-network-kitti-64`): INFER-Skip with the official transposed
+    /// decoder reading only the paper's five channels (no prior channels), trained as
+    /// mean-position (the spatial softmax's expected position by its distance to the truth
+    /// plus 0.1 times the cross-entropy, a clean Gaussian fed back, Adam epsilon 1e-8), every
+    /// run of at least 3 s, mirror augmentation; batch 4, lr 1e-3, 9 epochs.
+    PaperNetwork,
     /// The official INFER-Skip training, as its saved args show it (at 64 x 64 x 2 m on CPU):
     /// the paper's five channels, MSE on likelihood maps with labels scaled by H x W, the
     /// official init, the min-max normalised output fed back, Adam epsilon 1e-8, lr 1e-4,
@@ -106,6 +113,13 @@ impl Recipe {
                 train_filter: FilterArg::Loose,
                 window_stride_s: 4.0,
                 ..Recipe::CvPrior.defaults()
+            },
+            Recipe::PaperNetwork => RecipeDefaults {
+                prior: false,
+                turn_channel: false,
+                upsampling: UpsamplingArg::Transposed,
+                epochs: 9,
+                ..Recipe::MeanPosition.defaults()
             },
             Recipe::CvPrior => RecipeDefaults {
                 grid_size: 64,
