@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The committed KITTI checkpoints and every table of their model cards: the best network
-# (the mean-position recipe, `infer train`'s default), the cv-prior network and the
-# paper-faithful INFER-Skip (`--recipe paper`), both 64 x 64 cells of 2 m, validation fold 1,
+# (the mean-position recipe, `infer train`'s default), the cv-prior network, the paper's network
+# trained the way that works here (`--recipe paper-network`) and the official training
+# (`--recipe paper`), all 64 x 64 cells of 2 m, validation fold 1,
 # fold 0 held out; then each scored on fold 0 under both protocols, compared track by track
 # with constant velocity and the copy solution, and diagnosed (per-step curves, rollout strips).
 # Training is long on 2 cores (see the model cards for the measured times); a run that is
@@ -18,11 +19,12 @@ train() { # name, flags...
 }
 train mean-position
 train cv-prior --recipe cv-prior
+train paper-network --recipe paper-network
 train paper --recipe paper --epochs 8 --curriculum-epochs 3
-for name in mean-position cv-prior paper; do
+for name in mean-position cv-prior paper-network paper; do
   ckpt="$OUT/$name/best"
   for protocol in paper strict; do
-    "$INFER" eval --predictor infer-skip --checkpoint "$ckpt" --only-fold 0 --protocol "$protocol" \
+    "$INFER" eval --model "$ckpt" --only-fold 0 --protocol "$protocol" \
       --markdown "$OUT/$name/eval-$protocol.md"
     for base in cv frozen; do
       "$INFER" compare "$ckpt" "$base" --only-fold 0 --protocol "$protocol" --markdown "$OUT/$name/vs-$base-$protocol.md"

@@ -175,7 +175,24 @@ fn a_killed_worker_stops_its_sumo_tools_cleans_up_and_says_so_in_one_line() {
     assert!(left.is_empty(), "left behind: {left:?}");
     std::thread::sleep(std::time::Duration::from_millis(200));
     assert_eq!(processes_mentioning(&out.display().to_string()), Vec::<String>::new(), "processes left running");
-    // The rerun makes both shards.
+    // An interrupted run (Ctrl-C, SIGTERM) stops its workers too, though they have their own
+    // process groups; the rerun clears what they left and makes both shards.
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_infer"))
+        .args(["generate", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shards", "2", "--jobs", "1"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while processes_mentioning(&worker).is_empty() {
+        assert!(started.elapsed().as_secs() < 120, "the worker never started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(std::process::Command::new("kill").args(["-INT", &run.id().to_string()]).status().unwrap().success());
+    let o = run.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130));
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    assert_eq!(processes_mentioning(&out.display().to_string()), Vec::<String>::new(), "workers left running");
     let log = generate("town-grid-rht", &out, &["--shards", "2", "--jobs", "1"]);
     assert!(log.contains("2 shards (2 new)"), "{log}");
 }

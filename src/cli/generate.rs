@@ -10,7 +10,7 @@ use std::io::BufRead;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::mpsc;
+use std::sync::{Mutex, mpsc};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -40,6 +40,30 @@ pub struct GenerateArgs {
     /// is unreadable, or shrink it to --shards.
     #[arg(long)]
     force: bool,
+}
+
+/// Process groups of the running workers, for the interrupt handler.
+static WORKER_GROUPS: Mutex<Vec<u32>> = Mutex::new(Vec::new());
+
+/// Workers lead their own process groups, so that a failed one can be stopped with the SUMO
+/// tools it started; that also keeps the terminal's Ctrl-C from reaching them, so the parent
+/// forwards it (and SIGTERM). What they leave behind is cleared by the next run.
+fn forward_interrupts() {
+    let _ = ctrlc::try_set_handler(|| {
+        for pgid in WORKER_GROUPS.lock().map(|g| g.clone()).unwrap_or_default() {
+            kill_group(pgid);
+        }
+        std::process::exit(130);
+    });
+}
+
+fn track_group(pgid: u32, running: bool) {
+    if let Ok(mut g) = WORKER_GROUPS.lock() {
+        g.retain(|p| *p != pgid);
+        if running {
+            g.push(pgid);
+        }
+    }
 }
 
 pub fn default_jobs() -> usize {
@@ -147,6 +171,7 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     let started = Instant::now();
+    forward_interrupts();
     let (tx, rx) = mpsc::channel::<(u32, Option<WorkerMessage>)>();
     let exe = std::env::current_exe().context("locating the infer executable")?;
     let mut queue = pending.clone().into_iter();
@@ -172,6 +197,7 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
                 .process_group(0)
                 .spawn()
                 .context("starting a generate worker")?;
+            track_group(child.id(), true);
             let out = child.stdout.take().expect("piped");
             let tx = tx.clone();
             std::thread::spawn(move || {
@@ -209,6 +235,7 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
                 let (_, child, _) = running.remove(slot);
                 let pid = child.id();
                 let output = child.wait_with_output().context("waiting for a generate worker")?;
+                track_group(pid, false);
                 if !output.status.success() {
                     // A worker that died (killed, out of memory) leaves the SUMO tools it
                     // started running in its group.
