@@ -271,16 +271,25 @@ pub fn build_predictor(args: &EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
 /// of predictions made elsewhere (`.json` / `.csv`, see `--predictions`).
 /// Sets `eval.predictor` (and `eval.checkpoint`) to match and builds the predictor.
 pub fn predictor_from_spec(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
+    resolve_model(spec, eval)?;
+    build_predictor(eval)
+}
+
+/// Sets `eval.predictor`, `eval.checkpoint` and `eval.predictions` to what the model name
+/// `spec` means (see [`predictor_from_spec`]), without loading anything but a checkpoint's
+/// config.
+pub fn resolve_model(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<()> {
+    eval.model = None;
     if let Some(b) = PredictorName::from_str(spec, false).ok().filter(|p| p.baseline().is_some()) {
         eval.predictor = b;
         eval.checkpoint = None;
-        return Ok(b.baseline().expect("a baseline"));
+        return Ok(());
     }
     let dir = PathBuf::from(spec);
     if dir.is_file() && matches!(dir.extension().and_then(|e| e.to_str()), Some("json" | "csv")) {
         eval.predictions = Some(dir);
         eval.checkpoint = None;
-        return build_predictor(eval);
+        return Ok(());
     }
     anyhow::ensure!(
         dir.join("config.json").exists(),
@@ -293,7 +302,7 @@ pub fn predictor_from_spec(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Bo
         infer_model::Architecture::EncoderDecoder => PredictorName::EncoderDecoder,
     };
     eval.checkpoint = Some(dir);
-    build_predictor(eval)
+    Ok(())
 }
 
 pub fn filter_of(f: FilterArg) -> EpisodeFilter {

@@ -256,12 +256,27 @@ fn matrix_plot(results: &SweepResults, path: &Path) -> anyhow::Result<()> {
     })
 }
 
+/// What a cell's trajectory figures are re-predicted under: the cell's own arguments and
+/// protocol, and for a checkpoint the fold it was trained without (never its training tracks).
+fn figure_setup(args: &[String]) -> anyhow::Result<(super::eval::EvalArgs, infer_eval::Protocol)> {
+    let mut eval = super::eval::EvalArgs::from_argv(args).context("re-reading a cell's arguments")?;
+    if let Some(m) = eval.model.clone() {
+        super::eval::resolve_model(&m, &mut eval)?;
+    }
+    if let (None, Some(dir)) = (eval.only_fold, &eval.checkpoint) {
+        let cfg = infer_model::checkpoint::load_config(dir).with_context(|| format!("reading {}", dir.display()))?;
+        eval.only_fold = cfg.data.and_then(|d| d.test_fold.filter(|_| d.folds == eval.folds));
+    }
+    let protocol = eval.protocol.into();
+    Ok((eval, protocol))
+}
+
 /// Paper-Fig.-3-style figures: for each model, the two test-set tracks that move farthest, drawn
 /// on the grid of their last observed frame (paper grid, 0.25 m cells): past positions white,
 /// the ground-truth future green, the top-K predicted trajectories in colour (top-1 thickest),
 /// and a 10 m scale bar. Predictions are re-run from each model's first cell.
 fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<(String, String)>> {
-    use infer_eval::{Protocol, Query};
+    use infer_eval::Query;
     use infer_sim::{GridSpec, Rasterizer};
     let spec = GridSpec::PAPER;
     let raster = Rasterizer::new(spec);
@@ -272,18 +287,11 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
             continue;
         }
         seen.push(c.cell.model.clone());
-        let mut eval = super::eval::EvalArgs::from_argv(&c.cell.args).context("re-reading a cell's arguments")?;
-        // A checkpoint's figures come from the fold it was trained without, never its training tracks.
-        if let (None, Some(dir)) = (eval.only_fold, &eval.checkpoint) {
-            let cfg =
-                infer_model::checkpoint::load_config(dir).with_context(|| format!("reading {}", dir.display()))?;
-            eval.only_fold = cfg.data.and_then(|d| d.test_fold.filter(|_| d.folds == eval.folds));
-        }
+        let (eval, protocol) = figure_setup(&c.cell.args)?;
         let super::eval::LoadedScenes { scenes, name: dataset, fold_reference, .. } = super::eval::load_scenes(&eval)?;
         let predictor = super::eval::build_predictor(&eval)?;
-        // The tracks and protocol the cell was scored on.
+        // The tracks the cell was scored on.
         let (mut episodes, _) = super::eval::scored_episodes(&eval, &scenes, fold_reference.as_deref())?;
-        let protocol: Protocol = eval.protocol.into();
         episodes.sort_by(|a, b| b.travel(&scenes).total_cmp(&a.travel(&scenes)));
         for (n, ep) in episodes.iter().take(2).enumerate() {
             let scene = &scenes[ep.scene];
@@ -380,4 +388,27 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
     }
     html += "</table>\n</body>\n</html>\n";
     html
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use infer_eval::Protocol;
+
+    #[test]
+    fn figures_use_the_cells_protocol_and_a_checkpoints_held_out_fold() {
+        let ckpt = concat!(env!("CARGO_MANIFEST_DIR"), "/models/infer-skip-mean-position-kitti-64");
+        for (name, want) in [("paper", Protocol::Paper), ("strict", Protocol::Strict)] {
+            for model in [vec!["--model", ckpt], vec!["--predictor", "infer-skip", "--checkpoint", ckpt]] {
+                let mut args: Vec<String> = model.iter().map(|s| s.to_string()).collect();
+                args.extend(["--protocol".to_string(), name.to_string()]);
+                let (eval, protocol) = figure_setup(&args).unwrap();
+                assert_eq!(protocol, want, "{args:?}");
+                assert_eq!(eval.only_fold, Some(0), "{args:?}: the checkpoint's held-out fold");
+            }
+        }
+        // A baseline has no training tracks: every fold stays.
+        let (eval, _) = figure_setup(&["--model".to_string(), "cv".to_string()]).unwrap();
+        assert_eq!(eval.only_fold, None);
+    }
 }
