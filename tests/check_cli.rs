@@ -70,3 +70,33 @@ fn unusable_requests_are_errors_not_verdicts() {
         assert!(stderr(&o).contains(msg), "{a:?}: {}", stderr(&o));
     }
 }
+
+/// The bounds `.ci/run` gates the committed learned model with.
+const CI_GATE: [&str; 4] = ["--max-ratio", "1.15", "--max-gap", "0.08"];
+
+#[test]
+fn the_ci_gate_passes_the_learned_model_and_fails_a_right_hand_biased_one() {
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/models/infer-skip-mean-position-kitti-64");
+    let gate = |m: &str| {
+        let mut a = vec!["check", "transfer", "--kitti-root", KITTI, "--model", m, "--only-fold", "0"];
+        a.extend_from_slice(&["--train-domain", "rht", "--test-domain", "lht"]);
+        a.extend_from_slice(&CI_GATE);
+        infer(&a)
+    };
+    let o = gate(model);
+    assert_eq!(o.status.code(), Some(0), "{}{}", stdout(&o), stderr(&o));
+    // A model with right-hand habits: the network's right-hand predictions, replayed on the
+    // left-hand (mirrored) scenes. The gate must fail it, with the reason.
+    let dir = tempfile::tempdir().unwrap();
+    let habits = dir.path().join("right-hand-habits.json");
+    let o = infer(
+        &["eval", "--kitti-root", KITTI, "--model", model, "--only-fold", "0", "--save-predictions"]
+            .into_iter()
+            .chain([habits.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = gate(habits.to_str().unwrap());
+    assert_eq!(o.status.code(), Some(1), "{}{}", stdout(&o), stderr(&o));
+    assert!(stdout(&o).contains("FAIL: at 1 s ADE is"), "{}", stdout(&o));
+}
