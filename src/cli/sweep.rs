@@ -26,8 +26,8 @@ pub struct SweepArgs {
     /// Cells evaluated at once (one process each).
     #[arg(long, short, default_value_t = super::generate::default_jobs(), value_parser = super::at_least_one)]
     jobs: usize,
-    /// Ignore the cache (after changing the code; the cache key covers the sweep settings,
-    /// the data manifests, the checkpoint files and the version, not the binary).
+    /// Ignore the cache and score every cell again (rarely needed: the cache key covers the
+    /// sweep settings, the data's content, the checkpoint files and the running binary).
     #[arg(long)]
     recompute: bool,
 }
