@@ -189,6 +189,27 @@ fn imported_recordings_are_a_dataset_that_every_command_reads() {
     ]);
     assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
 
+    // A sweep over both imported sets, and its report.
+    let sweep = dir.path().join("sweep.toml");
+    std::fs::write(
+        &sweep,
+        "name = \"imported\"\nprotocol = \"strict\"\nfilter = \"paper\"\nfolds = 3\nbootstrap = 20\n\
+         [[model]]\nname = \"cv\"\nbaseline = \"cv\"\ndomain = \"lht\"\n\
+         [[test_set]]\nname = \"lh\"\ndata = \"lh\"\n[[test_set]]\nname = \"rh\"\ndata = \"rh\"\n\
+         [axes]\nhandedness = [\"lht\", \"rht\"]\n",
+    )
+    .unwrap();
+    let sweep_out = dir.path().join("sweep-out");
+    let o = infer(&["sweep", sweep.to_str().unwrap(), "--out", sweep_out.to_str().unwrap(), "--jobs", "1"]);
+    assert!(o.status.success(), "{}{}", stdout(&o), stderr(&o));
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sweep_out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["cells"].as_array().unwrap().len(), 4, "2 test sets x 2 handednesses");
+    let report = dir.path().join("report");
+    let o = infer(&["report", sweep_out.join("results.json").to_str().unwrap(), "--out", report.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(report.join("index.html").exists());
+
     // Importing over an existing dataset needs --force.
     let o = import("left", &lh);
     assert_eq!(o.status.code(), Some(2));
