@@ -14,7 +14,11 @@ use super::{KittiArgs, write_atomic};
 pub struct TrackArgs {
     #[command(flatten)]
     kitti: KittiArgs,
-    /// The predictor to associate with (constant velocity is always run beside it).
+    /// The model to associate with, named as everywhere: a baseline or a checkpoint folder
+    /// (constant velocity is always run beside it).
+    #[arg(long, value_name = "BASELINE|CHECKPOINT", conflicts_with_all = ["predictor", "checkpoint"])]
+    model: Option<String>,
+    /// The predictor to associate with (the long form of --model).
     #[arg(long, value_enum, default_value_t = PredictorName::Cv)]
     predictor: PredictorName,
     /// Checkpoint folder for a network predictor.
@@ -40,7 +44,16 @@ pub struct TrackArgs {
     json: Option<PathBuf>,
 }
 
-pub fn run(args: TrackArgs) -> anyhow::Result<i32> {
+pub fn run(mut args: TrackArgs) -> anyhow::Result<i32> {
+    if let Some(m) = args.model.take() {
+        let mut e = EvalArgs::defaults();
+        super::eval::resolve_model(&m, &mut e)?;
+        anyhow::ensure!(
+            e.predictions.is_none(),
+            "--model {m}: tracking re-predicts from each frame, a predictions file cannot"
+        );
+        (args.predictor, args.checkpoint) = (e.predictor, e.checkpoint);
+    }
     anyhow::ensure!(
         args.horizon > 0.0 && args.gate > 0.0 && args.truth_match > 0.0,
         "--horizon, --gate and --truth-match must be positive"
