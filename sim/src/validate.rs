@@ -84,6 +84,49 @@ fn unknown_keys(given: &Value, known: &Value, at: &str, out: &mut Vec<Problem>) 
     }
 }
 
+/// What `infer data validate` reports for one path: how many scenes it holds and every problem,
+/// each with where it is (`scene 3 (s1)`, `scenes[0]`, or nothing for a single document).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct PathReport {
+    /// Scenes read.
+    pub scenes: usize,
+    /// `(where, problem)`, in order.
+    pub problems: Vec<(String, Problem)>,
+}
+
+/// Validates a scene document (`.json`), a shard (`.json.gz`) or a dataset folder (its manifest
+/// and every shard, hash-checked). An unreadable file is an error; a readable one with problems
+/// is a report listing them.
+pub fn validate_path(path: &Path) -> Result<PathReport> {
+    let mut r = PathReport::default();
+    let check = |at: String, scene: &Scene, r: &mut PathReport| {
+        r.problems.extend(scene_problems(scene).into_iter().map(|p| (at.clone(), p)));
+        r.scenes += 1;
+    };
+    if path.is_dir() {
+        let (manifest, scenes) = crate::synth::load_dataset(path)?;
+        for (i, s) in scenes.iter().enumerate() {
+            check(format!("scene {i} ({})", s.provenance.sequence), s, &mut r);
+        }
+        if scenes.iter().any(|s| s.handedness != manifest.handedness) {
+            let p = Problem { at: "manifest.handedness".into(), message: "differs from a scene's".into() };
+            r.problems.push((String::new(), p));
+        }
+    } else if path.to_string_lossy().ends_with(".json.gz") {
+        let shard = crate::synth::shard::read_shard(path, None)?;
+        for (i, s) in shard.scenes.iter().enumerate() {
+            check(format!("scenes[{i}]"), s, &mut r);
+        }
+    } else {
+        let text = std::fs::read_to_string(path).map_err(crate::error::io_err(path))?;
+        match parse_scene(path, &text)? {
+            Ok(scene) => check(String::new(), &scene, &mut r),
+            Err(p) => r.problems.extend(p.into_iter().map(|p| (String::new(), p))),
+        }
+    }
+    Ok(r)
+}
+
 /// What the schema cannot check: every problem of `scene`, in document order.
 pub fn scene_problems(scene: &Scene) -> Vec<Problem> {
     let mut out = Vec::new();

@@ -186,50 +186,17 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
 
 /// `infer data validate`: every problem of every path, then the exit code (1 if any).
 fn validate(paths: &[PathBuf]) -> anyhow::Result<i32> {
-    use infer_sim::validate::{Problem, parse_scene, scene_problems};
     let mut failed = 0;
     for path in paths {
-        let mut problems: Vec<(String, Problem)> = Vec::new();
-        let mut scenes = 0;
-        let mut check = |prefix: String, scene: &Scene| {
-            problems.extend(scene_problems(scene).into_iter().map(|p| (prefix.clone(), p)));
-        };
-        if path.is_dir() {
-            let (manifest, all) = infer_sim::synth::load_dataset(path)?;
-            for (i, s) in all.iter().enumerate() {
-                check(format!("scene {i} ({})", s.provenance.sequence), s);
-            }
-            scenes = all.len();
-            if all.iter().any(|s| s.handedness != manifest.handedness) {
-                problems.push((
-                    String::new(),
-                    Problem { at: "manifest.handedness".into(), message: "differs from a scene's".into() },
-                ));
-            }
-        } else if path.to_string_lossy().ends_with(".json.gz") {
-            let shard = infer_sim::synth::shard::read_shard(path, None)?;
-            for (i, s) in shard.scenes.iter().enumerate() {
-                check(format!("scenes[{i}]"), s);
-            }
-            scenes = shard.scenes.len();
-        } else {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            match parse_scene(path, &text)? {
-                Ok(scene) => {
-                    check(String::new(), &scene);
-                    scenes = 1;
-                }
-                Err(p) => problems.extend(p.into_iter().map(|p| (String::new(), p))),
-            }
+        let r = infer_sim::validate::validate_path(path)?;
+        if r.problems.is_empty() {
+            println!("{}: ok ({})", path.display(), super::train::plural(r.scenes, "scene"));
+            continue;
         }
-        if problems.is_empty() {
-            println!("{}: ok ({scenes} scene{})", path.display(), if scenes == 1 { "" } else { "s" });
-        } else {
-            failed += 1;
-            for (prefix, p) in &problems {
-                let sep = if prefix.is_empty() { String::new() } else { format!("{prefix}: ") };
-                println!("{}: {sep}{p}", path.display());
-            }
+        failed += 1;
+        for (at, p) in &r.problems {
+            let sep = if at.is_empty() { String::new() } else { format!("{at}: ") };
+            println!("{}: {sep}{p}", path.display());
         }
     }
     Ok(if failed == 0 { 0 } else { 1 })

@@ -490,7 +490,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
 }
 
 /// `1 epoch`, `2 epochs`.
-fn plural(n: usize, noun: &str) -> String {
+pub fn plural(n: usize, noun: &str) -> String {
     if n == 1 { format!("1 {noun}") } else { format!("{n} {noun}s") }
 }
 
