@@ -67,7 +67,7 @@ pub fn track_horizon(e: &TrackErrors, n: usize) -> Option<TrackHorizon> {
 }
 
 /// A mean with its 95% bootstrap percentile interval.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct Estimate {
     /// Mean over tracks.
     pub mean: f64,

@@ -1,6 +1,6 @@
 //! [`AdeReport`]: the suite's result, as a table for people, JSON for machines and Markdown.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::episodes::{EpisodeFilter, SplitKind};
 use crate::metrics::Estimate;
@@ -8,7 +8,7 @@ use crate::predictor::Protocol;
 use crate::setup::{DataDescription, SuiteConfig};
 
 /// Pooled metrics at one horizon, with 95% bootstrap intervals over tracks.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HorizonRow {
     /// Horizon in seconds.
     pub horizon_s: f64,
@@ -33,7 +33,7 @@ pub struct HorizonRow {
 }
 
 /// Per-fold means (no intervals: folds are small).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FoldRow {
     /// Fold index.
     pub fold: usize,
@@ -46,7 +46,7 @@ pub struct FoldRow {
 }
 
 /// The result of one run of the ADE suite.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AdeReport {
     /// Predictor name.
     pub predictor: String,
@@ -89,7 +89,7 @@ pub struct AdeReport {
 
 /// A histogram of per-step errors in bins of `bin_m` metres from 0; the last bin holds
 /// everything at or beyond `bin_m * (counts.len() - 1)`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ErrorHistogram {
     /// Bin width, metres.
     pub bin_m: f64,

@@ -325,6 +325,14 @@ mod tests {
     }
 
     #[test]
+    fn a_report_reads_back_from_its_json() {
+        // The sweep reads each cell's report back as an AdeReport, not field by field.
+        let r = run(1.5, Protocol::Paper);
+        let back: AdeReport = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(back, r);
+    }
+
+    #[test]
     fn horizons_use_each_tracks_own_frame_rate() {
         let scenes = [scene_at(10.0), scene_at(5.0)];
         let eps = select_episodes(&scenes, &EpisodeFilter::PAPER, &GridSpec::PAPER);

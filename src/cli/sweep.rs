@@ -303,24 +303,19 @@ pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
     let mut results = Vec::new();
     for c in &cells {
         let path = cache.join(format!("{}.json", c.key));
-        let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path)?)
-            .with_context(|| format!("reading {}", path.display()))?;
-        let horizons = report["horizons"]
-            .as_array()
-            .context("a report without horizons")?
+        let report: infer_eval::AdeReport = serde_json::from_str(&std::fs::read_to_string(&path)?)
+            .with_context(|| format!("reading {} (an ADE report)", path.display()))?;
+        let horizons = report
+            .horizons
             .iter()
             .map(|h| CellHorizon {
-                horizon_s: h["horizon_s"].as_f64().unwrap_or(f64::NAN),
-                n: h["n_tracks"].as_u64().unwrap_or(0),
-                ade: h["ade"]["mean"].as_f64().unwrap_or(f64::NAN),
-                ci: (h["ade"]["ci_low"].as_f64().unwrap_or(f64::NAN), h["ade"]["ci_high"].as_f64().unwrap_or(f64::NAN)),
+                horizon_s: h.horizon_s,
+                n: h.n_tracks as u64,
+                ade: h.ade.mean,
+                ci: (h.ade.ci_low, h.ade.ci_high),
             })
             .collect();
-        let hist = &report["step_errors"];
-        let step_errors = (
-            hist["bin_m"].as_f64().unwrap_or(0.25),
-            hist["counts"].as_array().map(|v| v.iter().filter_map(|c| c.as_u64()).collect()).unwrap_or_default(),
-        );
+        let step_errors = (report.step_errors.bin_m, report.step_errors.counts.clone());
         let cached = !todo.iter().any(|t| t.key == c.key);
         results.push(CellResult { cell: c.clone(), cached, horizons, step_errors });
     }
