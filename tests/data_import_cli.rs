@@ -9,25 +9,20 @@ use common::*;
 
 const FIXTURES: &str = "tests/fixtures/import";
 
+/// `infer data import` of a tracks table (and a map) at 10 Hz in `side`-hand traffic.
+fn import_table(csv: &str, map: Option<&str>, side: &str, out: &Path) -> std::process::Output {
+    let mut args = vec!["data", "import", "--format", "tracks-csv", csv, "--frame-rate", "10", "--handedness", side];
+    if let Some(m) = map {
+        args.extend(["--map", m]);
+    }
+    args.extend(["--out", out.to_str().unwrap()]);
+    infer(&args)
+}
+
+/// The committed fixture of `side`-hand traffic with its map.
 fn import(side: &str, out: &Path) -> std::process::Output {
-    let name = format!("{side}-hand");
-    let csv = format!("{FIXTURES}/{name}.csv");
-    let map = format!("{FIXTURES}/{name}.geojson");
-    infer(&[
-        "data",
-        "import",
-        "--format",
-        "tracks-csv",
-        &csv,
-        "--map",
-        &map,
-        "--frame-rate",
-        "10",
-        "--handedness",
-        side,
-        "--out",
-        out.to_str().unwrap(),
-    ])
+    let name = format!("{FIXTURES}/{side}-hand");
+    import_table(&format!("{name}.csv"), Some(&format!("{name}.geojson")), side, out)
 }
 
 /// The ADE rows of `infer eval` (its table, without the header naming the dataset).
@@ -224,20 +219,7 @@ fn a_bad_table_is_refused_with_its_line_and_leaves_nothing() {
     let mut lines: Vec<String> = good.lines().map(String::from).collect();
     lines[7] = lines[7].replacen(",car,", ",boat,", 1);
     std::fs::write(&csv, lines.join("\n")).unwrap();
-    let out = dir.path().join("ds");
-    let o = infer(&[
-        "data",
-        "import",
-        "--format",
-        "tracks-csv",
-        csv.to_str().unwrap(),
-        "--frame-rate",
-        "10",
-        "--handedness",
-        "left",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = import_table(csv.to_str().unwrap(), None, "left", &dir.path().join("ds"));
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("t.csv: line 8: unknown class `boat`"), "{}", stderr(&o));
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();

@@ -46,7 +46,7 @@ use crate::scene::{
     VectorLayer,
 };
 use crate::synth::shard::{
-    FORMAT, MANIFEST, Manifest, ShardEntry, ShardFile, sha256_hex, write_atomic, write_manifest, write_shard,
+    FORMAT, Manifest, ShardEntry, ShardFile, sha256_hex, write_atomic, write_manifest, write_shard,
 };
 
 /// What the tracks table does not say itself.
@@ -92,27 +92,28 @@ pub fn parse_tracks_csv(path: &Path, text: &str, opts: &TracksCsvOptions) -> Res
         return Err(bad(path, format!("frame rate {} Hz must be a positive number", opts.frame_rate)));
     }
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (_, header) = lines.next().ok_or_else(|| bad(path, "empty file: expected a header line"))?;
+    let (header_at, header) = lines.next().ok_or_else(|| bad(path, "empty file: expected a header line"))?;
+    let hl = header_at + 1;
     let names: Vec<String> = header.split(',').map(|s| s.trim().to_ascii_lowercase()).collect();
     let mut col: HashMap<&str, usize> = HashMap::new();
     for (i, n) in names.iter().enumerate() {
         let Some(known) = COLUMNS.iter().find(|c| **c == n.as_str()) else {
-            return Err(bad(path, format!("line 1: unknown column `{n}` (columns: {})", COLUMNS.join(", "))));
+            return Err(bad(path, format!("line {hl}: unknown column `{n}` (columns: {})", COLUMNS.join(", "))));
         };
         if col.insert(known, i).is_some() {
-            return Err(bad(path, format!("line 1: column `{n}` given twice")));
+            return Err(bad(path, format!("line {hl}: column `{n}` given twice")));
         }
     }
     for need in ["scene", "agent", "ego", "x", "y", "heading"] {
         if !col.contains_key(need) {
-            return Err(bad(path, format!("line 1: missing column `{need}`")));
+            return Err(bad(path, format!("line {hl}: missing column `{need}`")));
         }
     }
     let by_time = match (col.contains_key("frame"), col.contains_key("time")) {
         (true, false) => false,
         (false, true) => true,
-        (true, true) => return Err(bad(path, "line 1: give `frame` or `time`, not both")),
-        (false, false) => return Err(bad(path, "line 1: missing column `frame` (or `time`, in seconds)")),
+        (true, true) => return Err(bad(path, format!("line {hl}: give `frame` or `time`, not both"))),
+        (false, false) => return Err(bad(path, format!("line {hl}: missing column `frame` (or `time`, in seconds)"))),
     };
 
     struct Row {
@@ -220,6 +221,12 @@ pub fn parse_tracks_csv(path: &Path, text: &str, opts: &TracksCsvOptions) -> Res
         let rows = &rows[&name];
         let first = rows.iter().map(|r| r.frame).min().expect("a scene has rows");
         let last = rows.iter().map(|r| r.frame).max().expect("a scene has rows");
+        // Every frame of the span needs an ego row: find a missing one before allocating the
+        // span (frames 0 and 10^9 would otherwise ask for a billion frames).
+        let ego_frames: std::collections::HashSet<i64> = rows.iter().filter(|r| r.ego).map(|r| r.frame).collect();
+        if let Some(f) = (first..=last).find(|f| !ego_frames.contains(f)) {
+            return Err(bad(path, format!("scene {name} frame {f}: no ego row")));
+        }
         let len = (last - first + 1) as usize;
         let mut egos: Vec<Option<(usize, Pose2)>> = vec![None; len];
         let mut agents: Vec<BTreeMap<u32, (usize, AgentState)>> = vec![BTreeMap::new(); len];
@@ -273,7 +280,7 @@ pub fn parse_tracks_csv(path: &Path, text: &str, opts: &TracksCsvOptions) -> Res
             }
         }
         if let Some((id, line)) = ego_id
-            && let Some((_, (l, _))) = agents.iter().flat_map(|a| a.get(&id).map(|s| (id, *s))).next()
+            && let Some((l, _)) = agents.iter().find_map(|a| a.get(&id))
         {
             return Err(bad(
                 path,
@@ -282,9 +289,7 @@ pub fn parse_tracks_csv(path: &Path, text: &str, opts: &TracksCsvOptions) -> Res
         }
         let mut frames = Vec::with_capacity(len);
         for (f, (ego, agents)) in egos.into_iter().zip(agents).enumerate() {
-            let Some((_, ego)) = ego else {
-                return Err(bad(path, format!("scene {name} frame {}: no ego row", first + f as i64)));
-            };
+            let (_, ego) = ego.expect("every frame of the span has an ego row (checked above)");
             frames.push(Frame {
                 time: f as f64 / opts.frame_rate,
                 ego,
@@ -476,10 +481,15 @@ pub fn attach_layers(path: &Path, scenes: &mut [Scene], layers: SceneLayers) -> 
 
 /// What an import wrote.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ImportSummary {
+pub struct Imported {
     /// The manifest written.
     pub manifest: Manifest,
+    /// The scenes, as the shard holds them.
+    pub scenes: Vec<Scene>,
 }
+
+/// The tracks table's name inside an imported dataset folder.
+const TRACKS_COPY: &str = "tracks.csv";
 
 /// Reads a tracks table and map files and writes them as a dataset folder `out` (a manifest,
 /// one shard, the sources copied). The folder is built under a temporary name and renamed, so
@@ -490,11 +500,11 @@ pub fn import_tracks_csv(
     opts: &TracksCsvOptions,
     out: &Path,
     replace: bool,
-) -> Result<ImportSummary> {
+) -> Result<Imported> {
     let csv = std::fs::read(tracks).map_err(io_err(tracks))?;
-    let text = String::from_utf8(csv.clone()).map_err(|_| bad(tracks, "not UTF-8 text"))?;
-    let mut scenes = parse_tracks_csv(tracks, &text, opts)?;
-    let mut sources = vec![(String::from("tracks.csv"), csv)];
+    let text = std::str::from_utf8(&csv).map_err(|_| bad(tracks, "not UTF-8 text"))?;
+    let mut scenes = parse_tracks_csv(tracks, text, opts)?;
+    let mut sources = vec![(String::from(TRACKS_COPY), csv)];
     for (i, m) in maps.iter().enumerate() {
         let bytes = std::fs::read(m).map_err(io_err(m))?;
         let text = std::str::from_utf8(&bytes).map_err(|_| bad(m, "not UTF-8 text"))?;
@@ -508,7 +518,7 @@ pub fn import_tracks_csv(
     std::fs::create_dir_all(parent).map_err(io_err(parent))?;
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "dataset".into());
     let tmp = parent.join(format!(".{name}.import-{}", std::process::id()));
-    let result = (|| -> Result<Manifest> {
+    let result = (|| -> Result<Imported> {
         std::fs::create_dir_all(&tmp).map_err(io_err(&tmp))?;
         for (file, bytes) in &sources {
             write_atomic(&tmp.join(file), bytes)?;
@@ -523,11 +533,13 @@ pub fn import_tracks_csv(
             scenes,
         };
         let entry: ShardEntry = write_shard(&tmp, &shard)?;
+        let files: Vec<SourceFile> =
+            sources.iter().map(|(f, b)| SourceFile { file: f.clone(), sha256: sha256_hex(b) }).collect();
         let mut manifest = Manifest {
             format: FORMAT,
             name: opts.dataset.clone(),
-            scenario_file: "tracks.csv".into(),
-            scenario_sha256: sha256_hex(&sources[0].1),
+            scenario_file: TRACKS_COPY.into(),
+            scenario_sha256: files[0].sha256.clone(),
             seed: 0,
             handedness: opts.handedness,
             frame_rates_hz: vec![opts.frame_rate],
@@ -537,17 +549,14 @@ pub fn import_tracks_csv(
             shards: Vec::new(),
             scenes: 0,
             frames: 0,
-            source: Some(ImportSource {
-                format: "tracks-csv".into(),
-                files: sources.iter().map(|(f, b)| SourceFile { file: f.clone(), sha256: sha256_hex(b) }).collect(),
-            }),
+            source: Some(ImportSource { format: "tracks-csv".into(), files }),
         };
         manifest.record(entry);
         write_manifest(&tmp, &manifest)?;
-        Ok(manifest)
+        Ok(Imported { manifest, scenes: shard.scenes })
     })();
-    let manifest = match result {
-        Ok(m) => m,
+    let imported = match result {
+        Ok(i) => i,
         Err(e) => {
             let _ = std::fs::remove_dir_all(&tmp);
             return Err(e);
@@ -557,8 +566,7 @@ pub fn import_tracks_csv(
         std::fs::remove_dir_all(out).map_err(io_err(out))?;
     }
     std::fs::rename(&tmp, out).map_err(io_err(out))?;
-    debug_assert!(out.join(MANIFEST).exists());
-    Ok(ImportSummary { manifest })
+    Ok(imported)
 }
 
 #[cfg(test)]
@@ -665,6 +673,7 @@ mod tests {
         assert_eq!((s.manifest.scenes, s.manifest.frames), (2, 3));
         let (m, scenes) = crate::synth::load_dataset(&out).unwrap();
         assert_eq!(m, s.manifest);
+        assert_eq!(scenes, s.scenes, "what the import returns is what the shard holds");
         assert_eq!(scenes[0].map.len(), 2);
         let e = import_tracks_csv(&csv, &[map], &opts(), &out, false).unwrap_err();
         assert!(e.to_string().contains("exists; pass --force"), "{e}");

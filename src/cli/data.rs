@@ -174,11 +174,9 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
                     .with_context(|| format!("--out {}: name the dataset with --name", out.display()))?,
             };
             let opts = TracksCsvOptions { dataset, frame_rate, handedness };
-            let s = infer_sim::import::import_tracks_csv(&tracks, &maps, &opts, &out, force)?;
-            let (_, scenes) =
-                infer_sim::synth::load_dataset(&out).with_context(|| format!("reading back {}", out.display()))?;
-            print!("{}", synthetic_table(&dataset_name(&s.manifest, scenes.len()), &scenes));
-            println!("wrote {} ({} scenes, {} frames)", out.display(), s.manifest.scenes, s.manifest.frames);
+            let i = infer_sim::import::import_tracks_csv(&tracks, &maps, &opts, &out, force)?;
+            print!("{}", synthetic_table(&dataset_name(&i.manifest, i.scenes.len()), &i.scenes));
+            println!("wrote {} ({} scenes, {} frames)", out.display(), i.manifest.scenes, i.manifest.frames);
             Ok(0)
         }
     }

@@ -23,7 +23,7 @@ pub struct EvalArgs {
     /// The model, named as every command names one: a baseline (`cv`, `ctrv`, `markov`,
     /// `frozen`), a checkpoint folder, whose architecture is read from its config.json, or a
     /// predictions file (`.json` / `.csv`, as --predictions).
-    #[arg(long, value_name = "BASELINE|CHECKPOINT", conflicts_with_all = ["predictor", "checkpoint", "predictions"])]
+    #[arg(long, value_name = "BASELINE|CHECKPOINT|PREDICTIONS", conflicts_with_all = ["predictor", "checkpoint", "predictions"])]
     pub model: Option<String>,
     /// Which predictor (the long form of --model: a baseline, or an architecture with
     /// --checkpoint, checked against the checkpoint's own).
@@ -330,7 +330,7 @@ impl From<ProtocolArg> for Protocol {
 
 pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
     // The file name is checked before scoring, so a typo costs nothing.
-    let per_track = match args.per_track.clone() {
+    let per_track = match &args.per_track {
         None => None,
         Some(p) => match p.extension().and_then(|e| e.to_str()) {
             Some(ext @ ("csv" | "json")) => Some((p.clone(), ext == "csv")),
@@ -344,19 +344,20 @@ pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
         None => build_predictor(&args)?,
     };
     let loaded = load_scenes(&args)?;
-    let recorder = infer_eval::external::Recorder::new(predictor.as_ref());
+    // Predictions are kept only when asked for: the recorder converts and stores every one.
+    let recorder = args.save_predictions.as_ref().map(|_| infer_eval::external::Recorder::new(predictor.as_ref()));
     let (report, tracks) = score(
         &args,
         &loaded.name,
         &loaded.scenes,
         loaded.fold_reference.as_deref(),
         loaded.observed.as_deref(),
-        &recorder,
+        recorder.as_ref().map_or(predictor.as_ref(), |r| r as &dyn Predictor),
     )?;
     print!("{}", report.to_table());
     write_outputs(&args, &report)?;
-    if let Some(path) = &args.save_predictions {
-        write_atomic(path, &recorder.to_json())?;
+    if let (Some(path), Some(r)) = (&args.save_predictions, &recorder) {
+        write_atomic(path, &r.to_json())?;
     }
     if let Some((path, csv)) = per_track {
         let horizons = suite_config(&args).horizons_s;

@@ -241,13 +241,13 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
                     // started running in its group.
                     kill_group(pid);
                     bar.abandon();
-                    for (j, mut c, _) in running {
+                    for (_, mut c, _) in running {
                         kill_group(c.id());
+                        // The worker itself directly too, so the wait cannot hang without kill(1).
                         let _ = c.kill();
                         let _ = c.wait();
-                        let _ = std::fs::remove_dir_all(work_dir(&args.out, j));
                     }
-                    let _ = std::fs::remove_dir_all(work_dir(&args.out, i));
+                    // Every worker's .work-* folder and temporary files.
                     let _ = shard::remove_temporaries(&args.out);
                     bail!(
                         "shard {i} failed ({}){}; the {} finished shards are kept, rerun to resume",

@@ -315,7 +315,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
                 ci: (h.ade.ci_low, h.ade.ci_high),
             })
             .collect();
-        let step_errors = (report.step_errors.bin_m, report.step_errors.counts.clone());
+        let step_errors = (report.step_errors.bin_m, report.step_errors.counts);
         let cached = !todo.iter().any(|t| t.key == c.key);
         results.push(CellResult { cell: c.clone(), cached, horizons, step_errors });
     }

@@ -644,30 +644,30 @@ fn line_of(text: &str, path: &[String]) -> Option<usize> {
     None
 }
 
-/// Sets the key at `path` of `table` to `v` (its parent tables must exist).
-fn insert_key(table: &mut toml::Table, path: &[String], v: toml::Value) {
-    let Some((last, parents)) = path.split_last() else { return };
+/// The table holding the key at `path`, and that key (table keys only; `None` through an
+/// array or a missing table).
+fn parent_table<'a>(table: &'a mut toml::Table, path: &'a [String]) -> Option<(&'a mut toml::Table, &'a String)> {
+    let (last, parents) = path.split_last()?;
     let mut here = table;
     for k in parents {
         match here.get_mut(k) {
             Some(toml::Value::Table(t)) => here = t,
-            _ => return,
+            _ => return None,
         }
     }
-    here.insert(last.clone(), v);
+    Some((here, last))
 }
 
-/// Removes the key at `path` (table keys; array indices as numbers) from `table`.
-fn remove_key(table: &mut toml::Table, path: &[String]) -> bool {
-    let Some((last, parents)) = path.split_last() else { return false };
-    let mut here = table;
-    for k in parents {
-        match here.get_mut(k) {
-            Some(toml::Value::Table(t)) => here = t,
-            _ => return false,
-        }
+/// Sets the key at `path` of `table` to `v` (its parent tables must exist).
+fn insert_key(table: &mut toml::Table, path: &[String], v: toml::Value) {
+    if let Some((t, k)) = parent_table(table, path) {
+        t.insert(k.clone(), v);
     }
-    here.remove(last).is_some()
+}
+
+/// Removes the key at `path` from `table`; whether it was there.
+fn remove_key(table: &mut toml::Table, path: &[String]) -> bool {
+    parent_table(table, path).is_some_and(|(t, k)| t.remove(k).is_some())
 }
 
 /// Collects every violation so one run reports them all.
