@@ -1,5 +1,5 @@
 //! Your recordings in: a plain tracks table and GeoJSON map layers, read into [`Scene`]s and
-//! written as a dataset folder that every command reads like a synthetic one
+//! written as a dataset folder that every command taking `--data DIR` reads like a synthetic one
 //! (`infer data import --format tracks-csv`).
 //!
 //! # The tracks table (CSV)

@@ -53,7 +53,7 @@ pub enum DataCommand {
     },
     /// Bring your own recordings: a tracks table and optional GeoJSON map layers become a
     /// dataset folder (manifest, hash-checked shard, the sources copied) that every command
-    /// reads with `--data DIR`, as a synthetic one.
+    /// taking `--data DIR` reads as a synthetic one.
     ///
     /// The table: a header, then one row per agent per frame with columns scene, frame (or
     /// time, seconds), agent, ego (1 on the ego's row), class, x, y, heading (metres and
