@@ -62,6 +62,26 @@ pub enum BenchCommand {
     },
 }
 
+/// Whole-shard generation time over libsumo's raw stepping: goal, stretch goal.
+const GENERATION_RATIO_GOAL: (f64, f64) = (1.5, 1.2);
+/// Training step time over PyTorch's at the same shape: goal, stretch goal.
+const TRAIN_RATIO_GOAL: (f64, f64) = (1.0, 0.7);
+/// Rasterised frames per second per thread at 256 x 256 (the goal at other sizes scales with
+/// the cell count).
+const RASTER_GOAL_256: f64 = 10_000.0;
+
+/// `goal at most 1.5 (stretch 1.2): met` for a ratio where lower is better.
+fn at_most(value: f64, (goal, stretch): (f64, f64)) -> String {
+    let verdict = if value <= stretch {
+        "stretch goal met"
+    } else if value <= goal {
+        "met"
+    } else {
+        "not met"
+    };
+    format!("goal at most {goal} (stretch {stretch}): {verdict}")
+}
+
 fn network(args: &NetBenchArgs, train: bool) -> anyhow::Result<i32> {
     let device = args.device.device()?;
     let mode = if train { "train" } else { "infer" };
@@ -93,7 +113,11 @@ fn network(args: &NetBenchArgs, train: bool) -> anyhow::Result<i32> {
                 .next_back()
                 .and_then(|v| v.trim().parse().ok())
                 .context("the PyTorch peer printed no ms_per_frame_sample= line")?;
-            line += &format!("; pytorch {theirs:.1} ms; ratio burn/pytorch {:.2}", ours / theirs);
+            let ratio = ours / theirs;
+            line += &format!("; pytorch {theirs:.1} ms; ratio burn/pytorch {ratio:.2}");
+            if train {
+                line += &format!(" ({})", at_most(ratio, TRAIN_RATIO_GOAL));
+            }
         }
         println!("{line}");
     }
@@ -127,15 +151,18 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<i32> {
                     r.render_into(&mut grid, s, *f, *v);
                 }
                 let secs = t.elapsed().as_secs_f64();
+                let rate = work.len() as f64 / secs;
+                // The goal scales with the cells a frame has: 10,000 frames/s at 256 x 256.
+                let goal = RASTER_GOAL_256 * (256.0 * 256.0) / (spec.rows * spec.cols) as f64;
                 println!(
-                    "raster {}x{} @ {} m: {} frames in {:.3} s = {:.0} frames/s ({:.2} ms/frame)",
+                    "raster {}x{} @ {} m: {} frames in {:.3} s = {rate:.0} frames/s ({:.2} ms/frame); goal at least {goal:.0} frames/s per thread: {}",
                     spec.rows,
                     spec.cols,
                     spec.resolution,
                     work.len(),
                     secs,
-                    work.len() as f64 / secs,
-                    1e3 * secs / work.len() as f64
+                    1e3 * secs / work.len() as f64,
+                    if rate >= goal { "met" } else { "not met" }
                 );
             }
             Ok(0)
@@ -194,10 +221,23 @@ fn generate(path: &std::path::Path, index: u32) -> anyhow::Result<i32> {
         steps as f64 / raw_s,
         steps as f64 / times.simulate_s
     );
+    let whole = (total + encode_s) / raw_s;
     println!(
-        "overhead ratios: simulation with reading / raw stepping = {:.2}; whole shard (tools, simulation, layout, scenes, encoding) / raw stepping = {:.2}",
+        "overhead ratios: simulation with reading / raw stepping = {:.2}; whole shard (tools, simulation, layout, scenes, encoding) / raw stepping = {whole:.2} ({})",
         times.simulate_s / raw_s,
-        (total + encode_s) / raw_s
+        at_most(whole, GENERATION_RATIO_GOAL)
     );
     Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ratios_are_judged_against_the_goal_and_the_stretch_goal() {
+        assert_eq!(at_most(2.44, GENERATION_RATIO_GOAL), "goal at most 1.5 (stretch 1.2): not met");
+        assert!(at_most(1.3, GENERATION_RATIO_GOAL).ends_with(": met"));
+        assert!(at_most(0.7, TRAIN_RATIO_GOAL).ends_with("stretch goal met"));
+    }
 }

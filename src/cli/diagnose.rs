@@ -26,8 +26,9 @@ use super::write_atomic;
 #[derive(Args, Debug)]
 pub struct DiagnoseArgs {
     /// Checkpoint folder of a trained network.
+    // Not `checkpoint`: the flattened EvalArgs already has an argument of that id.
     #[arg(value_name = "CHECKPOINT")]
-    checkpoint: PathBuf,
+    network: PathBuf,
     /// Output folder for the PNGs and per-step.json.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -57,8 +58,8 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     super::report::register_font(args.font.as_deref())?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let device = args.eval.device.device()?;
-    let (cfg, net) = infer_model::checkpoint::load_net(&args.checkpoint, &device)
-        .with_context(|| format!("loading {}", args.checkpoint.display()))?;
+    let (cfg, net) = infer_model::checkpoint::load_net(&args.network, &device)
+        .with_context(|| format!("loading {}", args.network.display()))?;
     let decoding = Decoding { rollouts: 1, ..Decoding::for_model(&cfg.model) };
     let net = InferPredictor::new(net, cfg.model.clone(), decoding, device);
     let loaded = load_scenes(&args.eval)?;
@@ -87,7 +88,7 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
         );
     }
     let json = serde_json::json!({
-        "checkpoint": args.checkpoint.display().to_string(),
+        "checkpoint": args.network.display().to_string(),
         "tracks": episodes.len(),
         "protocol": suite.protocol.name(),
         "frame_rate": fps,

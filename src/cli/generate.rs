@@ -1,16 +1,13 @@
 //! `infer generate`: a synthetic dataset from a scenario file, one worker process per shard.
 //!
-//! libsumo runs one simulation per process, so the parent never embeds Python: it spawns
-//! `infer generate-shard` children (at most `--jobs` at a time), each simulating one shard
-//! and writing it atomically, and records each finished shard in the manifest. Shard `i`
-//! depends only on the scenario and `i`, so the dataset is the same whatever `--jobs` is, and a
-//! rerun after an interruption makes only the shards the manifest lacks.
+//! libsumo runs one simulation per process, so the parent never embeds Python: it runs
+//! `infer generate-shard` workers through an executor (local processes, at most `--jobs` at a
+//! time, or Ray tasks), each simulating one shard and writing it atomically into the output
+//! folder, and records each finished shard in the manifest. Shard `i` depends only on the
+//! scenario and `i`, so the dataset is the same bytes whatever `--jobs` or the executor is, and
+//! a rerun after an interruption makes only the shards the manifest lacks.
 
-use std::io::BufRead;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::sync::{Mutex, mpsc};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -18,8 +15,11 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
+use infer_exec::{Event, Executor, Task, TaskFailure};
 use infer_sim::synth::shard::{self, Manifest, ShardEntry};
 use infer_sim::synth::{Scenario, SumoInstall};
+
+use super::ExecutorArgs;
 
 #[derive(Args, Debug)]
 pub struct GenerateArgs {
@@ -29,9 +29,8 @@ pub struct GenerateArgs {
     /// Dataset folder (created; an existing one of the same scenario is resumed).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Worker processes (one simulation each at a time).
-    #[arg(long, short, default_value_t = default_jobs(), value_parser = super::at_least_one)]
-    jobs: usize,
+    #[command(flatten)]
+    exec: ExecutorArgs,
     /// Make this many shards instead of the scenario's `output.shards` (a quick look). Fewer
     /// than --out already holds is refused unless --force (which deletes the extra shards).
     #[arg(long, value_name = "N")]
@@ -40,30 +39,6 @@ pub struct GenerateArgs {
     /// is unreadable, or shrink it to --shards.
     #[arg(long)]
     force: bool,
-}
-
-/// Process groups of the running workers, for the interrupt handler.
-static WORKER_GROUPS: Mutex<Vec<u32>> = Mutex::new(Vec::new());
-
-/// Workers lead their own process groups, so that a failed one can be stopped with the SUMO
-/// tools it started; that also keeps the terminal's Ctrl-C from reaching them, so the parent
-/// forwards it (and SIGTERM). What they leave behind is cleared by the next run.
-fn forward_interrupts() {
-    let _ = ctrlc::try_set_handler(|| {
-        for pgid in WORKER_GROUPS.lock().map(|g| g.clone()).unwrap_or_default() {
-            kill_group(pgid);
-        }
-        std::process::exit(130);
-    });
-}
-
-fn track_group(pgid: u32, running: bool) {
-    if let Ok(mut g) = WORKER_GROUPS.lock() {
-        g.retain(|p| *p != pgid);
-        if running {
-            g.push(pgid);
-        }
-    }
 }
 
 pub fn default_jobs() -> usize {
@@ -97,7 +72,13 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<i32> {
 
 /// Makes (or completes) the dataset `out` of `scenario`; the library face of `infer generate`.
 pub fn generate_dataset(scenario: &Path, out: &Path, jobs: usize, shards: Option<u32>) -> anyhow::Result<()> {
-    generate(&GenerateArgs { scenario: scenario.to_path_buf(), out: out.to_path_buf(), jobs, shards, force: false })
+    generate(&GenerateArgs {
+        scenario: scenario.to_path_buf(),
+        out: out.to_path_buf(),
+        exec: ExecutorArgs::local(jobs),
+        shards,
+        force: false,
+    })
 }
 
 fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
@@ -171,58 +152,50 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     let started = Instant::now();
-    forward_interrupts();
-    let (tx, rx) = mpsc::channel::<(u32, Option<WorkerMessage>)>();
+    let executor = args.exec.executor()?;
     let exe = std::env::current_exe().context("locating the infer executable")?;
-    let mut queue = pending.clone().into_iter();
-    let mut running: Vec<(u32, std::process::Child, f64)> = Vec::new();
+    // Absolute, so a worker on another machine (Ray) writes to the same shared folder.
+    let out_dir = std::path::absolute(&args.out).with_context(|| format!("resolving {}", args.out.display()))?;
+    let out_arg = out_dir.to_str().with_context(|| format!("{} is not UTF-8", out_dir.display()))?.to_string();
+    let tasks = pending
+        .iter()
+        .map(|i| {
+            let args = ["generate-shard", "--shard", &i.to_string(), "--out", &out_arg].map(String::from).to_vec();
+            Task::new(&exe, args)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    // Simulated seconds reported so far, per task.
+    let mut simulated = vec![0.0f64; tasks.len()];
     let (mut new_scenes, mut new_frames, mut finished) = (0usize, 0usize, 0usize);
-    let jobs = args.jobs.max(1);
     let update = |bar: &ProgressBar, finished: usize, scenes: usize, frames: usize| {
         let secs = started.elapsed().as_secs_f64().max(1e-3);
         bar.set_prefix(format!("shards {}/{}", finished + done.len(), scenario.output.shards));
         bar.set_message(format!("{scenes} scenes, {frames} frames, {:.0} frames/s", frames as f64 / secs));
     };
     update(&bar, 0, 0, 0);
-    loop {
-        while running.len() < jobs {
-            let Some(i) = queue.next() else { break };
-            // Each worker leads its own process group, so stopping it stops the SUMO tools
-            // it started too.
-            let mut child = Command::new(&exe)
-                .args(["generate-shard", "--shard", &i.to_string(), "--out"])
-                .arg(&args.out)
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .process_group(0)
-                .spawn()
-                .context("starting a generate worker")?;
-            track_group(child.id(), true);
-            let out = child.stdout.take().expect("piped");
-            let tx = tx.clone();
-            std::thread::spawn(move || {
-                for line in std::io::BufReader::new(out).lines().map_while(Result::ok) {
-                    if let Ok(m) = serde_json::from_str::<WorkerMessage>(&line) {
-                        let _ = tx.send((i, Some(m)));
-                    }
+    let result = executor.run(&tasks, &mut |event| {
+        let (k, line) = match event {
+            Event::Ready(what) => {
+                if matches!(executor, Executor::Ray(_)) {
+                    bar.suspend(|| eprintln!("running {} shards on the {what}", tasks.len()));
                 }
-                let _ = tx.send((i, None));
-            });
-            running.push((i, child, 0.0));
-        }
-        if running.is_empty() {
-            break;
-        }
-        let (i, msg) = rx.recv().expect("a worker thread holds a sender");
-        let slot = running.iter().position(|(j, _, _)| *j == i).expect("message from a running worker");
-        match msg {
-            Some(WorkerMessage::Progress(t)) => {
-                bar.inc((t - running[slot].2).max(0.0) as u64);
-                running[slot].2 = t.max(running[slot].2);
+                return Ok(());
             }
-            Some(WorkerMessage::Done(entry, sumo_version)) => {
-                bar.inc((sim_per_shard - running[slot].2).max(0.0) as u64);
-                running[slot].2 = sim_per_shard;
+            Event::Retry(what) => {
+                bar.suspend(|| eprintln!("Ray: {what}"));
+                return Ok(());
+            }
+            Event::Line(k, line) => (k, line),
+            Event::Done(_) => return Ok(()),
+        };
+        match serde_json::from_str::<WorkerMessage>(&line) {
+            Ok(WorkerMessage::Progress(t)) => {
+                bar.inc((t - simulated[k]).max(0.0) as u64);
+                simulated[k] = t.max(simulated[k]);
+            }
+            Ok(WorkerMessage::Done(entry, sumo_version)) => {
+                bar.inc((sim_per_shard - simulated[k]).max(0.0) as u64);
+                simulated[k] = sim_per_shard;
                 new_scenes += entry.scenes;
                 new_frames += entry.frames;
                 finished += 1;
@@ -231,34 +204,26 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
                 shard::write_manifest(&args.out, &manifest)?;
                 update(&bar, finished, new_scenes, new_frames);
             }
-            None => {
-                let (_, child, _) = running.remove(slot);
-                let pid = child.id();
-                let output = child.wait_with_output().context("waiting for a generate worker")?;
-                track_group(pid, false);
-                if !output.status.success() {
-                    // A worker that died (killed, out of memory) leaves the SUMO tools it
-                    // started running in its group.
-                    kill_group(pid);
-                    bar.abandon();
-                    for (_, mut c, _) in running {
-                        kill_group(c.id());
-                        // The worker itself directly too, so the wait cannot hang without kill(1).
-                        let _ = c.kill();
-                        let _ = c.wait();
-                    }
-                    // Every worker's .work-* folder and temporary files.
-                    let _ = shard::remove_temporaries(&args.out);
-                    bail!(
-                        "shard {i} failed ({}){}; the {} finished shards are kept, rerun to resume",
-                        describe_exit(&output.status),
-                        last_line(&String::from_utf8_lossy(&output.stderr)).map_or(String::new(), |l| format!(": {l}")),
-                        manifest.shards.len(),
-                    );
-                }
-            }
+            // Not a message of ours (a library writing to stdout).
+            Err(_) => {}
         }
+        Ok(())
+    });
+    if let Err(e) = result {
+        bar.abandon();
+        // Every worker's .work-* folder and temporary files.
+        let _ = shard::remove_temporaries(&args.out);
+        let Some(f) = e.downcast_ref::<TaskFailure>() else { return Err(e) };
+        bail!(
+            "shard {} failed ({}){}; the {} finished shards are kept, rerun to resume",
+            pending[f.task],
+            f.exit,
+            f.last_line().map_or(String::new(), |l| format!(": {l}")),
+            manifest.shards.len(),
+        );
     }
+    // What killed attempts that Ray retried left behind.
+    shard::remove_temporaries(&args.out)?;
     bar.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
     println!(
@@ -287,32 +252,6 @@ pub fn run_shard(args: ShardArgs) -> anyhow::Result<i32> {
     let entry = shard::write_shard(&args.out, &file)?;
     emit(&WorkerMessage::Done(entry, format!("{} (eclipse-sumo {})", file.sumo_version, install.version())));
     Ok(0)
-}
-
-/// Sends SIGKILL to the process group `pgid` (a worker and the SUMO tools it started), through
-/// kill(1) since the crate has no unsafe code; a group that is gone is no error.
-fn kill_group(pgid: u32) {
-    let _ = Command::new("kill")
-        .args(["-KILL", "--", &format!("-{pgid}")])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status();
-}
-
-/// How a worker ended, in words (`exit status 1`, `killed by signal 9`).
-fn describe_exit(status: &std::process::ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (status.code(), status.signal()) {
-        (Some(c), _) => format!("exit status {c}"),
-        (None, Some(sig)) => format!("killed by signal {sig}"),
-        _ => status.to_string(),
-    }
-}
-
-/// The last non-empty line of a worker's stderr (an error's message, a traceback's exception).
-fn last_line(stderr: &str) -> Option<String> {
-    let line = stderr.lines().map(str::trim).rfind(|l| !l.is_empty())?;
-    Some(line.strip_prefix("Error: ").unwrap_or(line).to_string())
 }
 
 /// Shard `1, 3` or `2-9`: a list of indices, ranges collapsed.

@@ -82,6 +82,57 @@ enum Command {
     Demo(demo::DemoArgs),
 }
 
+/// Where worker processes run (`infer generate`'s shards, `infer sweep`'s cells).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ExecutorArgs {
+    /// Worker processes at once with `--executor local`; the CPUs of a private cluster with
+    /// `--executor ray --ray-address local`.
+    #[arg(long, short, default_value_t = generate::default_jobs(), value_parser = at_least_one)]
+    pub jobs: usize,
+    /// `local`: processes on this machine. `ray`: one Ray task per worker (one CPU each) on the
+    /// cluster at --ray-address; outputs go to the same folder, so on a real cluster it must be
+    /// on a file system every node mounts at the same path (NFS, a mounted bucket).
+    #[arg(long, value_enum, default_value_t = ExecutorKind::Local)]
+    pub executor: ExecutorKind,
+    /// The Ray cluster: `host:port` of its head (`ray start --head` prints it), `auto` (the
+    /// cluster this machine belongs to), or `local` (start a private one for this run).
+    #[arg(long, value_name = "ADDRESS", env = "RAY_ADDRESS", default_value = "local")]
+    pub ray_address: String,
+    /// How often Ray retries a task whose worker process was killed (out of memory, a lost
+    /// node); a worker that exits with an error is not retried.
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    pub ray_retries: u32,
+}
+
+/// See [`ExecutorArgs::executor`].
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExecutorKind {
+    /// Processes on this machine.
+    Local,
+    /// Tasks on a Ray cluster.
+    Ray,
+}
+
+impl ExecutorArgs {
+    /// The executor these options describe (for Ray, the venv that has the package).
+    pub fn executor(&self) -> anyhow::Result<infer_exec::Executor> {
+        Ok(match self.executor {
+            ExecutorKind::Local => infer_exec::Executor::Local { jobs: self.jobs },
+            ExecutorKind::Ray => infer_exec::Executor::Ray(infer_exec::RayCluster {
+                address: self.ray_address.clone(),
+                python: infer_sim::synth::sumo::ray_python().map_err(|e| anyhow::anyhow!("--executor ray: {e}"))?,
+                local_cpus: self.jobs,
+                max_retries: self.ray_retries,
+            }),
+        })
+    }
+
+    /// Local processes, `jobs` at a time.
+    pub fn local(jobs: usize) -> Self {
+        ExecutorArgs { jobs, executor: ExecutorKind::Local, ray_address: "local".into(), ray_retries: 3 }
+    }
+}
+
 /// Where the KITTI folder is.
 #[derive(clap::Args, Debug, Clone)]
 pub struct KittiArgs {
@@ -175,4 +226,17 @@ pub fn write_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// clap checks an argument set (unique ids, valid conflicts) only in debug builds, and only
+    /// when a subcommand is parsed; this walks every subcommand so a clash fails here instead of
+    /// as a panic in the user's first run.
+    #[test]
+    fn every_subcommand_has_a_consistent_argument_set() {
+        super::Cli::command().debug_assert();
+    }
 }

@@ -1,11 +1,10 @@
 //! `infer sweep SWEEP.toml`: every model on every test set under every perturbation, one
-//! `infer eval` process per cell (`--jobs` at a time), each cell cached by the hash of what it
+//! `infer eval` process per cell (local processes `--jobs` at a time, or Ray tasks), each cell cached by the hash of what it
 //! depends on, so a rerun computes only what changed. Writes `results.json` and `results.md`
 //! with ADE per horizon, 95% intervals and N for every cell, and a transfer matrix.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use anyhow::{Context, bail};
 use clap::Args;
@@ -23,9 +22,9 @@ pub struct SweepArgs {
     /// Output folder: results.json, results.md, cache/.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Cells evaluated at once (one process each).
-    #[arg(long, short, default_value_t = super::generate::default_jobs(), value_parser = super::at_least_one)]
-    jobs: usize,
+    /// Where the cells' `infer eval` processes run (each writes its report into --out/cache).
+    #[command(flatten)]
+    exec: super::ExecutorArgs,
     /// Ignore the cache and score every cell again (rarely needed: the cache key covers the
     /// sweep settings, the data's content, the checkpoint files and the running binary).
     #[arg(long)]
@@ -263,41 +262,52 @@ pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
         cells.iter().filter(|c| args.recompute || !cache.join(format!("{}.json", c.key)).exists()).collect();
     bar.inc((cells.len() - todo.len()) as u64);
     bar.set_message(format!("({} cached)", cells.len() - todo.len()));
-    for chunk in todo.chunks(args.jobs.max(1)) {
-        let children: Vec<_> = chunk
-            .iter()
-            .map(|c| {
-                let tmp = cache.join(format!("{}.json.tmp", c.key));
-                let child = Command::new(&exe)
-                    .arg("eval")
-                    .args(&c.args)
-                    .arg("--json")
-                    .arg(&tmp)
-                    .stdout(std::process::Stdio::null())
-                    .stderr(std::process::Stdio::piped())
-                    .spawn()
-                    .context("starting an eval process");
-                (c, tmp, child)
-            })
-            .collect();
-        for (c, tmp, child) in children {
-            let out = child?.wait_with_output()?;
-            if !out.status.success() {
-                bar.abandon();
-                bail!(
-                    "cell {} on {} ({}, {}, {}) failed: infer eval {}\n{}",
-                    c.model,
-                    c.test_set,
-                    c.handedness,
-                    c.frame_rate,
-                    c.channels,
-                    c.args.join(" "),
-                    String::from_utf8_lossy(&out.stderr).trim_end()
-                );
+    let tmp_of = |c: &Cell| cache.join(format!("{}.json.tmp", c.key));
+    let tasks = todo
+        .iter()
+        .map(|c| {
+            let tmp = tmp_of(c);
+            let tmp = tmp.to_str().with_context(|| format!("{} is not UTF-8", tmp.display()))?;
+            let args =
+                std::iter::once("eval".to_string()).chain(c.args.iter().cloned()).chain(["--json".into(), tmp.into()]);
+            infer_exec::Task::new(&exe, args.collect())
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let executor = args.exec.executor()?;
+    let result = executor.run(&tasks, &mut |event| {
+        match event {
+            infer_exec::Event::Ready(what) if matches!(executor, infer_exec::Executor::Ray(_)) => {
+                bar.suspend(|| eprintln!("running {} cells on the {what}", tasks.len()));
             }
-            std::fs::rename(&tmp, cache.join(format!("{}.json", c.key)))?;
-            bar.inc(1);
+            infer_exec::Event::Retry(what) => bar.suspend(|| eprintln!("Ray: {what}")),
+            infer_exec::Event::Done(k) => {
+                let c = todo[k];
+                std::fs::rename(tmp_of(c), cache.join(format!("{}.json", c.key)))
+                    .with_context(|| format!("keeping cell {}'s report", c.key))?;
+                bar.inc(1);
+            }
+            _ => {}
         }
+        Ok(())
+    });
+    if let Err(e) = result {
+        bar.abandon();
+        for c in &todo {
+            let _ = std::fs::remove_file(tmp_of(c));
+        }
+        let Some(f) = e.downcast_ref::<infer_exec::TaskFailure>() else { return Err(e) };
+        let c = todo[f.task];
+        bail!(
+            "cell {} on {} ({}, {}, {}) failed ({}): infer eval {}\n{}",
+            c.model,
+            c.test_set,
+            c.handedness,
+            c.frame_rate,
+            c.channels,
+            f.exit,
+            c.args.join(" "),
+            f.stderr.trim_end()
+        );
     }
     bar.finish_and_clear();
     let mut results = Vec::new();

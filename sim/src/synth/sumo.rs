@@ -27,23 +27,49 @@ pub struct SumoInstall {
     pub sumo_home: PathBuf,
 }
 
+/// Where the project's Python venv may be, in order: `$INFER_VENV` if set, else `.venv` in the
+/// working directory or any parent, else beside the running executable's ancestors (a cargo
+/// `target/` folder). SUMO and Ray are both looked for here.
+pub fn venv_candidates() -> Vec<PathBuf> {
+    if let Some(v) = std::env::var_os("INFER_VENV") {
+        return vec![PathBuf::from(v)];
+    }
+    let mut candidates = Vec::new();
+    if let Ok(cwd) = std::env::current_dir() {
+        candidates.extend(cwd.ancestors().map(|a| a.join(".venv")));
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        candidates.extend(exe.ancestors().skip(1).map(|a| a.join(".venv")));
+    }
+    candidates
+}
+
+/// The Python of the first venv that has the `ray` package, or what was tried.
+pub fn ray_python() -> std::result::Result<PathBuf, String> {
+    let mut tried = Vec::new();
+    for venv in venv_candidates() {
+        let has_ray = std::fs::read_dir(venv.join("lib"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .any(|e| e.path().join("site-packages").join("ray").join("__init__.py").exists());
+        let python = venv.join("bin").join("python");
+        if has_ray && python.exists() {
+            return Ok(python);
+        }
+        tried.push(venv.display().to_string());
+    }
+    Err(format!(
+        "no Python venv with the ray package found (looked in {}); `bash .ci/setup` installs it into .venv, or point INFER_VENV at a venv that has it",
+        tried.join(", ")
+    ))
+}
+
 impl SumoInstall {
-    /// Finds the venv: `$INFER_VENV` if set, else `.venv` in the working directory or any
-    /// parent, else beside the running executable's ancestors (a cargo `target/` folder).
+    /// Finds the venv (see [`venv_candidates`]).
     pub fn locate() -> Result<Self> {
         let mut tried = Vec::new();
-        let mut candidates = Vec::new();
-        if let Some(v) = std::env::var_os("INFER_VENV") {
-            candidates.push(PathBuf::from(v));
-        } else {
-            if let Ok(cwd) = std::env::current_dir() {
-                candidates.extend(cwd.ancestors().map(|a| a.join(".venv")));
-            }
-            if let Ok(exe) = std::env::current_exe() {
-                candidates.extend(exe.ancestors().skip(1).map(|a| a.join(".venv")));
-            }
-        }
-        for venv in candidates {
+        for venv in venv_candidates() {
             match Self::at(&venv) {
                 Some(found) => return Ok(found),
                 None => tried.push(venv.display().to_string()),

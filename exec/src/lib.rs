@@ -1,0 +1,593 @@
+//! Runs `infer`'s worker processes, on this machine or as tasks on a Ray cluster.
+//!
+//! `infer generate` (one `generate-shard` worker per shard) and `infer sweep` (one `infer eval`
+//! per cell) hand their work to an [`Executor`] as a list of [`Task`]s, command lines whose
+//! results land in files, and read what each worker prints through [`Event`]s. Which engine
+//! runs them does not change what a worker computes, so a dataset or sweep made through Ray is
+//! the same bytes as one made with local processes.
+//!
+//! - [`Executor::Local`] starts at most `jobs` processes at a time, each leading its own process
+//!   group (a worker's SUMO tools go with it), streams their stdout lines as they come, and on
+//!   Ctrl-C / SIGTERM stops every group before exiting with 130.
+//! - [`Executor::Ray`] runs a small Python driver (`ray_driver.py`, built into the binary) in
+//!   the venv that has the `ray` package: it connects to a cluster (or starts a local one),
+//!   submits one task per command line with one CPU each, and reports each task when it ends.
+//!   A task whose worker process is killed (out of memory, a node lost) is retried by Ray
+//!   (`max_retries`); a worker that exits with an error is not, since it would fail again.
+//!   Stopping the driver (closing its stdin, which also happens when this process dies)
+//!   cancels what is left.
+//!
+//! The first failed task stops the run: the other tasks are stopped and the error is a
+//! [`TaskFailure`] naming the task, how it ended and the tail of its stderr.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::process::CommandExt;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Mutex, mpsc};
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+/// The driver run by [`Executor::Ray`].
+const RAY_DRIVER: &str = include_str!("ray_driver.py");
+
+/// Lines of a worker's stderr kept for its failure message.
+const STDERR_TAIL_LINES: usize = 20;
+
+/// One worker command line.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct Task {
+    /// The program (an absolute path: Ray workers run it on other machines' file systems).
+    pub program: PathBuf,
+    /// Its arguments.
+    pub args: Vec<String>,
+    /// The working directory it runs in (relative paths in `args` resolve against it).
+    pub cwd: PathBuf,
+}
+
+impl Task {
+    /// `program args...` run in the current working directory.
+    pub fn new(program: impl Into<PathBuf>, args: Vec<String>) -> anyhow::Result<Self> {
+        let cwd = std::env::current_dir().context("reading the working directory")?;
+        Ok(Task { program: program.into(), args, cwd })
+    }
+}
+
+/// What a run reports, in the order it happens for each task.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Event {
+    /// The engine is up (e.g. `Ray cluster at 127.0.0.1:6379 with 2 CPUs`).
+    Ready(String),
+    /// A line the task's worker printed on stdout. Local workers' lines arrive as they are
+    /// printed; a Ray task's all arrive when it ends.
+    Line(usize, String),
+    /// The task's worker exited successfully (all its lines were reported before).
+    Done(usize),
+    /// The engine reran a task whose worker was killed (its words).
+    Retry(String),
+}
+
+/// A task that did not succeed.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TaskFailure {
+    /// Its index in the task list.
+    pub task: usize,
+    /// How it ended: `exit status 1`, `killed by signal 9`, or the engine's reason.
+    pub exit: String,
+    /// The last lines of its stderr.
+    pub stderr: String,
+}
+
+impl TaskFailure {
+    /// The last non-empty line of the worker's stderr (its error message), without `Error: `.
+    pub fn last_line(&self) -> Option<&str> {
+        let line = self.stderr.lines().map(str::trim).rfind(|l| !l.is_empty())?;
+        Some(line.strip_prefix("Error: ").unwrap_or(line))
+    }
+}
+
+impl std::fmt::Display for TaskFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "task {} failed ({})", self.task, self.exit)?;
+        if let Some(l) = self.last_line() {
+            write!(f, ": {l}")?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for TaskFailure {}
+
+/// A Ray cluster to run tasks on.
+#[derive(Clone, Debug)]
+pub struct RayCluster {
+    /// `host:port` of a running cluster (`ray start --head` prints it), `auto` for the one
+    /// this machine belongs to, or `local` to start a private one for this run.
+    pub address: String,
+    /// The Python interpreter that has the `ray` package (the project's `.venv`), on this
+    /// machine; the cluster's nodes need the same venv and `infer` binary at the same paths.
+    pub python: PathBuf,
+    /// CPUs of a `local` cluster.
+    pub local_cpus: usize,
+    /// How often Ray retries a task whose worker was killed.
+    pub max_retries: u32,
+}
+
+/// Where tasks run.
+#[derive(Clone, Debug)]
+pub enum Executor {
+    /// Processes on this machine, at most `jobs` at a time.
+    Local {
+        /// Processes at once.
+        jobs: usize,
+    },
+    /// Tasks on a Ray cluster.
+    Ray(RayCluster),
+}
+
+impl Executor {
+    /// Runs every task, calling `on_event` for what they report. Returns after every task
+    /// succeeded, or at the first failure (a [`TaskFailure`], downcastable from the error) or
+    /// the first error `on_event` returns, after stopping the tasks still running.
+    pub fn run(&self, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> anyhow::Result<()>) -> anyhow::Result<()> {
+        if tasks.is_empty() {
+            return Ok(());
+        }
+        forward_interrupts();
+        match self {
+            Executor::Local { jobs } => run_local(*jobs, tasks, on_event),
+            Executor::Ray(cluster) => run_ray(cluster, tasks, on_event),
+        }
+    }
+}
+
+/// Process groups of the running local workers, for the interrupt handler (a signal handler is
+/// process-wide by nature).
+static WORKER_GROUPS: Mutex<Vec<u32>> = Mutex::new(Vec::new());
+
+/// Local workers lead their own process groups, so that a failed one can be stopped with the
+/// tools it started; that also keeps the terminal's Ctrl-C from reaching them, so the parent
+/// forwards it (and SIGTERM). A Ray driver sees its stdin close when this process exits, and
+/// cancels its tasks. Either way the exit status is 130; what the workers leave behind is for
+/// the caller's next run to clear.
+fn forward_interrupts() {
+    let _ = ctrlc::try_set_handler(|| {
+        for pgid in WORKER_GROUPS.lock().map(|g| g.clone()).unwrap_or_default() {
+            kill_group(pgid);
+        }
+        std::process::exit(130);
+    });
+}
+
+fn track_group(pgid: u32, running: bool) {
+    if let Ok(mut g) = WORKER_GROUPS.lock() {
+        g.retain(|p| *p != pgid);
+        if running {
+            g.push(pgid);
+        }
+    }
+}
+
+/// Sends SIGKILL to the process group `pgid` (a worker and the tools it started), through
+/// kill(1) since the crate has no unsafe code; a group that is gone is no error.
+fn kill_group(pgid: u32) {
+    let _ = Command::new("kill")
+        .args(["-KILL", "--", &format!("-{pgid}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status();
+}
+
+/// How a process ended, in words (`exit status 1`, `killed by signal 9`).
+pub fn describe_exit(status: &std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit status {c}"),
+        (None, Some(sig)) => format!("killed by signal {sig}"),
+        _ => status.to_string(),
+    }
+}
+
+/// The last `STDERR_TAIL_LINES` lines of `text`.
+fn tail(text: &str) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(STDERR_TAIL_LINES)..].join("\n")
+}
+
+/// Reads `from` to the end on a thread (a pipe left unread would block the writer).
+fn drain(mut from: impl Read + Send + 'static) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        let _ = from.read_to_end(&mut bytes);
+        String::from_utf8_lossy(&bytes).into_owned()
+    })
+}
+
+struct Running {
+    task: usize,
+    child: Child,
+    stderr: std::thread::JoinHandle<String>,
+}
+
+fn run_local(jobs: usize, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> anyhow::Result<()>) -> anyhow::Result<()> {
+    on_event(Event::Ready(format!("{} local process{} at a time", jobs, if jobs == 1 { "" } else { "es" })))?;
+    // A line, or None when the task's stdout closed.
+    let (tx, rx) = mpsc::channel::<(usize, Option<String>)>();
+    let mut queue = 0..tasks.len();
+    let mut running: Vec<Running> = Vec::new();
+    let stop_all = |running: &mut Vec<Running>| {
+        for mut r in running.drain(..) {
+            kill_group(r.child.id());
+            // The worker itself directly too, so the wait cannot hang without kill(1).
+            let _ = r.child.kill();
+            let _ = r.child.wait();
+            track_group(r.child.id(), false);
+        }
+    };
+    loop {
+        while running.len() < jobs.max(1) {
+            let Some(i) = queue.next() else { break };
+            let t = &tasks[i];
+            // Each worker leads its own process group, so stopping it stops the tools it
+            // started too.
+            let spawned = Command::new(&t.program)
+                .args(&t.args)
+                .current_dir(&t.cwd)
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .process_group(0)
+                .spawn()
+                .with_context(|| format!("starting {}", t.program.display()));
+            let mut child = match spawned {
+                Ok(c) => c,
+                Err(e) => {
+                    stop_all(&mut running);
+                    return Err(e);
+                }
+            };
+            track_group(child.id(), true);
+            let out = child.stdout.take().expect("piped");
+            let stderr = drain(child.stderr.take().expect("piped"));
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(out).lines().map_while(Result::ok) {
+                    let _ = tx.send((i, Some(line)));
+                }
+                let _ = tx.send((i, None));
+            });
+            running.push(Running { task: i, child, stderr });
+        }
+        if running.is_empty() {
+            return Ok(());
+        }
+        let (i, line) = rx.recv().expect("a reader thread holds a sender");
+        let result = match line {
+            Some(l) => on_event(Event::Line(i, l)),
+            None => {
+                let slot = running.iter().position(|r| r.task == i).expect("a running task");
+                let mut r = running.remove(slot);
+                let status = r.child.wait().context("waiting for a worker")?;
+                track_group(r.child.id(), false);
+                let stderr = r.stderr.join().unwrap_or_default();
+                if status.success() {
+                    on_event(Event::Done(i))
+                } else {
+                    // A worker that died (killed, out of memory) leaves the tools it started
+                    // running in its group.
+                    kill_group(r.child.id());
+                    Err(TaskFailure { task: i, exit: describe_exit(&status), stderr: tail(&stderr) }.into())
+                }
+            }
+        };
+        if let Err(e) = result {
+            stop_all(&mut running);
+            return Err(e);
+        }
+    }
+}
+
+/// What the driver is sent on stdin (one line).
+#[derive(Serialize)]
+struct DriverSpec<'a> {
+    address: &'a str,
+    local_cpus: usize,
+    max_retries: u32,
+    /// Variables the workers need that a Ray worker would not inherit (it runs in the
+    /// environment its node was started with, not the driver's).
+    env: Vec<(String, String)>,
+    tasks: Vec<DriverTask<'a>>,
+}
+
+#[derive(Serialize)]
+struct DriverTask<'a> {
+    argv: Vec<&'a str>,
+    cwd: &'a str,
+}
+
+/// What the driver prints, one JSON object per line.
+#[derive(Deserialize, Debug)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+enum DriverMessage {
+    Started { address: String, cpus: f64 },
+    Done { task: usize, stdout: String },
+    Failed { task: usize, exit: String, stderr: String },
+    Fatal { error: String },
+}
+
+/// A line from one of the driver's streams, or the end of one.
+enum DriverOutput {
+    Message(String),
+    Log(String),
+    Closed,
+}
+
+/// Sends each line of `from` through `tx` (wrapped by `wrap`), then `Closed`.
+fn forward_lines(
+    from: impl Read + Send + 'static,
+    tx: mpsc::Sender<DriverOutput>,
+    wrap: fn(String) -> DriverOutput,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        for line in BufReader::new(from).lines().map_while(Result::ok) {
+            if tx.send(wrap(line)).is_err() {
+                return;
+            }
+        }
+        let _ = tx.send(DriverOutput::Closed);
+    })
+}
+
+/// `text` without terminal colour codes (`ESC [ ... m`).
+fn strip_ansi(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// The environment variables forwarded to Ray tasks: the project's own and Rust's.
+fn forwarded_env() -> Vec<(String, String)> {
+    let mut env: Vec<(String, String)> =
+        std::env::vars().filter(|(k, _)| k.starts_with("INFER_") || k.starts_with("RUST_")).collect();
+    env.sort();
+    env
+}
+
+fn utf8<'a>(p: &'a std::path::Path, what: &str) -> anyhow::Result<&'a str> {
+    p.to_str().with_context(|| format!("{what} {} is not UTF-8 (Ray tasks take text)", p.display()))
+}
+
+fn run_ray(
+    cluster: &RayCluster,
+    tasks: &[Task],
+    on_event: &mut dyn FnMut(Event) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let mut specs = Vec::with_capacity(tasks.len());
+    for t in tasks {
+        anyhow::ensure!(t.program.is_absolute(), "{}: Ray tasks need an absolute program path", t.program.display());
+        let mut argv = vec![utf8(&t.program, "program")?];
+        argv.extend(t.args.iter().map(String::as_str));
+        specs.push(DriverTask { argv, cwd: utf8(&t.cwd, "working directory")? });
+    }
+    let spec = DriverSpec {
+        address: &cluster.address,
+        local_cpus: cluster.local_cpus.max(1),
+        max_retries: cluster.max_retries,
+        env: forwarded_env(),
+        tasks: specs,
+    };
+    let mut driver = Command::new(&cluster.python)
+        .arg("-c")
+        .arg(RAY_DRIVER)
+        .env("PYTHONUNBUFFERED", "1")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("starting the Ray driver with {}", cluster.python.display()))?;
+    let mut stdin = driver.stdin.take().expect("piped");
+    writeln!(stdin, "{}", serde_json::to_string(&spec).expect("serialisable"))
+        .context("sending the Ray driver its tasks")?;
+    // Both of the driver's streams, in the order they come: stdout carries its messages,
+    // stderr Ray's log (kept for when the driver fails, and telling of retries).
+    let (tx, rx) = mpsc::channel::<DriverOutput>();
+    let readers = [
+        forward_lines(driver.stdout.take().expect("piped"), tx.clone(), DriverOutput::Message),
+        forward_lines(driver.stderr.take().expect("piped"), tx, DriverOutput::Log),
+    ];
+    // Closing stdin tells the driver to cancel what is left; it exits once it has.
+    let stop = |driver: &mut Child, stdin: std::process::ChildStdin| {
+        drop(stdin);
+        for _ in 0..300 {
+            if matches!(driver.try_wait(), Ok(Some(_))) {
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        let _ = driver.kill();
+        let _ = driver.wait();
+    };
+    let mut finished = vec![false; tasks.len()];
+    let mut log = VecDeque::<String>::new();
+    let mut result = Ok(());
+    let mut open = 2;
+    while open > 0 {
+        let Ok(output) = rx.recv() else { break };
+        let line = match output {
+            DriverOutput::Closed => {
+                open -= 1;
+                continue;
+            }
+            DriverOutput::Log(line) => {
+                let line = strip_ansi(&line);
+                // Ray's raylet says so when it reruns a task whose worker was killed.
+                let step = match line.find("Task run_worker failed") {
+                    Some(at) if line.contains("will be retried") => {
+                        on_event(Event::Retry(line[at..].trim().to_string()))
+                    }
+                    _ => Ok(()),
+                };
+                log.push_back(line);
+                if log.len() > STDERR_TAIL_LINES {
+                    log.pop_front();
+                }
+                if let Err(e) = step {
+                    result = Err(e);
+                    break;
+                }
+                continue;
+            }
+            DriverOutput::Message(line) => line,
+        };
+        let msg: DriverMessage = match serde_json::from_str(&line) {
+            Ok(m) => m,
+            // Something a library printed on stdout: not ours.
+            Err(_) => continue,
+        };
+        let step = match msg {
+            DriverMessage::Started { address, cpus } => {
+                on_event(Event::Ready(format!("Ray cluster at {address} with {cpus} CPUs")))
+            }
+            DriverMessage::Done { task, .. } if task >= tasks.len() => {
+                Err(anyhow::anyhow!("the Ray driver reported task {task} of {}", tasks.len()))
+            }
+            DriverMessage::Done { task, stdout } => {
+                finished[task] = true;
+                stdout
+                    .lines()
+                    .try_for_each(|l| on_event(Event::Line(task, l.to_string())))
+                    .and_then(|()| on_event(Event::Done(task)))
+            }
+            DriverMessage::Failed { task, exit, stderr } => {
+                Err(TaskFailure { task, exit, stderr: tail(&stderr) }.into())
+            }
+            DriverMessage::Fatal { error } => Err(anyhow::anyhow!("{error}")),
+        };
+        if let Err(e) = step {
+            result = Err(e);
+            break;
+        }
+        if finished.iter().all(|f| *f) {
+            break;
+        }
+    }
+    stop(&mut driver, stdin);
+    // Not joined: a process the driver started (a local cluster's) may still hold its pipes.
+    drop((rx, readers));
+    result?;
+    if let Some(missing) = finished.iter().position(|f| !f) {
+        let status = driver.try_wait().ok().flatten().map_or("still running".to_string(), |s| describe_exit(&s));
+        bail!(
+            "the Ray driver ended ({status}) before task {missing} finished{}",
+            Some(Vec::from(log).join("\n")).filter(|t| !t.is_empty()).map_or(String::new(), |t| format!(":\n{t}"))
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sh(script: &str) -> Task {
+        Task::new("/bin/sh", vec!["-c".into(), script.into()]).unwrap()
+    }
+
+    #[test]
+    fn local_tasks_report_their_lines_then_done_and_run_at_most_jobs_at_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let lock = dir.path().join("running");
+        // Each task fails if another is inside its critical section (jobs = 1).
+        let script =
+            format!("set -e; [ ! -e {l} ]; touch {l}; echo start; sleep 0.05; echo end; rm {l}", l = lock.display());
+        let tasks: Vec<Task> = (0..3).map(|_| sh(&script)).collect();
+        let mut events = Vec::new();
+        Executor::Local { jobs: 1 }
+            .run(&tasks, &mut |e| {
+                events.push(e);
+                Ok(())
+            })
+            .unwrap();
+        let per_task: Vec<Vec<String>> = (0..3)
+            .map(|i| {
+                events
+                    .iter()
+                    .filter_map(|e| match e {
+                        Event::Line(t, l) if *t == i => Some(l.clone()),
+                        Event::Done(t) if *t == i => Some("done".into()),
+                        _ => None,
+                    })
+                    .collect()
+            })
+            .collect();
+        for lines in per_task {
+            assert_eq!(lines, ["start", "end", "done"]);
+        }
+    }
+
+    #[test]
+    fn a_failed_local_task_stops_the_others_and_names_its_exit_and_message() {
+        let dir = tempfile::tempdir().unwrap();
+        let marker = dir.path().join("late");
+        let tasks = vec![
+            sh(&format!("sleep 5; touch {}", marker.display())),
+            sh("echo 'Error: no road in scene 3' >&2; exit 3"),
+        ];
+        let err = Executor::Local { jobs: 2 }.run(&tasks, &mut |_| Ok(())).unwrap_err();
+        let f = err.downcast_ref::<TaskFailure>().expect("a task failure");
+        assert_eq!((f.task, f.exit.as_str(), f.last_line()), (1, "exit status 3", Some("no road in scene 3")));
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        assert!(!marker.exists(), "the other task was stopped");
+    }
+
+    #[test]
+    fn a_handler_error_stops_the_run() {
+        let tasks = vec![sh("echo one; sleep 5"), sh("sleep 5")];
+        let started = std::time::Instant::now();
+        let err = Executor::Local { jobs: 2 }
+            .run(&tasks, &mut |e| match e {
+                Event::Line(_, l) => anyhow::bail!("bad line {l}"),
+                _ => Ok(()),
+            })
+            .unwrap_err();
+        assert_eq!(err.to_string(), "bad line one");
+        assert!(started.elapsed().as_secs() < 4, "the sleeping tasks were killed");
+    }
+
+    #[test]
+    fn a_large_stderr_does_not_block_a_worker() {
+        // 1 MB of stderr: more than a pipe holds, so a parent that read it only at exit would hang.
+        let tasks = vec![sh("head -c 1000000 /dev/zero | tr '\\0' x >&2; echo ok")];
+        let mut lines = Vec::new();
+        Executor::Local { jobs: 1 }
+            .run(&tasks, &mut |e| {
+                if let Event::Line(_, l) = e {
+                    lines.push(l);
+                }
+                Ok(())
+            })
+            .unwrap();
+        assert_eq!(lines, ["ok"]);
+    }
+
+    #[test]
+    fn stderr_tails_keep_the_last_lines() {
+        let text: String = (0..50).map(|i| format!("line {i}\n")).collect();
+        let t = tail(&text);
+        assert_eq!(t.lines().count(), STDERR_TAIL_LINES);
+        assert!(t.ends_with("line 49"));
+    }
+}
