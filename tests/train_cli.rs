@@ -70,6 +70,15 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     let o = infer(&["train", "--kitti-root", root, "--out", short_s, "--resume", "--epochs", "1"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("has already finished 2 epochs"), "{}", stderr(&o));
+    // Data-parallel over two replicas: the batch is split and the run finishes (the model
+    // crate's tests show it equals one device up to rounding).
+    let split = dir.path().join("split");
+    let mut two = args.clone();
+    two[4] = split.to_str().unwrap();
+    two.extend(["--devices", "2"]);
+    let o = infer(&two);
+    assert!(o.status.success() && stdout(&o).contains("done: 2 epochs"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("batch 2 split over 2 flex devices"), "{}", stderr(&o));
 
     let best = out.join("best");
     let json = dir.path().join("r.json");

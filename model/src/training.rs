@@ -20,7 +20,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -35,7 +35,7 @@ use crate::config::{Feedback, MapKind};
 use crate::data::{EpisodeInputs, EpisodeTargets, InputBuilder};
 use crate::error::{ModelError, Result};
 use crate::inference::{Decoding, InferPredictor, min_max, peak_feedback};
-use crate::network::InferNet;
+use crate::network::{InferNet, NetState};
 use crate::prior;
 
 /// Burn's Adam epsilon, which runs saved before [`TrainingConfig::adam_epsilon`] used.
@@ -176,6 +176,23 @@ struct Track {
     steps: usize,
 }
 
+/// One device's share of a batch and its replica of the network.
+struct Shard<'a> {
+    tracks: &'a [Track],
+    device: Device,
+    net: InferNet,
+    state: NetState,
+    prev: Option<Tensor<4>>,
+    /// The summed loss of the current TBPTT window.
+    window: Option<Tensor<1>>,
+    centres: Option<Tensor<2>>,
+}
+
+/// A `[batch, channels, n, n]` tensor of `values` on `device`.
+fn grid_tensor(values: Vec<f32>, channels: usize, batch: usize, n: usize, device: &Device) -> Tensor<4> {
+    Tensor::from_data(TensorData::new(values, [batch, channels, n, n]), device)
+}
+
 /// The trainer: network, optimiser and progress on an autodiff device.
 pub struct Trainer {
     /// The configuration.
@@ -186,6 +203,8 @@ pub struct Trainer {
     /// Where training stands.
     pub progress: Progress,
     device: Device,
+    /// Further devices a batch is split over ([`Trainer::with_replicas`]).
+    replicas: Vec<Device>,
     builder: InputBuilder,
 }
 
@@ -242,7 +261,15 @@ impl Trainer {
             net = net.with_frozen_encoder();
         }
         let builder = InputBuilder::for_model(&config.model);
-        Ok(Self { optim: adam(&config), net, progress: Progress::default(), device, builder, config })
+        Ok(Self {
+            optim: adam(&config),
+            net,
+            progress: Progress::default(),
+            device,
+            replicas: Vec::new(),
+            builder,
+            config,
+        })
     }
 
     /// Continues the run saved in `dir` (its `last/` checkpoint).
@@ -254,7 +281,7 @@ impl Trainer {
         }
         let (optim, progress) = checkpoint::load_training_state(dir, adam(&config))?;
         let builder = InputBuilder::for_model(&config.model);
-        Ok(Self { config, net, optim, progress, device, builder })
+        Ok(Self { config, net, optim, progress, device, replicas: Vec::new(), builder })
     }
 
     fn rng(&self, epoch: usize, batch: usize, salt: u64) -> ChaCha8Rng {
@@ -302,9 +329,21 @@ impl Trainer {
         Track { steps: targets.labels.len(), observed: ep.observed, inputs, targets }
     }
 
-    fn tensor(&self, values: Vec<f32>, channels: usize, batch: usize) -> Tensor<4> {
-        let n = self.config.model.grid_size;
-        Tensor::from_data(TensorData::new(values, [batch, channels, n, n]), &self.device)
+    /// Splits each batch over this trainer's device and `others` (data parallelism): each
+    /// step every device runs its replica of the network on its share of the batch, the
+    /// gradients are moved to this trainer's device and summed there (burn's
+    /// `GradientsParams::to_device` and `GradientsAccumulator`), the optimiser steps once, and the
+    /// updated weights are forked to every device again. The loss is the same mean over all live
+    /// frame-samples as on one device, so the run equals a single-device one with the same
+    /// batch up to float rounding. A device may appear more than once (replicas share it).
+    pub fn with_replicas(mut self, others: Vec<Device>) -> Self {
+        self.replicas = others.into_iter().map(|d| d.autodiff()).collect();
+        self
+    }
+
+    /// How many devices a batch is split over.
+    pub fn parallelism(&self) -> usize {
+        1 + self.replicas.len()
     }
 
     /// Trains on one batch of tracks, each future step feeding back the previous output with
@@ -315,127 +354,164 @@ impl Trainer {
         let cells = n * n;
         let channels = self.config.model.input_channels();
         let loss_kind = self.config.loss.unwrap_or(Loss::default_for(self.config.model.map_kind()));
-        // The cell centres the soft-argmax averages, once per batch rather than per step.
-        let centres = matches!(loss_kind, Loss::SoftArgmax { .. })
-            .then(|| Tensor::<2>::from_data(TensorData::new(cell_centres(n, resolution), [n * n, 2]), &self.device));
         let decoding = Decoding::for_model(&self.config.model);
-        let b = tracks.len();
         let steps = tracks.iter().map(|t| t.steps).max().unwrap_or(0);
         let observed = tracks[0].observed;
         // Never past the last observed step: the first future prediction always trains.
         let warmup = self.config.warmup_steps.unwrap_or(0).min(observed.saturating_sub(1));
-        let mut state = self.net.zero_state(b, n, n, &self.device);
-        let mut prev: Option<Tensor<4>> = None;
-        let mut window: Option<Tensor<1>> = None;
+        // One share of the batch per device (contiguous, sizes differing by at most one).
+        let devices: Vec<Device> = std::iter::once(self.device.clone()).chain(self.replicas.iter().cloned()).collect();
+        let parts = devices.len().min(tracks.len()).max(1);
+        let mut shards: Vec<Shard> = (0..parts)
+            .map(|k| {
+                let (lo, hi) = (k * tracks.len() / parts, (k + 1) * tracks.len() / parts);
+                let device = devices[k].clone();
+                // The trainer's own network on the first device; forked replicas elsewhere.
+                let net = if k == 0 { self.net.clone() } else { self.net.clone().fork(&device) };
+                let state = net.zero_state(hi - lo, n, n, &device);
+                // The cell centres the soft-argmax averages, once per batch rather than per step.
+                let centres = matches!(loss_kind, Loss::SoftArgmax { .. })
+                    .then(|| Tensor::<2>::from_data(TensorData::new(cell_centres(n, resolution), [n * n, 2]), &device));
+                Shard { tracks: &tracks[lo..hi], device, net, state, prev: None, window: None, centres }
+            })
+            .collect();
         let mut window_frames = 0usize;
         let (mut total, mut frames, mut updates) = (0.0, 0usize, 0usize);
         for s in 0..steps {
-            let alive: Vec<f32> = tracks.iter().map(|t| if s < t.steps { 1.0 } else { 0.0 }).collect();
-            let live = alive.iter().filter(|a| **a > 0.0).count();
-            let x = if s < observed {
-                let mut v = Vec::with_capacity(b * channels * cells);
-                for t in tracks {
-                    v.extend_from_slice(&t.inputs.observed[s]);
-                }
-                self.tensor(v, channels, b)
-            } else {
-                let k = s - observed; // index into future inputs
-                let ctx = stacked(tracks, (channels - 1) * cells, |t| t.inputs.future_context.get(k));
-                // Draw every step (even at 0 or 1) so the stream does not depend on `feedback`.
-                let fed_back = rng.random::<f64>() < feedback;
-                let target = if !fed_back || prev.is_none() {
-                    self.tensor(stacked(tracks, cells, |t| t.targets.future_targets.get(k)), 1, b)
+            // Draw every future step (even at 0 or 1) so the stream does not depend on
+            // `feedback`; one draw for the whole batch, whatever the devices.
+            let fed_back = s >= observed && rng.random::<f64>() < feedback;
+            let mut live_all = 0usize;
+            for shard in &mut shards {
+                let (tracks, device, b) = (shard.tracks, &shard.device, shard.tracks.len());
+                let tensor = |values: Vec<f32>, channels: usize| grid_tensor(values, channels, b, n, device);
+                let alive: Vec<f32> = tracks.iter().map(|t| if s < t.steps { 1.0 } else { 0.0 }).collect();
+                let live = alive.iter().filter(|a| **a > 0.0).count();
+                live_all += live;
+                let x = if s < observed {
+                    let mut v = Vec::with_capacity(b * channels * cells);
+                    for t in tracks {
+                        v.extend_from_slice(&t.inputs.observed[s]);
+                    }
+                    tensor(v, channels)
                 } else {
-                    let prev = prev.clone().expect("checked above").detach();
-                    match self.config.model.feedback_kind() {
-                        Feedback::MinMax => min_max(prev),
-                        Feedback::Peak => {
-                            let values = prev.into_data().try_to_vec::<f32>().expect("network outputs are f32");
-                            let maps: Vec<Vec<f32>> = values.chunks(cells).map(<[f32]>::to_vec).collect();
-                            let rasterizer = &self.builder.rasterizer;
-                            self.tensor(peak_feedback(&self.config.model, &decoding, rasterizer, &maps), 1, b)
+                    let k = s - observed; // index into future inputs
+                    let ctx = stacked(tracks, (channels - 1) * cells, |t| t.inputs.future_context.get(k));
+                    let target = match &shard.prev {
+                        Some(prev) if fed_back => {
+                            let prev = prev.clone().detach();
+                            match self.config.model.feedback_kind() {
+                                Feedback::MinMax => min_max(prev),
+                                Feedback::Peak => {
+                                    let values = prev.into_data().try_to_vec::<f32>().expect("network outputs are f32");
+                                    let maps: Vec<Vec<f32>> = values.chunks(cells).map(<[f32]>::to_vec).collect();
+                                    let rasterizer = &self.builder.rasterizer;
+                                    tensor(peak_feedback(&self.config.model, &decoding, rasterizer, &maps), 1)
+                                }
+                            }
                         }
+                        _ => tensor(stacked(tracks, cells, |t| t.targets.future_targets.get(k)), 1),
+                    };
+                    Tensor::cat(vec![target, tensor(ctx, channels - 1)], 1)
+                };
+                let residual = (!tracks[0].inputs.residual.is_empty())
+                    .then(|| tensor(stacked(tracks, cells, |t| t.inputs.residual.get(s)), 1));
+                let (out, next) = prior::forward(&shard.net, x, residual, &shard.state);
+                shard.state = next;
+                if s < warmup {
+                    // Warm-up: the state sees the frame, no loss and no graph kept.
+                    shard.state = shard.state.detached();
+                    shard.prev = Some(out.detach());
+                    continue;
+                }
+                // Labels and obstacle masks have one entry per step each.
+                let label = stacked(tracks, cells, |t| t.targets.labels.get(s));
+                let obst = stacked(tracks, cells, |t| t.targets.obstacles.get(s));
+                let mask = Tensor::<1>::from_data(TensorData::new(alive, [b]), device);
+                let obst = tensor(obst, 1).reshape([b, cells]);
+                let (err, safety) = match loss_kind {
+                    Loss::Mse { label_scale } => {
+                        let label = tensor(label, 1) * label_scale;
+                        let err = (out.clone() - label).powf_scalar(2.0).reshape([b, cells]).mean_dim(1).reshape([b]);
+                        (err, (out.clone().abs().reshape([b, cells]) * obst).mean_dim(1).reshape([b]))
+                    }
+                    Loss::SoftmaxCe | Loss::SoftArgmax { .. } => {
+                        // Label as a distribution; a track that has ended has an all-zero label
+                        // and so a zero loss (it is masked out as well).
+                        let mut p = label;
+                        for row in p.chunks_mut(cells) {
+                            let sum: f32 = row.iter().sum();
+                            if sum > 0.0 {
+                                row.iter_mut().for_each(|v| *v /= sum);
+                            }
+                        }
+                        // sum p log p, constant in the weights: reported loss is the KL divergence.
+                        let entropy: Vec<f32> = p
+                            .chunks(cells)
+                            .map(|row| row.iter().filter(|v| **v > 0.0).map(|v| v * v.ln()).sum::<f32>())
+                            .collect();
+                        let truth =
+                            matches!(loss_kind, Loss::SoftArgmax { .. }).then(|| label_means(&p, n, resolution));
+                        let p = Tensor::<2>::from_data(TensorData::new(p, [b, cells]), device);
+                        let log_q = burn::tensor::activation::log_softmax(out.clone().reshape([b, cells]), 1);
+                        let neg_entropy = Tensor::<1>::from_data(TensorData::new(entropy, [b]), device);
+                        let kl = neg_entropy - (p * log_q.clone()).sum_dim(1).reshape([b]);
+                        let q = log_q.exp();
+                        // Safety: the predicted probability mass on obstacle cells.
+                        let safety = (q.clone() * obst).sum_dim(1).reshape([b]);
+                        let err = match (loss_kind, truth) {
+                            (Loss::SoftArgmax { ce_weight }, Some(truth)) => {
+                                let truth = Tensor::<2>::from_data(TensorData::new(truth, [b, 2]), device);
+                                let centres = shard.centres.clone().expect("built for the soft-argmax loss");
+                                let mean = q.matmul(centres);
+                                // sqrt(|d|^2 + eps): the distance, with a finite gradient at zero.
+                                let dist = ((mean - truth).powf_scalar(2.0).sum_dim(1) + 1e-6).sqrt().reshape([b]);
+                                dist + kl * ce_weight
+                            }
+                            _ => kl,
+                        };
+                        (err, safety)
                     }
                 };
-                Tensor::cat(vec![target, self.tensor(ctx, channels - 1, b)], 1)
-            };
-            let residual = (!tracks[0].inputs.residual.is_empty())
-                .then(|| self.tensor(stacked(tracks, cells, |t| t.inputs.residual.get(s)), 1, b));
-            let (out, next) = prior::forward(&self.net, x, residual, &state);
-            state = next;
+                let per_sample = (err + safety * self.config.safety_weight) * mask;
+                let step_loss = per_sample.sum();
+                shard.window = Some(match shard.window.take() {
+                    Some(w) => w + step_loss,
+                    None => step_loss,
+                });
+                shard.prev = Some(out);
+            }
             if s < warmup {
-                // Warm-up: the state sees the frame, no loss and no graph kept.
-                state = state.detached();
-                prev = Some(out.detach());
                 continue;
             }
-            // Labels and obstacle masks have one entry per step each.
-            let label = stacked(tracks, cells, |t| t.targets.labels.get(s));
-            let obst = stacked(tracks, cells, |t| t.targets.obstacles.get(s));
-            let mask = Tensor::<1>::from_data(TensorData::new(alive, [b]), &self.device);
-            let obst = self.tensor(obst, 1, b).reshape([b, cells]);
-            let (err, safety) = match loss_kind {
-                Loss::Mse { label_scale } => {
-                    let label = self.tensor(label, 1, b) * label_scale;
-                    let err = (out.clone() - label).powf_scalar(2.0).reshape([b, cells]).mean_dim(1).reshape([b]);
-                    (err, (out.clone().abs().reshape([b, cells]) * obst).mean_dim(1).reshape([b]))
-                }
-                Loss::SoftmaxCe | Loss::SoftArgmax { .. } => {
-                    // Label as a distribution; a track that has ended has an all-zero label and
-                    // so a zero loss (it is masked out as well).
-                    let mut p = label;
-                    for row in p.chunks_mut(cells) {
-                        let sum: f32 = row.iter().sum();
-                        if sum > 0.0 {
-                            row.iter_mut().for_each(|v| *v /= sum);
-                        }
-                    }
-                    // sum p log p, constant in the weights: reported loss is the KL divergence.
-                    let entropy: Vec<f32> = p
-                        .chunks(cells)
-                        .map(|row| row.iter().filter(|v| **v > 0.0).map(|v| v * v.ln()).sum::<f32>())
-                        .collect();
-                    let truth = matches!(loss_kind, Loss::SoftArgmax { .. }).then(|| label_means(&p, n, resolution));
-                    let p = Tensor::<2>::from_data(TensorData::new(p, [b, cells]), &self.device);
-                    let log_q = burn::tensor::activation::log_softmax(out.clone().reshape([b, cells]), 1);
-                    let neg_entropy = Tensor::<1>::from_data(TensorData::new(entropy, [b]), &self.device);
-                    let kl = neg_entropy - (p * log_q.clone()).sum_dim(1).reshape([b]);
-                    let q = log_q.exp();
-                    // Safety: the predicted probability mass on obstacle cells.
-                    let safety = (q.clone() * obst).sum_dim(1).reshape([b]);
-                    let err = match (loss_kind, truth) {
-                        (Loss::SoftArgmax { ce_weight }, Some(truth)) => {
-                            let truth = Tensor::<2>::from_data(TensorData::new(truth, [b, 2]), &self.device);
-                            let centres = centres.clone().expect("built for the soft-argmax loss");
-                            let mean = q.matmul(centres);
-                            // sqrt(|d|^2 + eps): the distance, with a finite gradient at zero.
-                            let dist = ((mean - truth).powf_scalar(2.0).sum_dim(1) + 1e-6).sqrt().reshape([b]);
-                            dist + kl * ce_weight
-                        }
-                        _ => kl,
-                    };
-                    (err, safety)
-                }
-            };
-            let per_sample = (err + safety * self.config.safety_weight) * mask;
-            let step_loss = per_sample.sum();
-            window = Some(match window {
-                Some(w) => w + step_loss,
-                None => step_loss,
-            });
-            window_frames += live;
-            frames += live;
-            prev = Some(out);
+            window_frames += live_all;
+            frames += live_all;
             if (s + 1) % self.config.tbptt == 0 || s + 1 == steps {
-                let loss = window.take().expect("set above") / window_frames.max(1) as f64;
-                let value: f32 = loss.clone().into_scalar();
-                total += value as f64;
+                // The mean over every device's live frame-samples of the window: each device's
+                // sum over the same denominator, so the summed gradients are the batch's.
+                let mut value = 0.0f64;
+                let mut summed = GradientsAccumulator::<InferNet>::new();
+                let mut only = None;
+                for (k, shard) in shards.iter_mut().enumerate() {
+                    let loss = shard.window.take().expect("set above") / window_frames.max(1) as f64;
+                    value += loss.clone().into_scalar::<f32>() as f64;
+                    let g = GradientsParams::from_grads(loss.backward(), &shard.net);
+                    match (k, parts) {
+                        (_, 1) => only = Some(g),
+                        (0, _) => summed.accumulate(&self.net, g),
+                        _ => summed.accumulate(&self.net, g.to_device(&self.device, &self.net)),
+                    }
+                }
+                let mut grads = only.unwrap_or_else(|| summed.grads());
+                total += value;
                 updates += 1;
-                let mut grads = GradientsParams::from_grads(loss.backward(), &self.net);
                 clip_global_norm(&self.net, &mut grads, self.config.grad_clip);
                 self.net = self.optim.step(self.config.learning_rate, self.net.clone(), grads);
-                state = state.detached();
-                prev = prev.map(|p| p.detach());
+                for (k, shard) in shards.iter_mut().enumerate() {
+                    shard.net = if k == 0 { self.net.clone() } else { self.net.clone().fork(&shard.device) };
+                    shard.state = shard.state.detached();
+                    shard.prev = shard.prev.take().map(|p| p.detach());
+                }
                 window_frames = 0;
             }
         }

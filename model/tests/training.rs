@@ -330,3 +330,44 @@ fn a_loss_that_does_not_fit_the_map_kind_is_refused() {
     let err = Trainer::new(cfg, None, &Device::flex()).err().unwrap().to_string();
     assert!(err.contains("does not train"), "{err}");
 }
+
+/// Data parallelism: a batch split over two replicas (here both on the one CPU device, which is
+/// all the flex backend has) trains the same network as one device with the same batch, up to
+/// float rounding, on the plain and the most involved recipe (cv prior, fed-back peaks,
+/// soft-argmax loss, warm-up); a last batch smaller than the replica count runs unsplit.
+#[test]
+fn a_batch_split_over_replicas_trains_like_one_device() {
+    use infer_model::training::Loss;
+    let (scenes, eps) = scenes();
+    let data = TrainingData { scenes: &scenes, train: eps, val: vec![] };
+    let soft_argmax = || {
+        let mut c = prior_config(2).with_loss(Some(Loss::SoftArgmax { ce_weight: 0.1 }));
+        c.model.soft_argmax = Some(true);
+        // Adam divides by the root of the squared gradient: a parameter whose true gradient is
+        // zero (the zero-initialised classifier under the prior) steps by about ±lr on rounding
+        // noise alone, which would hide real differences; a large epsilon keeps steps
+        // proportional to the gradient.
+        c.with_curriculum_epochs(0).with_batch_size(3).with_adam_epsilon(Some(1.0))
+    };
+    for (name, cfg) in
+        [("plain", config(Architecture::InferSkip, 2).with_batch_size(3)), ("soft-argmax", soft_argmax())]
+    {
+        let (one, two) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let single =
+            Trainer::new(cfg.clone(), None, &Device::flex()).unwrap().run(&data, one.path(), &mut |_| {}).unwrap();
+        let mut split = Trainer::new(cfg, None, &Device::flex()).unwrap().with_replicas(vec![Device::flex()]);
+        assert_eq!(split.parallelism(), 2);
+        let parallel = split.run(&data, two.path(), &mut |_| {}).unwrap();
+        let (a, b) = (weights(&one.path().join("last")), weights(&two.path().join("last")));
+        let scale = a.iter().map(|v| v.abs()).fold(0.0f32, f32::max);
+        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-4 * scale.max(1.0), "{name}: weights differ by up to {worst} (largest {scale})");
+        assert_ne!(single.history[0].train_loss, single.history[1].train_loss, "{name}: it trained");
+        for (x, y) in single.history.iter().zip(&parallel.history) {
+            assert!(
+                (x.train_loss - y.train_loss).abs() <= 1e-4 * x.train_loss.abs().max(1.0),
+                "{name}: {x:?} vs {y:?}"
+            );
+        }
+    }
+}

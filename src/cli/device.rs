@@ -30,3 +30,23 @@ impl DeviceArg {
         }
     }
 }
+
+impl DeviceArg {
+    /// `n` devices of this kind for data-parallel training: GPUs 0..n-1 (cuda, or wgpu's
+    /// discrete GPUs), or `n` replicas sharing the one CPU device (flex has a single device, so
+    /// that splits the work without speeding it up: it is there to check the wiring).
+    pub fn devices(self, n: usize) -> anyhow::Result<Vec<burn::tensor::Device>> {
+        anyhow::ensure!(n >= 1, "--devices must be at least 1");
+        match self {
+            DeviceArg::Flex => (0..n).map(|_| self.device()).collect(),
+            #[cfg(feature = "cuda")]
+            DeviceArg::Cuda => Ok((0..n).map(burn::tensor::Device::cuda).collect()),
+            #[cfg(feature = "wgpu")]
+            DeviceArg::Wgpu => {
+                Ok((0..n).map(|i| burn::tensor::Device::wgpu(burn::tensor::DeviceKind::DiscreteGpu(i))).collect())
+            }
+            #[allow(unreachable_patterns)]
+            _ => self.device().map(|d| vec![d]),
+        }
+    }
+}

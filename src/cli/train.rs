@@ -379,10 +379,18 @@ pub struct TrainArgs {
     /// Compute device.
     #[arg(long, value_enum, default_value_t = DeviceArg::Flex)]
     device: DeviceArg,
+    /// Data-parallel training over this many devices of --device's kind (GPUs 0..N-1): each
+    /// batch is split between them, gradients are summed on the first every step and the
+    /// weights sent back, which trains the same network as one device with the same
+    /// --batch-size up to float rounding. With flex the replicas share the one CPU device
+    /// (no faster; a check of the wiring).
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = super::at_least_one)]
+    devices: usize,
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
-    let device = args.device.device()?;
+    let mut devices = args.device.devices(args.devices)?;
+    let device = devices.remove(0);
     let (scenes, dataset) = args.data.load()?;
     if !args.resume {
         let held: Vec<PathBuf> =
@@ -403,7 +411,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
             .with_context(|| format!("resuming from {}", checkpoint::last(&args.out).display()))?
     } else {
         Trainer::new(config(&args, &dataset)?, args.init.as_deref(), &device)?
-    };
+    }
+    .with_replicas(devices);
     if let (true, Some(n)) = (args.resume, args.epochs) {
         let done = trainer.progress.epoch;
         anyhow::ensure!(
@@ -429,7 +438,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     }
     let cfg = &trainer.config;
     eprintln!(
-        "training {} on {} windows of {} vehicles (validation: {} tracks of {}; {} held out), grid {}x{} @ {} m, batch {}, {}",
+        "training {} on {} windows of {} vehicles (validation: {} tracks of {}; {} held out), grid {}x{} @ {} m, batch {}{}, {}",
         cfg.model.net.architecture.name(),
         train.len(),
         train.iter().map(|e| (e.scene, e.voi)).collect::<std::collections::HashSet<_>>().len(),
@@ -440,6 +449,10 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         cfg.model.grid_size,
         cfg.model.resolution,
         cfg.batch_size,
+        match trainer.parallelism() {
+            1 => String::new(),
+            n => format!(" split over {n} {:?} devices", args.device).to_lowercase(),
+        },
         plural(cfg.epochs, "epoch")
     );
     let bar = ProgressBar::new(0);
