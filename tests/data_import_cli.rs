@@ -164,6 +164,23 @@ fn imported_recordings_are_a_dataset_that_every_command_reads() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(diag.join("per-step.png").exists() && diag.join("per-step.json").exists());
+    // Tracking on data recorded without a detector: detections made from the labels.
+    let json = dir.path().join("track.json");
+    let o =
+        infer(&["track", "--data", lh.to_str().unwrap(), "--detection-noise", "0", "--json", json.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("with the labelled vehicles of"), "{}", stdout(&o));
+    let reports: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let cv = &reports[0];
+    assert_eq!(cv["predictor"], "cv");
+    // Exact detections of a few well-separated cars: constant velocity picks its own car.
+    assert!(cv["tracks"].as_u64().unwrap() >= 4 && cv["accuracy"].as_f64().unwrap() >= 0.9, "{cv}");
+    let o = infer(&["track", "--data", lh.to_str().unwrap(), "--model", best.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).lines().any(|l| l.starts_with("infer-skip")), "{}", stdout(&o));
+    let o = infer(&["track", "--data", lh.to_str().unwrap(), "--detections", "recorded"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("only KITTI has recorded detections"), "{}", stderr(&o));
     let o = infer(&[
         "check",
         "transfer",

@@ -66,6 +66,30 @@ fn constant_velocity_computed_outside_the_harness_scores_the_cv_table_exactly() 
         .expect("the project's .venv (bash .ci/setup) has Python with safetensors");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), format!("60 [{obs}, 5, 16, 16] float32"));
+    // PyTorch itself where it is installed (INFER_TORCH_PYTHON, or the benchmark peer's venv
+    // at ~/.cache/torch-ref): the set-up script does not install its 5 GB, so CI checks the
+    // format through the reader above and machines with torch check torch too.
+    let torch = std::env::var_os("INFER_TORCH_PYTHON")
+        .map(std::path::PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| std::path::Path::new(&h).join(".cache/torch-ref/bin/python")))
+        .filter(|p| p.exists());
+    if let Some(py) = torch {
+        let script = "import sys, torch; from safetensors.torch import load_file; t = load_file(sys.argv[1]); \
+                      x = t['ep00000/observed']; y = t['ep00000/labels']; \
+                      batch = torch.stack([t[f'ep{i:05d}/observed'][-1] for i in range(20)]); \
+                      print(x.dtype, list(x.shape), list(batch.shape), int(y[-1].flatten().argmax() >= 0))";
+        let o = std::process::Command::new(&py)
+            .args(["-c", script, out.join("episodes.safetensors").to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(
+            String::from_utf8_lossy(&o.stdout).trim(),
+            format!("torch.float32 [{obs}, 5, 16, 16] [20, 5, 16, 16] 1")
+        );
+    } else {
+        eprintln!("PyTorch not installed here: the export was read with safetensors.numpy only");
+    }
 
     // Constant velocity from the exported states (0.5 s baseline), written as world positions.
     let tracks: Vec<serde_json::Value> = episodes

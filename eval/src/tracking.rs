@@ -100,6 +100,18 @@ fn associate_track(
     Ok((scored, correct, lost, undetected))
 }
 
+/// Detections made from a scene's own labels, for data recorded without a detector (synthetic
+/// or imported): every vehicle of every frame, its position perturbed by isotropic Gaussian
+/// noise of `noise_m` metres from `seed` ([`noisy_scene`](crate::observation::noisy_scene);
+/// none at 0, a perfect detector).
+pub fn label_detections(scene: &Scene, noise_m: f64, seed: u64) -> Vec<Vec<Point2<f64>>> {
+    crate::observation::noisy_scene(scene, noise_m, seed)
+        .frames
+        .iter()
+        .map(|f| f.agents.iter().filter(|a| a.class.is_vehicle()).map(|a| a.position).collect())
+        .collect()
+}
+
 /// Runs the association experiment for `predictor` on the episodes whose scene has detections.
 pub fn association(
     predictor: &dyn Predictor,
@@ -138,6 +150,39 @@ pub fn association(
 mod tests {
     use super::*;
     use crate::baselines::ConstantVelocity;
+
+    #[test]
+    fn label_detections_are_the_vehicles_of_each_frame_noisy_when_asked() {
+        use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance};
+        let agent = |id, class, x| AgentState {
+            id: AgentId(id),
+            class,
+            position: Point2::new(x, 1.0),
+            heading: 0.0,
+            length: 4.0,
+            width: 2.0,
+            speed: None,
+        };
+        let scene = Scene {
+            provenance: Provenance::new("t", "s"),
+            frame_rate: 10.0,
+            handedness: Handedness::Right,
+            frames: (0..3)
+                .map(|f| Frame {
+                    time: f as f64 / 10.0,
+                    ego: Pose2::new(0.0, 0.0, 0.0),
+                    agents: vec![agent(1, AgentClass::Car, 5.0 + f as f64), agent(2, AgentClass::Pedestrian, 9.0)],
+                })
+                .collect(),
+            map: vec![],
+        };
+        let exact = label_detections(&scene, 0.0, 0);
+        assert_eq!(exact, (0..3).map(|f| vec![Point2::new(5.0 + f as f64, 1.0)]).collect::<Vec<_>>());
+        let noisy = label_detections(&scene, 0.3, 7);
+        assert_eq!(noisy, label_detections(&scene, 0.3, 7), "seeded");
+        let moved: Vec<f64> = noisy.iter().zip(&exact).map(|(a, b)| (a[0] - b[0]).norm()).collect();
+        assert!(moved.iter().all(|d| *d > 0.0 && *d < 1.5), "{moved:?}");
+    }
     use crate::episodes::{EpisodeFilter, select_episodes};
     use infer_sim::{AgentClass, AgentId, AgentState, Frame, GridSpec, Handedness, Pose2, Provenance};
 

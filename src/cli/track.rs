@@ -1,4 +1,5 @@
-//! `infer track`: the multi-object-tracking use of a predictor on KITTI's real detections.
+//! `infer track`: the multi-object-tracking use of a predictor, on KITTI's real detections or,
+//! for any dataset, detections made from its labels (exact or with noise).
 
 use std::path::PathBuf;
 
@@ -8,12 +9,33 @@ use infer_eval::tracking::{AssociationConfig, AssociationReport, association};
 use infer_eval::{EpisodeFilter, select_episodes};
 
 use super::eval::{EvalArgs, FilterArg, PredictorName, ProtocolArg, build_predictor, filter_of};
-use super::{KittiArgs, write_atomic};
+use super::{DataArgs, write_atomic};
+
+/// Where the detections come from.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DetectionSource {
+    /// The detector's output recorded with the data (KITTI's det_02_pointrcnn cars).
+    Recorded,
+    /// Every labelled vehicle of each frame, moved by --detection-noise metres of Gaussian
+    /// noise (a perfect detector at 0): for synthetic and imported data, which have no
+    /// detector output.
+    Labels,
+}
 
 #[derive(Args, Debug)]
 pub struct TrackArgs {
     #[command(flatten)]
-    kitti: KittiArgs,
+    data: DataArgs,
+    /// Detections to associate with: `recorded` (the default for KITTI) or `labels` (the
+    /// default, and the only choice, for other data).
+    #[arg(long, value_enum)]
+    detections: Option<DetectionSource>,
+    /// Standard deviation of the position noise of `--detections labels`, metres.
+    #[arg(long, value_name = "METRES", default_value_t = 0.3)]
+    detection_noise: f64,
+    /// Seed of that noise.
+    #[arg(long, default_value_t = 0)]
+    noise_seed: u64,
     /// The model to associate with, named as everywhere: a baseline or a checkpoint folder
     /// (constant velocity is always run beside it).
     #[arg(long, value_name = "BASELINE|CHECKPOINT", conflicts_with_all = ["predictor", "checkpoint"])]
@@ -58,9 +80,36 @@ pub fn run(mut args: TrackArgs) -> anyhow::Result<i32> {
         args.horizon > 0.0 && args.gate > 0.0 && args.truth_match > 0.0,
         "--horizon, --gate and --truth-match must be positive"
     );
-    let data = args.kitti.load()?;
+    anyhow::ensure!(
+        args.detection_noise.is_finite() && args.detection_noise >= 0.0,
+        "--detection-noise must be a non-negative number of metres"
+    );
+    let source = args.detections.unwrap_or(if args.data.is_kitti() {
+        DetectionSource::Recorded
+    } else {
+        DetectionSource::Labels
+    });
+    let (scenes, detections, described) = match source {
+        DetectionSource::Recorded => {
+            anyhow::ensure!(
+                args.data.is_kitti(),
+                "--data {}: only KITTI has recorded detections; use --detections labels",
+                args.data.data
+            );
+            let data = args.data.kitti.load()?;
+            (data.scenes, data.detections, "det_02_pointrcnn cars".to_string())
+        }
+        DetectionSource::Labels => {
+            let (scenes, name) = args.data.load()?;
+            let dets = scenes
+                .iter()
+                .map(|s| Some(infer_eval::tracking::label_detections(s, args.detection_noise, args.noise_seed)))
+                .collect();
+            (scenes, dets, format!("the labelled vehicles of {name} with {} m of noise", args.detection_noise))
+        }
+    };
     let filter: EpisodeFilter = filter_of(args.filter);
-    let episodes = select_episodes(&data.scenes, &filter, &infer_sim::GridSpec::PAPER);
+    let episodes = select_episodes(&scenes, &filter, &infer_sim::GridSpec::PAPER);
     let cfg = AssociationConfig {
         protocol: args.protocol.into(),
         horizon_s: args.horizon,
@@ -78,10 +127,10 @@ pub fn run(mut args: TrackArgs) -> anyhow::Result<i32> {
         e.predictor = name;
         e.checkpoint = if name == args.predictor { args.checkpoint.clone() } else { None };
         let predictor = build_predictor(&e)?;
-        reports.push(association(predictor.as_ref(), &data.scenes, &data.detections, &episodes, &cfg)?);
+        reports.push(association(predictor.as_ref(), &scenes, &detections, &episodes, &cfg)?);
     }
     println!(
-        "association of the VoI's predicted position with det_02_pointrcnn cars (nearest in L2, gate {} m) over the next {} s, scored against label_02 ({} protocol)",
+        "association of the VoI's predicted position with {described} (nearest in L2, gate {} m) over the next {} s, scored against the labels ({} protocol)",
         cfg.gate_m,
         cfg.horizon_s,
         cfg.protocol.name()
