@@ -321,14 +321,18 @@ enum DriverMessage {
 enum DriverOutput {
     Message(String),
     Log(String),
-    Closed,
+    /// The driver's stdout closed: it has ended (its stderr may stay open in the processes of
+    /// a local cluster it started, so that end is not waited for).
+    MessagesEnd,
+    LogEnd,
 }
 
-/// Sends each line of `from` through `tx` (wrapped by `wrap`), then `Closed`.
+/// Sends each line of `from` through `tx` (wrapped by `wrap`), then `end`.
 fn forward_lines(
     from: impl Read + Send + 'static,
     tx: mpsc::Sender<DriverOutput>,
     wrap: fn(String) -> DriverOutput,
+    end: DriverOutput,
 ) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
         for line in BufReader::new(from).lines().map_while(Result::ok) {
@@ -336,7 +340,7 @@ fn forward_lines(
                 return;
             }
         }
-        let _ = tx.send(DriverOutput::Closed);
+        let _ = tx.send(end);
     })
 }
 
@@ -405,8 +409,13 @@ fn run_ray(
     // stderr Ray's log (kept for when the driver fails, and telling of retries).
     let (tx, rx) = mpsc::channel::<DriverOutput>();
     let readers = [
-        forward_lines(driver.stdout.take().expect("piped"), tx.clone(), DriverOutput::Message),
-        forward_lines(driver.stderr.take().expect("piped"), tx, DriverOutput::Log),
+        forward_lines(
+            driver.stdout.take().expect("piped"),
+            tx.clone(),
+            DriverOutput::Message,
+            DriverOutput::MessagesEnd,
+        ),
+        forward_lines(driver.stderr.take().expect("piped"), tx, DriverOutput::Log, DriverOutput::LogEnd),
     ];
     // Closing stdin tells the driver to cancel what is left; it exits once it has.
     let stop = |driver: &mut Child, stdin: std::process::ChildStdin| {
@@ -423,14 +432,10 @@ fn run_ray(
     let mut finished = vec![false; tasks.len()];
     let mut log = VecDeque::<String>::new();
     let mut result = Ok(());
-    let mut open = 2;
-    while open > 0 {
-        let Ok(output) = rx.recv() else { break };
+    while let Ok(output) = rx.recv() {
         let line = match output {
-            DriverOutput::Closed => {
-                open -= 1;
-                continue;
-            }
+            DriverOutput::MessagesEnd => break,
+            DriverOutput::LogEnd => continue,
             DriverOutput::Log(line) => {
                 let line = strip_ansi(&line);
                 // Ray's raylet says so when it reruns a task whose worker was killed.
@@ -485,16 +490,24 @@ fn run_ray(
         }
     }
     stop(&mut driver, stdin);
-    // Not joined: a process the driver started (a local cluster's) may still hold its pipes.
-    drop((rx, readers));
     result?;
     if let Some(missing) = finished.iter().position(|f| !f) {
+        // The driver's last words (a traceback) may still be on their way.
+        while let Ok(DriverOutput::Log(line)) = rx.recv_timeout(std::time::Duration::from_millis(300)) {
+            log.push_back(strip_ansi(&line));
+            if log.len() > STDERR_TAIL_LINES {
+                log.pop_front();
+            }
+        }
         let status = driver.try_wait().ok().flatten().map_or("still running".to_string(), |s| describe_exit(&s));
         bail!(
             "the Ray driver ended ({status}) before task {missing} finished{}",
             Some(Vec::from(log).join("\n")).filter(|t| !t.is_empty()).map_or(String::new(), |t| format!(":\n{t}"))
         );
     }
+    // The readers are not joined: a process the driver started (a local cluster's) may still
+    // hold its pipes.
+    drop((rx, readers));
     Ok(())
 }
 

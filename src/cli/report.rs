@@ -6,8 +6,8 @@ use anyhow::{Context, bail};
 use clap::Args;
 use plotters::prelude::*;
 
-use super::sweep::{Cell, CellResult, SweepResults};
 use super::write_atomic;
+use infer_experiment::sweep::{Cell, CellResult, SweepResults};
 
 #[derive(Args, Debug)]
 pub struct ReportArgs {

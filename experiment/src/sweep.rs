@@ -1,0 +1,764 @@
+//! Sweeps: every model on every test set under every perturbation, one `infer eval` worker
+//! per cell run through an [`Executor`] (local processes, a work queue, or Ray tasks), each
+//! cell cached by the hash of what it depends on (the worker binary, the cell's arguments, the
+//! data's and the checkpoint's content), so a rerun computes only what changed. Writes
+//! `results.json` and `results.md` with ADE per horizon, 95% intervals and N for every cell,
+//! and a transfer matrix of training domain against test data.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+use infer_exec::{Event, Executor, Task, TaskFailure};
+use infer_sim::synth::shard::{sha256_hex, write_atomic};
+
+/// A sweep file.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    /// Name of the sweep.
+    pub name: String,
+    /// `paper` or `strict`.
+    #[serde(default = "paper")]
+    pub protocol: String,
+    /// `paper` or `loose`.
+    #[serde(default = "paper")]
+    pub filter: String,
+    /// Folds of the trajectory split.
+    #[serde(default = "five")]
+    pub folds: usize,
+    /// Score only this fold (a checkpoint's held-out fold).
+    pub only_fold: Option<usize>,
+    /// Seed of the fold assignment of every cell.
+    #[serde(default)]
+    pub fold_seed: u64,
+    /// Seed of the bootstrap of every cell.
+    #[serde(default)]
+    pub bootstrap_seed: u64,
+    /// Bootstrap resamples.
+    #[serde(default = "bootstrap")]
+    pub bootstrap: usize,
+    /// KITTI folder for test sets with `data = "kitti"`.
+    #[serde(default = "kitti_root")]
+    pub kitti_root: String,
+    /// Models.
+    #[serde(rename = "model")]
+    pub models: Vec<ModelEntry>,
+    /// Test sets.
+    #[serde(rename = "test_set")]
+    pub test_sets: Vec<TestSet>,
+    /// Perturbation axes.
+    #[serde(default)]
+    pub axes: Axes,
+}
+
+fn paper() -> String {
+    "paper".into()
+}
+fn five() -> usize {
+    5
+}
+fn bootstrap() -> usize {
+    200
+}
+fn kitti_root() -> String {
+    infer_eval::kitti::DEFAULT_ROOT.into()
+}
+
+/// A model of the sweep: a baseline or a checkpoint.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelEntry {
+    /// Row label.
+    pub name: String,
+    /// `cv`, `ctrv`, `markov` or `frozen`.
+    pub baseline: Option<String>,
+    /// Checkpoint folder (config.json + model.bpk).
+    pub checkpoint: Option<PathBuf>,
+    /// The domain it was trained on (`rht`, `lht`, `10hz`, ...): the transfer matrix's row.
+    #[serde(default = "any_domain")]
+    pub domain: String,
+}
+
+fn any_domain() -> String {
+    "-".into()
+}
+
+/// A test set.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TestSet {
+    /// Column label.
+    pub name: String,
+    /// `kitti` or a synthetic dataset folder.
+    pub data: String,
+}
+
+/// Perturbation axes; every combination is a cell.
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Axes {
+    /// Traffic handedness to bring the test data to (`rht`, `lht`); empty = as is.
+    #[serde(default)]
+    pub handedness: Vec<String>,
+    /// Test frame rates (`5`, `7.5`, `15`): scenes resampled to them; empty = as is.
+    #[serde(default)]
+    pub frame_rate_hz: Vec<f64>,
+    /// Channel ablations: `all`, `no-road`, `no-lane`, `no-obstacles`; empty = `all`.
+    #[serde(default)]
+    pub channels: Vec<String>,
+    /// What the predictor observes: `labels`, `detections` (KITTI's det_02_pointrcnn boxes),
+    /// `noise-<metres>` (labels with that much position noise: a sensor noise level), or
+    /// `detections+noise-<metres>`; empty = `labels`.
+    #[serde(default)]
+    pub inputs: Vec<String>,
+}
+
+/// The `infer eval` flags of one `axes.inputs` value.
+fn inputs_args(value: &str) -> anyhow::Result<Vec<String>> {
+    let mut args = Vec::new();
+    for part in value.split('+') {
+        if part == "labels" {
+            continue;
+        } else if part == "detections" {
+            args.extend(["--inputs".to_string(), "detections".to_string()]);
+        } else if let Some(m) = part.strip_prefix("noise-").and_then(|m| m.parse::<f64>().ok()).filter(|m| *m >= 0.0) {
+            args.extend(["--position-noise".to_string(), m.to_string()]);
+        } else {
+            bail!("`axes.inputs`: {value:?} is not labels, detections, noise-<metres> or detections+noise-<metres>");
+        }
+    }
+    Ok(args)
+}
+
+/// One cell's settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    /// Model label.
+    pub model: String,
+    /// Its training domain.
+    pub model_domain: String,
+    /// Test-set label.
+    pub test_set: String,
+    /// Handedness the test data was brought to (`as is` when not perturbed).
+    pub handedness: String,
+    /// Test frame rate (`as is` when not perturbed).
+    pub frame_rate: String,
+    /// Channel ablation.
+    pub channels: String,
+    /// What the predictor observed (`labels`, `detections`, `noise-0.3`).
+    #[serde(default = "labelled")]
+    pub inputs: String,
+    /// The `infer eval` arguments.
+    pub args: Vec<String>,
+    /// Hash of everything the result depends on.
+    pub key: String,
+}
+
+impl Cell {
+    /// Column names of a cell's settings in the result tables.
+    pub const COLUMNS: [&'static str; 6] = ["model", "test set", "handedness", "rate", "channels", "inputs"];
+
+    /// The cell's settings in [`Cell::COLUMNS`] order.
+    pub fn labels(&self) -> [&str; 6] {
+        [&self.model, &self.test_set, &self.handedness, &self.frame_rate, &self.channels, &self.inputs]
+    }
+}
+
+impl SweepResults {
+    /// The horizons every cell reports, seconds.
+    pub fn horizons(&self) -> Vec<f64> {
+        self.cells.first().map(|c| c.horizons.iter().map(|h| h.horizon_s).collect()).unwrap_or_default()
+    }
+}
+
+/// One horizon of a cell's result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellHorizon {
+    /// Seconds.
+    pub horizon_s: f64,
+    /// Tracks scored.
+    pub n: u64,
+    /// Top-1 ADE, metres.
+    pub ade: f64,
+    /// 95% interval.
+    pub ci: (f64, f64),
+}
+
+/// A cell with its result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellResult {
+    /// What was run.
+    pub cell: Cell,
+    /// Whether the result came from the cache.
+    pub cached: bool,
+    /// Per horizon.
+    pub horizons: Vec<CellHorizon>,
+    /// Per-step top-1 errors: bin width (metres) and counts.
+    pub step_errors: (f64, Vec<u64>),
+}
+
+/// `results.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SweepResults {
+    /// Sweep name.
+    pub name: String,
+    /// Protocol of every cell.
+    pub protocol: String,
+    /// Cells.
+    pub cells: Vec<CellResult>,
+    /// Transfer matrix: mean top-1 ADE at the longest common horizon, rows = train domains,
+    /// columns = test domains (`handedness` and rate of the test data).
+    pub transfer_matrix: TransferMatrix,
+}
+
+/// Train domain x test domain.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TransferMatrix {
+    /// Horizon of the entries, seconds.
+    pub horizon_s: f64,
+    /// Row labels.
+    pub train_domains: Vec<String>,
+    /// Column labels.
+    pub test_domains: Vec<String>,
+    /// `values[row][col]`, `None` where no cell exists.
+    pub values: Vec<Vec<Option<f64>>>,
+}
+
+fn labelled() -> String {
+    "labels".into()
+}
+
+/// Every cell of the sweep with its `infer eval` arguments and cache key; relative paths are
+/// read from `base`, and `worker` (the binary that scores the cells) is part of every key.
+pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec<Cell>> {
+    anyhow::ensure!(!sweep.models.is_empty(), "`model`: a sweep needs at least one [[model]]");
+    anyhow::ensure!(sweep.bootstrap >= 1, "`bootstrap`: must be at least 1 (zero resamples give zero-width intervals)");
+    anyhow::ensure!(!sweep.test_sets.is_empty(), "`test_set`: a sweep needs at least one [[test_set]]");
+    anyhow::ensure!(
+        ["paper", "strict"].contains(&sweep.protocol.as_str()),
+        "`protocol` = {:?}: paper or strict",
+        sweep.protocol
+    );
+    anyhow::ensure!(
+        ["paper", "loose"].contains(&sweep.filter.as_str()),
+        "`filter` = {:?}: paper or loose",
+        sweep.filter
+    );
+    let opt = |v: &[String]| if v.is_empty() { vec![None] } else { v.iter().cloned().map(Some).collect() };
+    let rates: Vec<Option<String>> = if sweep.axes.frame_rate_hz.is_empty() {
+        vec![None]
+    } else {
+        sweep.axes.frame_rate_hz.iter().map(|r| Some(format!("{}hz", infer_sim::synth::scenes::fmt_rate(*r)))).collect()
+    };
+    for h in &sweep.axes.handedness {
+        anyhow::ensure!(h == "rht" || h == "lht", "`axes.handedness`: {h:?} is not rht or lht");
+    }
+    let channels = if sweep.axes.channels.is_empty() { vec!["all".to_string()] } else { sweep.axes.channels.clone() };
+    for c in &channels {
+        anyhow::ensure!(
+            ["all", "no-road", "no-lane", "no-obstacles"].contains(&c.as_str()),
+            "`axes.channels`: {c:?} is not all, no-road, no-lane or no-obstacles"
+        );
+    }
+    let inputs = if sweep.axes.inputs.is_empty() { vec!["labels".to_string()] } else { sweep.axes.inputs.clone() };
+    let inputs: Vec<(String, Vec<String>)> =
+        inputs.into_iter().map(|v| inputs_args(&v).map(|a| (v, a))).collect::<anyhow::Result<_>>()?;
+    let build = build_hash(worker)?;
+    // Each model's arguments and content hash, checked before any test set.
+    let models = sweep
+        .models
+        .iter()
+        .map(|m| -> anyhow::Result<(&ModelEntry, Vec<String>, String)> {
+            let (args, hash) = match (&m.baseline, &m.checkpoint) {
+                (Some(b), None) => {
+                    anyhow::ensure!(
+                        ["cv", "ctrv", "markov", "frozen"].contains(&b.as_str()),
+                        "model {}: baseline {b:?} is not cv, ctrv, markov or frozen",
+                        m.name
+                    );
+                    (vec!["--predictor".to_string(), b.clone()], b.clone())
+                }
+                (None, Some(c)) => {
+                    let dir = if c.is_absolute() { c.clone() } else { base.join(c) };
+                    let cfg = std::fs::read(dir.join("config.json"))
+                        .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
+                    let weights = std::fs::read(dir.join("model.bpk"))
+                        .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
+                    // The architecture the checkpoint's typed config names (an unreadable or
+                    // unknown one is an error naming the model, never a default).
+                    let arch = infer_model::checkpoint::load_config(&dir)
+                        .with_context(|| format!("model {}", m.name))?
+                        .model
+                        .net
+                        .architecture
+                        .name()
+                        .to_string();
+                    let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
+                    (args, sha256_hex(&[cfg, weights].concat()))
+                }
+                _ => bail!("model {}: give exactly one of `baseline` or `checkpoint`", m.name),
+            };
+            Ok((m, args, hash))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    // Each test set's data arguments and content hash, once (the KITTI folder is read whole).
+    let test_sets = sweep
+        .test_sets
+        .iter()
+        .map(|t| -> anyhow::Result<(&TestSet, Vec<String>, String)> {
+            let (args, hash) = if t.data == "kitti" {
+                let root = if Path::new(&sweep.kitti_root).is_absolute() {
+                    PathBuf::from(&sweep.kitti_root)
+                } else {
+                    base.join(&sweep.kitti_root)
+                };
+                let hash =
+                    tree_hash(&root).with_context(|| format!("test set {}: hashing {}", t.name, root.display()))?;
+                let root = root.display().to_string();
+                (vec!["--data".into(), "kitti".into(), "--kitti-root".into(), root], format!("kitti:{hash}"))
+            } else {
+                let dir = if Path::new(&t.data).is_absolute() { PathBuf::from(&t.data) } else { base.join(&t.data) };
+                let manifest = std::fs::read(dir.join("manifest.json"))
+                    .with_context(|| format!("test set {}: {} is not a dataset folder", t.name, dir.display()))?;
+                (vec!["--data".into(), dir.display().to_string()], sha256_hex(&manifest))
+            };
+            Ok((t, args, hash))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut cells = Vec::new();
+    for (m, model_args, model_hash) in &models {
+        for (t, data_args, data_hash) in &test_sets {
+            for h in opt(&sweep.axes.handedness) {
+                for r in &rates {
+                    for (c, (input, input_args)) in channels.iter().flat_map(|c| inputs.iter().map(move |i| (c, i))) {
+                        let mut args = model_args.clone();
+                        args.extend(data_args.clone());
+                        for (k, v) in [
+                            ("--protocol", sweep.protocol.clone()),
+                            ("--filter", sweep.filter.clone()),
+                            ("--folds", sweep.folds.to_string()),
+                            ("--fold-seed", sweep.fold_seed.to_string()),
+                            ("--bootstrap-seed", sweep.bootstrap_seed.to_string()),
+                            ("--bootstrap", sweep.bootstrap.to_string()),
+                        ] {
+                            args.extend([k.to_string(), v]);
+                        }
+                        if let Some(f) = sweep.only_fold {
+                            args.extend(["--only-fold".into(), f.to_string()]);
+                        }
+                        if let Some(h) = &h {
+                            args.extend(["--domain".into(), h.clone()]);
+                        }
+                        if let Some(r) = r {
+                            args.extend(["--domain".into(), r.clone()]);
+                        }
+                        if let Some(layer) = c.strip_prefix("no-") {
+                            args.extend(["--drop".into(), layer.to_string()]);
+                        }
+                        args.extend(input_args.iter().cloned());
+                        let key = sha256_hex(format!("{build}|{model_hash}|{data_hash}|{}", args.join(" ")).as_bytes())
+                            [..24]
+                            .to_string();
+                        cells.push(Cell {
+                            model: m.name.clone(),
+                            model_domain: m.domain.clone(),
+                            test_set: t.name.clone(),
+                            handedness: h.clone().unwrap_or_else(|| "as is".into()),
+                            frame_rate: r.clone().unwrap_or_else(|| "as is".into()),
+                            channels: c.clone(),
+                            inputs: input.clone(),
+                            args,
+                            key,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    Ok(cells)
+}
+
+/// What a sweep run reports as it goes.
+#[derive(Debug)]
+pub enum SweepEvent<'a> {
+    /// The cells are planned; `cached` of them are in the cache already.
+    Planned {
+        /// Cells in all.
+        cells: usize,
+        /// Of them, found in the cache.
+        cached: usize,
+    },
+    /// The executor is up (its words).
+    Ready(String),
+    /// The executor reran a cell whose worker was killed (its words).
+    Retry(String),
+    /// A cell was scored.
+    Scored(&'a Cell),
+}
+
+/// What a finished sweep wrote.
+#[derive(Clone, Debug)]
+pub struct SweepOutcome {
+    /// `results.json`'s content.
+    pub results: SweepResults,
+    /// `results.md`'s content.
+    pub markdown: String,
+    /// Cells scored in this run.
+    pub computed: usize,
+}
+
+/// A sweep file and the folder its relative paths are read from.
+#[derive(Clone, Debug)]
+pub struct Sweep {
+    /// The parsed file.
+    pub file: SweepFile,
+    /// The folder relative paths in it are taken from (the file's own).
+    pub base: PathBuf,
+}
+
+impl Sweep {
+    /// Reads a sweep file (TOML); errors name the file and the key.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let file: SweepFile = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e))?;
+        Ok(Sweep { file, base: path.parent().unwrap_or(Path::new(".")).to_path_buf() })
+    }
+
+    /// Scores every cell not in `out/cache` (every cell with `recompute`) by running `worker
+    /// eval ...` through `executor`, then writes `out/results.json` and `out/results.md`. A
+    /// failed cell stops the sweep with an error naming the cell, its arguments and the
+    /// worker's stderr; the cells finished before it stay cached.
+    pub fn run(
+        &self,
+        out: &Path,
+        worker: &Path,
+        executor: &Executor,
+        recompute: bool,
+        on_event: &mut dyn FnMut(SweepEvent),
+    ) -> anyhow::Result<SweepOutcome> {
+        let cells = plan(&self.file, &self.base, worker)?;
+        let cache = out.join("cache");
+        std::fs::create_dir_all(&cache).with_context(|| format!("creating {}", cache.display()))?;
+        let cached_file = |c: &Cell| cache.join(format!("{}.json", c.key));
+        let tmp_of = |c: &Cell| cache.join(format!("{}.json.tmp", c.key));
+        let todo: Vec<&Cell> = cells.iter().filter(|c| recompute || !cached_file(c).exists()).collect();
+        on_event(SweepEvent::Planned { cells: cells.len(), cached: cells.len() - todo.len() });
+        let tasks = todo
+            .iter()
+            .map(|c| {
+                let tmp = tmp_of(c);
+                let tmp = tmp.to_str().with_context(|| format!("{} is not UTF-8", tmp.display()))?;
+                let args = std::iter::once("eval".to_string())
+                    .chain(c.args.iter().cloned())
+                    .chain(["--json".into(), tmp.into()]);
+                Task::new(worker, args.collect())
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let result = executor.run(&tasks, &mut |event| {
+            match event {
+                Event::Ready(what) => on_event(SweepEvent::Ready(what)),
+                Event::Retry(what) => on_event(SweepEvent::Retry(what)),
+                Event::Done(k) => {
+                    let c = todo[k];
+                    std::fs::rename(tmp_of(c), cached_file(c))
+                        .with_context(|| format!("keeping cell {}'s report", c.key))?;
+                    on_event(SweepEvent::Scored(c));
+                }
+                Event::Line(..) => {}
+            }
+            Ok(())
+        });
+        if let Err(e) = result {
+            for c in &todo {
+                let _ = std::fs::remove_file(tmp_of(c));
+            }
+            let Some(f) = e.downcast_ref::<TaskFailure>() else { return Err(e) };
+            let c = todo[f.task];
+            bail!(
+                "cell {} on {} ({}, {}, {}) failed ({}): infer eval {}\n{}",
+                c.model,
+                c.test_set,
+                c.handedness,
+                c.frame_rate,
+                c.channels,
+                f.exit,
+                c.args.join(" "),
+                f.stderr.trim_end()
+            );
+        }
+        let mut results = Vec::new();
+        for c in &cells {
+            let path = cached_file(c);
+            let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+            let report: infer_eval::AdeReport =
+                serde_json::from_str(&text).with_context(|| format!("reading {} (an ADE report)", path.display()))?;
+            let cached = !todo.iter().any(|t| t.key == c.key);
+            results.push(CellResult::from_report(c.clone(), cached, report));
+        }
+        let matrix = transfer_matrix(&results);
+        let results = SweepResults {
+            name: self.file.name.clone(),
+            protocol: self.file.protocol.clone(),
+            cells: results,
+            transfer_matrix: matrix,
+        };
+        let json = serde_json::to_string_pretty(&results).context("serialising the results")?;
+        write_atomic(&out.join("results.json"), json.as_bytes())?;
+        let markdown = to_markdown(&results);
+        write_atomic(&out.join("results.md"), markdown.as_bytes())?;
+        Ok(SweepOutcome { results, markdown, computed: todo.len() })
+    }
+}
+
+impl CellResult {
+    /// A cell's row from its ADE report.
+    pub fn from_report(cell: Cell, cached: bool, report: infer_eval::AdeReport) -> Self {
+        let horizons = report
+            .horizons
+            .iter()
+            .map(|h| CellHorizon {
+                horizon_s: h.horizon_s,
+                n: h.n_tracks as u64,
+                ade: h.ade.mean,
+                ci: (h.ade.ci_low, h.ade.ci_high),
+            })
+            .collect();
+        CellResult { cell, cached, horizons, step_errors: (report.step_errors.bin_m, report.step_errors.counts) }
+    }
+}
+
+/// SHA-256 over every file under `root` (relative paths and contents, in sorted order): the
+/// content a cached cell was computed from, so an edited KITTI folder recomputes its cells.
+fn tree_hash(root: &Path) -> anyhow::Result<String> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+        for entry in std::fs::read_dir(dir)? {
+            let path = entry?.path();
+            if path.is_dir() { walk(&path, out)? } else { out.push(path) }
+        }
+        Ok(())
+    }
+    let mut files = Vec::new();
+    walk(root, &mut files).with_context(|| format!("reading {}", root.display()))?;
+    files.sort();
+    let mut all = Vec::new();
+    for f in files {
+        all.extend_from_slice(f.strip_prefix(root).unwrap_or(&f).to_string_lossy().as_bytes());
+        all.push(0);
+        all.extend(std::fs::read(&f).with_context(|| format!("reading {}", f.display()))?);
+    }
+    Ok(sha256_hex(&all))
+}
+
+/// The worker binary's content hash: cached cells are only reused by the build that made them.
+fn build_hash(worker: &Path) -> anyhow::Result<String> {
+    Ok(sha256_hex(&std::fs::read(worker).with_context(|| format!("reading {}", worker.display()))?))
+}
+
+/// Mean ADE at the longest horizon every cell reaches, by model domain and test domain (the
+/// test set with its handedness and rate), over the cells with all channels.
+fn transfer_matrix(cells: &[CellResult]) -> TransferMatrix {
+    let horizon = cells
+        .iter()
+        .filter_map(|c| c.horizons.iter().filter(|h| h.n > 0).map(|h| h.horizon_s).reduce(f64::max))
+        .reduce(f64::min)
+        .unwrap_or(0.0);
+    let mut acc: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+    for c in cells.iter().filter(|c| c.cell.channels == "all") {
+        let test = format!("{} {} {} {}", c.cell.test_set, c.cell.handedness, c.cell.frame_rate, c.cell.inputs)
+            .replace(" as is", "")
+            .replace(" labels", "");
+        if let Some(h) = c.horizons.iter().find(|h| h.horizon_s == horizon && h.n > 0) {
+            acc.entry((c.cell.model_domain.clone(), test)).or_default().push(h.ade);
+        }
+    }
+    let rows: Vec<String> =
+        acc.keys().map(|k| k.0.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+    let cols: Vec<String> =
+        acc.keys().map(|k| k.1.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+    let values = rows
+        .iter()
+        .map(|r| {
+            cols.iter()
+                .map(|c| acc.get(&(r.clone(), c.clone())).map(|v| v.iter().sum::<f64>() / v.len() as f64))
+                .collect()
+        })
+        .collect();
+    TransferMatrix { horizon_s: horizon, train_domains: rows, test_domains: cols, values }
+}
+
+/// The results as Markdown tables.
+pub fn to_markdown(r: &SweepResults) -> String {
+    let mut md = format!(
+        "# Sweep {} (protocol {})\n\nTop-1 ADE in metres [95% bootstrap interval] (N tracks).\n\n",
+        r.name, r.protocol
+    );
+    let horizons = r.horizons();
+    md += &format!("| {} |", Cell::COLUMNS.join(" | "));
+    for h in &horizons {
+        md += &format!(" {h} s |");
+    }
+    md += "\n|";
+    md += &"---|".repeat(Cell::COLUMNS.len() + horizons.len());
+    md.push('\n');
+    for c in &r.cells {
+        md += &format!("| {} |", c.cell.labels().join(" | "));
+        for h in &c.horizons {
+            md += &if h.n > 0 {
+                format!(" {:.2} [{:.2}, {:.2}] ({}) |", h.ade, h.ci.0, h.ci.1, h.n)
+            } else {
+                " - |".into()
+            };
+        }
+        md.push('\n');
+    }
+    let m = &r.transfer_matrix;
+    md += &format!(
+        "\n## Transfer matrix: ADE at {} s (rows: training domain, columns: test data)\n\n| train \\ test |",
+        m.horizon_s
+    );
+    for c in &m.test_domains {
+        md += &format!(" {c} |");
+    }
+    md += "\n|---|";
+    md += &"---|".repeat(m.test_domains.len());
+    md.push('\n');
+    for (row, vals) in m.train_domains.iter().zip(&m.values) {
+        md += &format!("| {row} |");
+        for v in vals {
+            md += &v.map_or(" - |".into(), |v| format!(" {v:.2} |"));
+        }
+        md.push('\n');
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sweep over a dataset folder (only its manifest is read when planning) with baselines.
+    fn sweep(dir: &Path, extra: &str) -> SweepFile {
+        std::fs::write(dir.join("manifest.json"), b"{\"stand-in\": true}").unwrap();
+        // Top-level keys go before the tables, `[axes]` after them.
+        let (top, axes) = if extra.starts_with('[') { ("", extra) } else { (extra, "") };
+        let text = format!(
+            "name = \"t\"\n{top}[[model]]\nname = \"cv\"\nbaseline = \"cv\"\ndomain = \"rht\"\n\
+             [[model]]\nname = \"frozen\"\nbaseline = \"frozen\"\n\
+             [[test_set]]\nname = \"syn\"\ndata = \"{}\"\n{axes}",
+            dir.display()
+        );
+        toml::from_str(&text).unwrap()
+    }
+
+    fn worker(dir: &Path, bytes: &[u8]) -> PathBuf {
+        let p = dir.join("worker");
+        std::fs::write(&p, bytes).unwrap();
+        p
+    }
+
+    #[test]
+    fn every_combination_is_a_cell_with_the_eval_flags_that_make_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = sweep(
+            dir.path(),
+            "[axes]\nhandedness = [\"rht\", \"lht\"]\nframe_rate_hz = [10, 5]\nchannels = [\"all\", \"no-road\"]\n",
+        );
+        let cells = plan(&s, dir.path(), &worker(dir.path(), b"v1")).unwrap();
+        assert_eq!(cells.len(), 2 * 2 * 2 * 2);
+        let c = cells
+            .iter()
+            .find(|c| c.model == "cv" && c.handedness == "lht" && c.frame_rate == "5hz" && c.channels == "no-road")
+            .unwrap();
+        let args = c.args.join(" ");
+        for flag in
+            ["--predictor cv", "--domain lht", "--domain 5hz", "--drop road", "--protocol paper", "--bootstrap 200"]
+        {
+            assert!(args.contains(flag), "{flag} in {args}");
+        }
+        assert_eq!(cells.iter().filter(|c| c.model_domain == "-").count(), 8, "frozen has no domain: `-`");
+        let keys: std::collections::HashSet<&str> = cells.iter().map(|c| c.key.as_str()).collect();
+        assert_eq!(keys.len(), cells.len(), "one key per cell");
+    }
+
+    #[test]
+    fn keys_change_with_the_settings_the_data_and_the_worker_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let w = worker(dir.path(), b"v1");
+        let key = |s: &SweepFile, w: &Path| plan(s, dir.path(), w).unwrap()[0].key.clone();
+        let base = key(&sweep(dir.path(), ""), &w);
+        assert_eq!(base, key(&sweep(dir.path(), ""), &w), "planning is deterministic");
+        assert_ne!(base, key(&sweep(dir.path(), "bootstrap = 50\n"), &w), "a setting");
+        assert_ne!(base, key(&sweep(dir.path(), ""), &worker(dir.path(), b"v2")), "another build");
+        let s = sweep(dir.path(), "");
+        std::fs::write(dir.path().join("manifest.json"), b"{\"other\": 1}").unwrap();
+        assert_ne!(base, key(&s, &w), "other data");
+    }
+
+    #[test]
+    fn bad_values_are_errors_naming_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let w = worker(dir.path(), b"v1");
+        for (extra, message) in [
+            ("[axes]\nchannels = [\"no-sky\"]\n", "`axes.channels`: \"no-sky\""),
+            ("[axes]\nhandedness = [\"up\"]\n", "`axes.handedness`: \"up\""),
+            ("[axes]\ninputs = [\"radar\"]\n", "`axes.inputs`: \"radar\""),
+            ("protocol = \"loose\"\n", "`protocol` = \"loose\""),
+            ("bootstrap = 0\n", "`bootstrap`: must be at least 1"),
+        ] {
+            let err = plan(&sweep(dir.path(), extra), dir.path(), &w).unwrap_err().to_string();
+            assert!(err.contains(message), "{extra}: {err}");
+        }
+        let mut s = sweep(dir.path(), "");
+        s.models[0].baseline = Some("oracle".into());
+        assert!(plan(&s, dir.path(), &w).unwrap_err().to_string().contains("baseline \"oracle\" is not"));
+    }
+
+    fn result(model_domain: &str, test_set: &str, handedness: &str, channels: &str, ade: f64) -> CellResult {
+        CellResult {
+            cell: Cell {
+                model: "m".into(),
+                model_domain: model_domain.into(),
+                test_set: test_set.into(),
+                handedness: handedness.into(),
+                frame_rate: "as is".into(),
+                channels: channels.into(),
+                inputs: "labels".into(),
+                args: vec![],
+                key: format!("{model_domain}{test_set}{handedness}{channels}"),
+            },
+            cached: false,
+            horizons: [1.0, 2.0].map(|h| CellHorizon { horizon_s: h, n: 10, ade: ade * h, ci: (0.0, 9.0) }).to_vec(),
+            step_errors: (0.1, vec![]),
+        }
+    }
+
+    #[test]
+    fn the_transfer_matrix_averages_by_training_domain_and_test_data_at_the_common_horizon() {
+        let cells = vec![
+            result("rht", "kitti", "rht", "all", 1.0),
+            result("rht", "kitti", "lht", "all", 1.5),
+            result("lht", "kitti", "lht", "all", 1.1),
+            result("lht", "kitti", "lht", "all", 1.3),
+            // Channel ablations stay out of the matrix.
+            result("rht", "kitti", "rht", "no-road", 9.0),
+        ];
+        let m = transfer_matrix(&cells);
+        assert_eq!(m.horizon_s, 2.0);
+        assert_eq!(
+            (m.train_domains.clone(), m.test_domains.clone()),
+            (vec!["lht".to_string(), "rht".into()], vec!["kitti lht".to_string(), "kitti rht".into()])
+        );
+        assert_eq!(m.values[0][0].map(|v| (v * 100.0).round()), Some(240.0), "the mean of 2.2 and 2.6");
+        assert_eq!(m.values[0][1], None);
+        assert_eq!(m.values[1], vec![Some(3.0), Some(2.0)]);
+        let md = to_markdown(&SweepResults { name: "t".into(), protocol: "paper".into(), cells, transfer_matrix: m });
+        assert!(
+            md.contains("| m | kitti | lht | as is | all | labels | 1.50 [0.00, 9.00] (10) | 3.00 [0.00, 9.00] (10) |"),
+            "{md}"
+        );
+        assert!(md.contains("| lht | 2.40 | - |"), "{md}");
+    }
+}
