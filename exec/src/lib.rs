@@ -432,7 +432,23 @@ fn run_ray(
     let mut finished = vec![false; tasks.len()];
     let mut log = VecDeque::<String>::new();
     let mut result = Ok(());
-    while let Ok(output) = rx.recv() {
+    // Ends when the driver's stdout closes, or when the driver has exited and nothing more
+    // came for a while (a process it started may hold its pipes open).
+    let mut quiet_since_exit = 0;
+    loop {
+        let output = match rx.recv_timeout(std::time::Duration::from_millis(500)) {
+            Ok(o) => o,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if matches!(driver.try_wait(), Ok(Some(_))) {
+                    quiet_since_exit += 1;
+                    if quiet_since_exit >= 4 {
+                        break;
+                    }
+                }
+                continue;
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        };
         let line = match output {
             DriverOutput::MessagesEnd => break,
             DriverOutput::LogEnd => continue,
