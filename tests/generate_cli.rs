@@ -131,12 +131,6 @@ fn shards_are_byte_identical_across_worker_counts_and_an_interrupted_run_resumes
     assert!(read(&a, "shard-00000.json.gz") == read(&b, "shard-00000.json.gz"));
 }
 
-/// Processes whose command line mentions `needle`.
-fn processes_mentioning(needle: &str) -> Vec<String> {
-    let o = std::process::Command::new("pgrep").args(["-af", needle]).output().unwrap();
-    String::from_utf8_lossy(&o.stdout).lines().map(String::from).collect()
-}
-
 #[test]
 fn a_killed_worker_stops_its_sumo_tools_cleans_up_and_says_so_in_one_line() {
     let dir = tempfile::tempdir().unwrap();

@@ -5,7 +5,7 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -79,11 +79,6 @@ fn assert_same_tree(a: &Path, b: &Path, what: &str) {
     }
 }
 
-fn processes_mentioning(needle: &str) -> Vec<String> {
-    let o = Command::new("pgrep").args(["-af", needle]).output().unwrap();
-    String::from_utf8_lossy(&o.stdout).lines().filter(|l| !l.contains("pgrep")).map(String::from).collect()
-}
-
 /// Waits for a process whose command line mentions `needle`; its pid.
 fn wait_for_process(needle: &str) -> String {
     let started = Instant::now();
@@ -125,12 +120,7 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
 
     // A worker killed as the out-of-memory killer would: Ray runs its shard again.
     let killed = dir.path().join("killed");
-    let child = Command::new(env!("CARGO_BIN_EXE_infer"))
-        .args(generate_args(&killed, &ray))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_infer(&generate_args(&killed, &ray));
     let pid = wait_for_process(&format!("generate-shard --shard 1 --out {}", killed.display()));
     assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
@@ -139,12 +129,7 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
 
     // A run stopped as a whole (SIGTERM) stops its tasks; the rerun makes what is missing.
     let stopped = dir.path().join("stopped");
-    let child = Command::new(env!("CARGO_BIN_EXE_infer"))
-        .args(generate_args(&stopped, &ray))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let child = spawn_infer(&generate_args(&stopped, &ray));
     wait_for_process(&format!("generate-shard --shard 0 --out {}", stopped.display()));
     assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();

@@ -489,14 +489,14 @@ impl Sweep {
                 f.stderr.trim_end()
             );
         }
+        let computed: std::collections::HashSet<&str> = todo.iter().map(|c| c.key.as_str()).collect();
         let mut results = Vec::new();
         for c in &cells {
             let path = cached_file(c);
             let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
             let report: infer_eval::AdeReport =
                 serde_json::from_str(&text).with_context(|| format!("reading {} (an ADE report)", path.display()))?;
-            let cached = !todo.iter().any(|t| t.key == c.key);
-            results.push(CellResult::from_report(c.clone(), cached, report));
+            results.push(CellResult::from_report(c.clone(), !computed.contains(c.key.as_str()), report));
         }
         let matrix = transfer_matrix(&results);
         let results = SweepResults {

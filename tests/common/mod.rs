@@ -13,6 +13,22 @@ pub fn infer(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_infer")).args(args).output().expect("the infer binary runs")
 }
 
+/// Starts the `infer` binary with `args` in the background, its output piped.
+pub fn spawn_infer<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_infer"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the infer binary starts")
+}
+
+/// Processes whose command line mentions `needle` (`pgrep -af` lines).
+pub fn processes_mentioning(needle: &str) -> Vec<String> {
+    let o = Command::new("pgrep").args(["-af", needle]).output().unwrap();
+    String::from_utf8_lossy(&o.stdout).lines().filter(|l| !l.contains("pgrep")).map(String::from).collect()
+}
+
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
