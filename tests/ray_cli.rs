@@ -167,6 +167,33 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
     let results = |d: &Path| std::fs::read(d.join("results.json")).unwrap();
     assert!(results(&a) == results(&b), "results.json differs between --jobs 2 and Ray");
     assert_same_tree(&a.join("cache"), &b.join("cache"), "the sweep's cache");
+
+    // A sweep whose cell worker is killed: Ray scores the cell again, and the results are those
+    // of local processes. (markov with 2,000 resamples: a cell lasts over a second, long enough
+    // to be caught running.)
+    let slow = dir.path().join("slow.toml");
+    std::fs::write(
+        &slow,
+        format!(
+            "name = \"slow\"\nbootstrap = 2000\nkitti_root = \"{}\"\n[[model]]\nname = \"markov\"\nbaseline = \"markov\"\n\
+             [[test_set]]\nname = \"kitti\"\ndata = \"kitti\"\n[axes]\nhandedness = [\"rht\", \"lht\"]\n",
+            kitti.display()
+        ),
+    )
+    .unwrap();
+    let sweep_args = |out: &Path, executor: &[&str]| {
+        let mut a = vec!["sweep".to_string(), slow.display().to_string(), "--out".into(), out.display().to_string()];
+        a.extend(executor.iter().map(|s| s.to_string()));
+        a
+    };
+    let (c, d) = (dir.path().join("slow-local"), dir.path().join("slow-ray"));
+    run(&sweep_args(&c, &["--jobs", "2"]));
+    let child = spawn_infer(&sweep_args(&d, &ray));
+    let pid = wait_for_process(&format!("{}/", d.join("cache").display()));
+    assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(results(&c) == results(&d), "results.json differs after a killed cell worker");
 }
 
 #[test]
