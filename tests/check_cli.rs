@@ -21,7 +21,7 @@ fn constant_velocity_passes_the_mirror_gate_exactly() {
         "lht",
         "--max-ratio",
         "1.0",
-        "--max-gap",
+        "--max-gap-m",
         "0.0",
         "--json",
         json.to_str().unwrap(),
@@ -72,7 +72,7 @@ fn unusable_requests_are_errors_not_verdicts() {
 }
 
 /// The bounds `.ci/run` gates the committed learned model with.
-const CI_GATE: [&str; 4] = ["--max-ratio", "1.15", "--max-gap", "0.08"];
+const CI_GATE: [&str; 4] = ["--max-ratio", "1.15", "--max-gap-m", "0.08"];
 
 #[test]
 fn the_ci_gate_passes_the_learned_model_and_fails_a_right_hand_biased_one() {

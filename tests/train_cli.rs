@@ -80,6 +80,41 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     assert!(o.status.success() && stdout(&o).contains("done: 2 epochs"), "{}", stderr(&o));
     assert!(stderr(&o).contains("batch 2 split over 2 flex devices"), "{}", stderr(&o));
 
+    // Fine-tuning keeps the checkpoint's network: a model flag that disagrees with it is refused
+    // (before any training), while --prior-gain, which leaves the weights' shapes alone, is taken.
+    let best_s = out.join("best");
+    let best_s = best_s.to_str().unwrap();
+    let tuned = dir.path().join("tuned");
+    let tuned_s = tuned.to_str().unwrap();
+    let mut ft = vec!["train", "--kitti-root", root, "--out", tuned_s, "--init", best_s, "--epochs", "1"];
+    ft.extend_from_slice(&["--batch-size", "2", "--val-fold", "1", "--test-fold", "0", "--folds", "4"]);
+    let mut conflicting = ft.clone();
+    conflicting.extend(["--drop", "road"]);
+    let o = infer(&conflicting);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--drop differs from the --init checkpoint"), "{}", stderr(&o));
+    assert!(!tuned.exists(), "a refused fine-tune leaves no run behind");
+    let mut fused = ft.clone();
+    fused.extend(["--prior-gain", "0.5"]);
+    let o = infer(&fused);
+    assert!(o.status.success() && stdout(&o).contains("done: 1 epoch,"), "{}", stderr(&o));
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tuned.join("best/config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["model"]["prior"]["residual_gain"], 0.5, "{cfg}");
+
+    // Requests that would train nothing or sample with an impossible probability are refused.
+    for (flag, value, message) in [
+        ("--epochs", "0", "--epochs must be at least 1"),
+        ("--mirror-prob", "1.5", "--mirror-prob must be a probability in [0, 1], got 1.5"),
+        ("--channel-dropout", "2", "--channel-dropout must be a probability in [0, 1], got 2"),
+    ] {
+        let bad = dir.path().join("bad");
+        let o = infer(&["train", "--kitti-root", root, "--out", bad.to_str().unwrap(), flag, value]);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {}", stderr(&o));
+        assert!(stderr(&o).contains(message), "{}", stderr(&o));
+        assert!(!bad.exists(), "a refused run leaves nothing behind");
+    }
+
     let best = out.join("best");
     let json = dir.path().join("r.json");
     for protocol in ["paper", "strict"] {

@@ -226,8 +226,13 @@ impl Trainer {
                 ));
             }
             (loss, kind) => {
+                let loss = serde_json::to_string(&loss).unwrap_or_default();
+                let kind = match kind {
+                    MapKind::Likelihood => "likelihood",
+                    MapKind::Logits => "logits",
+                };
                 return Err(ModelError::Request(format!(
-                    "loss {loss:?} does not train {kind:?} maps (likelihood maps take mse, logits softmax-ce)"
+                    "loss {loss} does not train {kind} maps (likelihood maps take mse, logits softmax-ce)"
                 )));
             }
         }
@@ -246,12 +251,16 @@ impl Trainer {
             None => config.model.net.init(config.seed, &device),
             Some(dir) => {
                 let (init_cfg, net) = checkpoint::load_net(dir, &device)?;
-                if init_cfg.model != config.model {
+                // The log-prior's gain leaves the weights alone: a fine-tune may change it.
+                let mut theirs = init_cfg.model.clone();
+                if let (Some(t), Some(ours)) = (theirs.prior.as_mut(), config.model.prior.as_ref()) {
+                    t.residual_gain = ours.residual_gain;
+                }
+                if theirs != config.model {
                     return Err(ModelError::Request(format!(
-                        "{}: the checkpoint's network and grids ({:?}) differ from this run's ({:?})",
+                        "{}: the checkpoint's network and grids differ from this run's: {}",
                         dir.display(),
-                        init_cfg.model,
-                        config.model
+                        json_differences(&theirs, &config.model).join(", ")
                     )));
                 }
                 net
@@ -523,6 +532,12 @@ impl Trainer {
         if episodes.is_empty() {
             return Ok(Vec::new());
         }
+        Ok(self.validation_report(scenes, episodes)?.horizons.iter().map(|h| h.ade.mean).collect())
+    }
+
+    /// The suite's report of the current network on the validation `episodes` (top-1, no
+    /// bootstrap), described with the filter the run selects its scored tracks by.
+    pub fn validation_report(&self, scenes: &[Scene], episodes: &[Episode]) -> Result<infer_eval::AdeReport> {
         let net = self.net.valid();
         let predictor = InferPredictor::new(
             net,
@@ -543,8 +558,7 @@ impl Trainer {
             fold_seed: 0,
         };
         let folds = vec![0; episodes.len()];
-        let report = evaluate(&predictor, scenes, episodes, &folds, &data, &cfg, &|| {})?;
-        Ok(report.horizons.iter().map(|h| h.ade.mean).collect())
+        Ok(evaluate(&predictor, scenes, episodes, &folds, &data, &cfg, &|| {})?)
     }
 
     /// Runs (or continues) training, writing `out/last` and `out/best`.
@@ -629,6 +643,31 @@ impl Trainer {
         on_event(Event::Saved(last));
         Ok(())
     }
+}
+
+/// `key: a -> b` for every leaf where the JSON of `a` and `b` differ (dotted keys), for
+/// messages a person can read.
+fn json_differences<T: serde::Serialize>(a: &T, b: &T) -> Vec<String> {
+    fn walk(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+        match (a, b) {
+            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+                let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+                for k in keys {
+                    let null = serde_json::Value::Null;
+                    let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                    walk(&p, x.get(k).unwrap_or(&null), y.get(k).unwrap_or(&null), out);
+                }
+            }
+            _ if a != b => out.push(format!("{path}: {a} -> {b}")),
+            _ => {}
+        }
+    }
+    let (a, b) = (serde_json::to_value(a), serde_json::to_value(b));
+    let mut out = Vec::new();
+    if let (Ok(a), Ok(b)) = (a, b) {
+        walk("", &a, &b, &mut out);
+    }
+    out
 }
 
 #[cfg(test)]

@@ -328,7 +328,36 @@ fn a_loss_that_does_not_fit_the_map_kind_is_refused() {
     use infer_model::training::Loss;
     let cfg = prior_config(1).with_loss(Some(Loss::Mse { label_scale: 1.0 }));
     let err = Trainer::new(cfg, None, &Device::flex()).err().unwrap().to_string();
-    assert!(err.contains("does not train"), "{err}");
+    // Named as config.json spells it, not as Rust's debug format.
+    assert!(err.contains("does not train logits maps") && !err.contains("Mse {"), "{err}");
+}
+
+#[test]
+fn validation_is_described_with_the_runs_own_filter() {
+    use infer_eval::EpisodeFilter;
+    use infer_model::training::DataRecord;
+    let (scenes, eps) = scenes();
+    let record = |filter| DataRecord {
+        dataset: "t".into(),
+        filter,
+        folds: 2,
+        val_fold: Some(1),
+        test_fold: Some(0),
+        split: infer_eval::SplitKind::Trajectories,
+        fold_seed: 0,
+        train_fraction: 1.0,
+        train_filter: None,
+        window_stride_s: None,
+        train_tracks: 0,
+        val_tracks: 0,
+    };
+    let short = EpisodeFilter { observed_s: 0.4, future_s: 1.0, min_total_s: 1.4 };
+    for filter in [short, EpisodeFilter::LOOSE] {
+        let cfg = config(Architecture::InferSkip, 1).with_data(Some(record(filter)));
+        let trainer = Trainer::new(cfg, None, &Device::flex()).unwrap();
+        let report = trainer.validation_report(&scenes, &eps).unwrap();
+        assert_eq!(report.filter, filter, "validation used to say `loose` whatever the run selected");
+    }
 }
 
 /// Data parallelism: a batch split over two replicas (here both on the one CPU device, which is

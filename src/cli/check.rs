@@ -11,6 +11,7 @@ use infer_eval::{TransferBounds, TransferCheck};
 
 use super::DataArgs;
 use super::eval::{EvalArgs, FilterArg, ProtocolArg, score};
+use infer_experiment::LoadedScenes;
 
 #[derive(Subcommand, Debug)]
 pub enum CheckCommand {
@@ -23,7 +24,7 @@ pub enum CheckCommand {
     /// another dataset (for instance a synthetic set generated at 15 Hz).
     ///
     /// Example for CI: `infer check transfer --model runs/a/best --train-domain rht
-    /// --test-domain lht --max-ratio 1.2 --max-gap 0.5` exits 1 and prints the failing horizons
+    /// --test-domain lht --max-ratio 1.2 --max-gap-m 0.5` exits 1 and prints the failing horizons
     /// when left-hand ADE exceeds either bound.
     Transfer(TransferArgs),
 }
@@ -49,8 +50,8 @@ pub struct TransferArgs {
     #[arg(long, value_name = "R")]
     max_ratio: Option<f64>,
     /// Fail when shifted ADE > reference ADE + gap (metres) at any horizon.
-    #[arg(long, value_name = "METRES")]
-    max_gap: Option<f64>,
+    #[arg(long, value_name = "METRES", alias = "max-gap")]
+    max_gap_m: Option<f64>,
     /// Future information (see `infer eval --help`).
     #[arg(long, value_enum, default_value_t = ProtocolArg::Paper)]
     protocol: ProtocolArg,
@@ -82,8 +83,8 @@ pub fn run(cmd: CheckCommand) -> anyhow::Result<i32> {
 
 fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     anyhow::ensure!(
-        args.max_ratio.is_some() || args.max_gap.is_some(),
-        "give a bound: --max-ratio R and/or --max-gap METRES"
+        args.max_ratio.is_some() || args.max_gap_m.is_some(),
+        "give a bound: --max-ratio R and/or --max-gap-m METRES"
     );
     let (scenes, name) = args.data.load()?;
     let (test_scenes, test_name) = match &args.test_data {
@@ -104,11 +105,21 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     let predictor = super::eval::predictor_from_spec(&args.model, &mut eval)?;
     let (ref_name, shift_name) = (args.train_domain.name(), args.test_domain.name());
     // Folds come from the data before either shift, so `--only-fold` is the same vehicles in both.
-    let a = score(&eval, &format!("{name} as {ref_name}"), &reference, Some(&scenes), None, predictor.as_ref())?.0;
-    let b =
-        score(&eval, &format!("{test_name} as {shift_name}"), &shifted, Some(&test_scenes), None, predictor.as_ref())?
-            .0;
-    let bounds = TransferBounds { max_ratio: args.max_ratio, max_gap_m: args.max_gap };
+    let reference = LoadedScenes {
+        scenes: reference,
+        name: format!("{name} as {ref_name}"),
+        fold_reference: Some(scenes),
+        observed: None,
+    };
+    let shifted = LoadedScenes {
+        scenes: shifted,
+        name: format!("{test_name} as {shift_name}"),
+        fold_reference: Some(test_scenes),
+        observed: None,
+    };
+    let a = score(&eval, &reference, predictor.as_ref())?.0;
+    let b = score(&eval, &shifted, predictor.as_ref())?.0;
+    let bounds = TransferBounds { max_ratio: args.max_ratio, max_gap_m: args.max_gap_m };
     let check = TransferCheck::new(&a, &b, &ref_name, &shift_name, bounds);
     print!("{}", check.to_table());
     if let Some(p) = &args.json {

@@ -3,7 +3,7 @@
 use anyhow::Context;
 use clap::Args;
 
-use super::eval::{EvalArgs, load_scenes, predictor_from_spec, scored_episodes, suite_config, tracks_bar};
+use super::eval::{EvalArgs, load_scenes, predictor_from_spec, tracks_bar};
 use super::write_atomic;
 
 /// Two models, each a baseline name or a checkpoint folder, and the scoring options of
@@ -27,18 +27,9 @@ pub fn run(args: CompareArgs) -> anyhow::Result<i32> {
     let (mut ea, mut eb) = (args.eval.clone(), args.eval.clone());
     let a = predictor_from_spec(&args.a, &mut ea).with_context(|| format!("model A ({})", args.a))?;
     let b = predictor_from_spec(&args.b, &mut eb).with_context(|| format!("model B ({})", args.b))?;
-    let (episodes, _) = scored_episodes(&args.eval, &loaded.scenes, loaded.fold_reference.as_deref())?;
-    let cfg = suite_config(&args.eval);
-    let mut dataset = loaded.name.clone();
-    if let Some(f) = args.eval.only_fold {
-        dataset += &format!(", fold {f} only");
-    }
-    let bar = tracks_bar(2 * episodes.len(), "A and B");
-    let observed = loaded.observed.as_deref().unwrap_or(&loaded.scenes);
-    let mut cmp =
-        infer_eval::compare(a.as_ref(), b.as_ref(), &loaded.scenes, observed, &episodes, &dataset, &cfg, &|| {
-            bar.inc(1)
-        })?;
+    let scoring = args.eval.scoring();
+    let bar = tracks_bar(2 * scoring.tracks(&loaded)?, "A and B");
+    let mut cmp = scoring.compare(&loaded, a.as_ref(), b.as_ref(), &|| bar.inc(1))?;
     bar.finish_and_clear();
     // Name the models as the user did (two checkpoints of one architecture would both read
     // "infer-skip" otherwise).

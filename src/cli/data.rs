@@ -175,7 +175,7 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
             };
             let opts = TracksCsvOptions { dataset, frame_rate, handedness };
             let i = infer_sim::import::import_tracks_csv(&tracks, &maps, &opts, &out, force)?;
-            print!("{}", synthetic_table(&dataset_name(&i.manifest, i.scenes.len()), &i.scenes));
+            print!("{}", synthetic_table(&infer_experiment::dataset_name(&i.manifest, i.scenes.len()), &i.scenes));
             println!("wrote {} ({} scenes, {} frames)", out.display(), i.manifest.scenes, i.manifest.frames);
             Ok(0)
         }
@@ -198,16 +198,6 @@ fn validate(paths: &[PathBuf]) -> anyhow::Result<i32> {
         }
     }
     Ok(if failed == 0 { 0 } else { 1 })
-}
-
-/// The one-line name of a dataset folder in tables and reports.
-pub fn dataset_name(m: &infer_sim::synth::Manifest, scenes: usize) -> String {
-    let kind = if m.source.is_some() { "imported" } else { "synthetic" };
-    let side = match m.handedness {
-        Handedness::Right => "right",
-        Handedness::Left => "left",
-    };
-    format!("{kind} {} ({scenes} scenes, {side}-hand)", m.name)
 }
 
 /// The summary table printed by `infer data summary`.

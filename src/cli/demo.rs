@@ -6,6 +6,7 @@ use clap::{Args, Parser};
 
 use super::eval::{EvalArgs, PredictorName, ProtocolArg, score};
 use super::{KittiArgs, write_atomic};
+use infer_experiment::LoadedScenes;
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
@@ -51,13 +52,13 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     }
 
     let base = EvalArgs::defaults();
-    let scenes = data.scenes;
+    let kitti = LoadedScenes { scenes: data.scenes, name: "kitti".into(), ..Default::default() };
     let mut all = String::from("# Baselines on the KITTI folder\n\n");
     for protocol in [ProtocolArg::Paper, ProtocolArg::Strict] {
         for predictor in [PredictorName::Cv, PredictorName::Ctrv, PredictorName::Markov, PredictorName::Frozen] {
             let mut run = EvalArgs { predictor, protocol, bootstrap: args.bootstrap, ..base.clone() };
             run.data.kitti = args.kitti.clone();
-            let report = score(&run, "kitti", &scenes, None, None, super::eval::build_predictor(&run)?.as_ref())?.0;
+            let report = score(&run, &kitti, super::eval::build_predictor(&run)?.as_ref())?.0;
             print!("\n{}", report.to_table());
             let stem = format!("{}_{}", report.predictor, report.protocol.name());
             write_atomic(&args.out.join(format!("{stem}.json")), &report.to_json())?;
@@ -89,7 +90,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
         "lht",
         "--max-ratio",
         "1.05",
-        "--max-gap",
+        "--max-gap-m",
         "0.05",
     ])?;
     let sweep_file = args.out.join("sweep.toml");
@@ -154,14 +155,15 @@ fn synthetic(args: &DemoArgs, base: &EvalArgs, raster: &infer_sim::Rasterizer) -
             ..base.clone()
         };
         run.data.data = out.display().to_string();
-        let (scenes, dataset) = run.data.load()?;
+        let loaded: LoadedScenes = super::eval::load_scenes(&run)?;
+        let scenes = &loaded.scenes;
         if let Some(scene) = scenes.first() {
             let f = scene.frames.len() / 2;
             let voi = scene.frames[f].agents.first().map(|a| a.id);
             let p = args.out.join("renders").join(format!("{}_{f:04}.png", scene.provenance.sequence));
             infer_sim::render::save_png(&infer_sim::render::to_rgb(&raster.render(scene, f, voi)), &p)?;
         }
-        let report = score(&run, &dataset, &scenes, None, None, super::eval::build_predictor(&run)?.as_ref())?.0;
+        let report = score(&run, &loaded, super::eval::build_predictor(&run)?.as_ref())?.0;
         print!("\n{}", report.to_table());
         md += &format!("\n# Constant velocity on synthetic {name}\n\n{}", report.to_markdown());
     }

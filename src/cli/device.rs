@@ -23,15 +23,26 @@ impl DeviceArg {
             #[cfg(feature = "wgpu")]
             DeviceArg::Wgpu => Ok(burn::tensor::Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
             #[allow(unreachable_patterns)]
-            other => anyhow::bail!(
-                "--device {other:?} is not in this build: rebuild with `cargo build --release --features {}`",
-                format!("{other:?}").to_lowercase()
-            ),
+            other => {
+                let name = other.name();
+                anyhow::bail!(
+                    "--device {name} is not in this build: rebuild with `cargo build --release --features {name}`"
+                )
+            }
         }
     }
 }
 
 impl DeviceArg {
+    /// Its name on the command line (`flex`, `cuda`, `wgpu`).
+    pub fn name(self) -> &'static str {
+        match self {
+            DeviceArg::Flex => "flex",
+            DeviceArg::Cuda => "cuda",
+            DeviceArg::Wgpu => "wgpu",
+        }
+    }
+
     /// `n` devices of this kind for data-parallel training: GPUs 0..n-1 (cuda, or wgpu's
     /// discrete GPUs), or `n` replicas sharing the one CPU device (flex has a single device, so
     /// that splits the work without speeding it up: it is there to check the wiring).

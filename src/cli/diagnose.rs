@@ -20,7 +20,9 @@ use infer_eval::baselines::{ConstantVelocity, Frozen};
 use infer_eval::{Predictor, Query, track_errors};
 use infer_model::{Decoding, InferPredictor, MapKind};
 
-use super::eval::{EvalArgs, load_scenes, scored_episodes, suite_config};
+use infer_experiment::diagnosis::{mean_offsets, per_step};
+
+use super::eval::{EvalArgs, load_scenes};
 use super::write_atomic;
 
 #[derive(Args, Debug)]
@@ -42,17 +44,6 @@ pub struct DiagnoseArgs {
     eval: EvalArgs,
 }
 
-/// Mean error per future step over the tracks that reach it.
-fn per_step(errors: &[infer_eval::metrics::TrackErrors]) -> Vec<f64> {
-    let n = errors.iter().map(|e| e.top1.len()).max().unwrap_or(0);
-    (0..n)
-        .map(|k| {
-            let v: Vec<f64> = errors.iter().filter_map(|e| e.top1.get(k).copied()).collect();
-            v.iter().sum::<f64>() / v.len() as f64
-        })
-        .collect()
-}
-
 pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     anyhow::ensure!(args.eval.checkpoint.is_none(), "infer diagnose takes the checkpoint as its argument");
     super::report::register_font(args.font.as_deref())?;
@@ -63,9 +54,10 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     let decoding = Decoding { rollouts: 1, ..Decoding::for_model(&cfg.model) };
     let net = InferPredictor::new(net, cfg.model.clone(), decoding, device);
     let loaded = load_scenes(&args.eval)?;
-    let (episodes, _) = scored_episodes(&args.eval, &loaded.scenes, loaded.fold_reference.as_deref())?;
+    let scoring = args.eval.scoring();
+    let (episodes, _) = scoring.episodes(&loaded)?;
     anyhow::ensure!(!episodes.is_empty(), "no tracks to diagnose (check --only-fold and --filter)");
-    let suite = suite_config(&args.eval);
+    let suite = scoring.suite;
     let scenes = &loaded.scenes;
     let cv = ConstantVelocity::default();
     let predictors: [(&str, &dyn Predictor); 3] = [("network", &net), ("cv", &cv), ("frozen", &Frozen)];
@@ -124,32 +116,6 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
         println!("rollout strip: {} (track {} of {})", file.display(), ep.voi.0, ep.sequence);
     }
     Ok(0)
-}
-
-/// Mean of (top-1 position - truth) at every future step, in the scoring view (x forward, y
-/// left), over the tracks that reach the step.
-fn mean_offsets(
-    p: &dyn Predictor,
-    scenes: &[infer_sim::Scene],
-    episodes: &[infer_eval::Episode],
-    protocol: infer_eval::Protocol,
-) -> anyhow::Result<Vec<[f64; 2]>> {
-    let mut sums: Vec<[f64; 3]> = Vec::new();
-    for ep in episodes {
-        let scene = &scenes[ep.scene];
-        let q = Query::new(scene, ep, protocol);
-        let pred = p.predict(&q)?;
-        let traj = pred.trajectories.first().context("a prediction without trajectories")?;
-        for (k, at) in traj.iter().enumerate().take(q.future_len()) {
-            let truth = scene.frames[ep.future_frame(k)].agent(ep.voi).context("the VoI is in its future frames")?;
-            let d = at - q.to_scoring(k, truth.position);
-            if sums.len() <= k {
-                sums.resize(k + 1, [0.0; 3]);
-            }
-            sums[k] = [sums[k][0] + d.x, sums[k][1] + d.y, sums[k][2] + 1.0];
-        }
-    }
-    Ok(sums.iter().map(|s| [s[0] / s[2], s[1] / s[2]]).collect())
 }
 
 const PANEL: u32 = 220;

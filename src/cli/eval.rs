@@ -6,12 +6,9 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, Frozen, MarkovFilter};
-use infer_eval::{
-    AdeReport, DataDescription, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, assign_folds, carry_folds,
-    evaluate_observed, select_episodes,
-};
-use infer_sim::{GridSpec, Scene};
+use infer_eval::{AdeReport, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig};
+use infer_experiment::{Baseline, LoadedScenes, ModelSpec, NetworkOptions, Observation, Scoring, TestData};
+use infer_model::Architecture;
 
 use super::device::DeviceArg;
 use super::{DataArgs, write_atomic};
@@ -218,90 +215,127 @@ impl EvalArgs {
 }
 
 impl PredictorName {
-    /// A baseline (no checkpoint needed).
-    pub fn baseline(self) -> Option<Box<dyn Predictor>> {
+    /// The baseline this names, if it names one.
+    pub fn baseline(self) -> Option<Baseline> {
         Some(match self {
-            PredictorName::Cv => Box::new(ConstantVelocity::default()),
-            PredictorName::Ctrv => Box::new(ConstantTurnRate::default()),
-            PredictorName::Frozen => Box::new(Frozen),
-            PredictorName::Markov => Box::new(MarkovFilter::default()),
+            PredictorName::Cv => Baseline::Cv,
+            PredictorName::Ctrv => Baseline::Ctrv,
+            PredictorName::Frozen => Baseline::Frozen,
+            PredictorName::Markov => Baseline::Markov,
             _ => return None,
         })
     }
+
+    /// The architecture this names, if it names a network.
+    fn architecture(self) -> Option<Architecture> {
+        match self {
+            PredictorName::Infer => Some(Architecture::Infer),
+            PredictorName::InferSkip => Some(Architecture::InferSkip),
+            PredictorName::EncoderDecoder => Some(Architecture::EncoderDecoder),
+            _ => None,
+        }
+    }
+
+    fn of(spec: &ModelSpec, arch: Option<Architecture>) -> Self {
+        match (spec, arch) {
+            (ModelSpec::Baseline(b), _) => match b {
+                Baseline::Cv => PredictorName::Cv,
+                Baseline::Ctrv => PredictorName::Ctrv,
+                Baseline::Frozen => PredictorName::Frozen,
+                Baseline::Markov => PredictorName::Markov,
+            },
+            (_, Some(Architecture::Infer)) => PredictorName::Infer,
+            (_, Some(Architecture::EncoderDecoder)) => PredictorName::EncoderDecoder,
+            _ => PredictorName::InferSkip,
+        }
+    }
 }
 
-/// The predictor the arguments ask for: a baseline, or a network loaded from --checkpoint.
+impl EvalArgs {
+    /// The model the arguments name (`--model`, `--predictions`, a baseline `--predictor`, or
+    /// a network `--predictor` with `--checkpoint`), and the architecture the caller named.
+    pub fn model_spec(&self) -> anyhow::Result<(ModelSpec, Option<Architecture>)> {
+        if let Some(m) = &self.model {
+            return Ok((ModelSpec::parse(m)?, None));
+        }
+        if let Some(path) = &self.predictions {
+            return Ok((ModelSpec::Predictions(path.clone()), None));
+        }
+        if let Some(b) = self.predictor.baseline() {
+            anyhow::ensure!(self.checkpoint.is_none(), "--checkpoint is for networks, not the {} baseline", b.name());
+            return Ok((ModelSpec::Baseline(b), None));
+        }
+        let dir = self
+            .checkpoint
+            .as_ref()
+            .context("networks need --checkpoint DIR (a folder with config.json and model.bpk)")?;
+        Ok((ModelSpec::Checkpoint(dir.clone()), self.predictor.architecture()))
+    }
+
+    /// How networks are run.
+    pub fn network_options(&self) -> anyhow::Result<NetworkOptions> {
+        Ok(NetworkOptions { refine: self.refine, rollouts: self.rollouts, device: self.device.device()? })
+    }
+
+    /// The scenes scored and what is done to them.
+    pub fn test_data(&self) -> TestData {
+        TestData {
+            source: self.data.source(),
+            observation: match self.inputs {
+                InputsArg::Labels => Observation::Labels,
+                InputsArg::Detections => Observation::Detections,
+            },
+            position_noise_m: self.position_noise,
+            noise_seed: self.noise_seed,
+            frame_rate: self.frame_rate,
+            mirror: self.mirror,
+            domains: self.domain.clone(),
+            drop: self.drop.iter().map(|d| d.channel()).collect(),
+        }
+    }
+
+    /// Which tracks are scored and how.
+    pub fn scoring(&self) -> Scoring {
+        let mut suite = SuiteConfig::new(self.protocol.into());
+        suite.k = self.k;
+        suite.bootstrap = self.bootstrap;
+        suite.seed = self.bootstrap_seed;
+        Scoring {
+            filter: filter_of(self.filter),
+            split: split_of(self.split),
+            folds: self.folds,
+            fold_seed: self.fold_seed,
+            only_fold: self.only_fold,
+            suite,
+        }
+    }
+}
+
+/// The predictor the arguments ask for: a baseline, a predictions file, or a network loaded
+/// from its checkpoint.
 pub fn build_predictor(args: &EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
-    if let Some(m) = &args.model {
-        return predictor_from_spec(m, &mut EvalArgs { model: None, ..args.clone() });
-    }
-    if let Some(path) = &args.predictions {
-        let p = infer_eval::external::ExternalPredictions::load(path)?;
-        anyhow::ensure!(!p.is_empty(), "{}: no tracks", path.display());
-        return Ok(Box::new(p));
-    }
-    if let Some(p) = args.predictor.baseline() {
-        anyhow::ensure!(
-            args.checkpoint.is_none(),
-            "--checkpoint is for networks, not the {} baseline",
-            args.predictor.to_possible_value().expect("no skipped variants").get_name()
-        );
-        return Ok(p);
-    }
-    let dir =
-        args.checkpoint.as_ref().context("networks need --checkpoint DIR (a folder with config.json and model.bpk)")?;
-    let device = args.device.device()?;
-    let (cfg, net) =
-        infer_model::checkpoint::load_net(dir, &device).with_context(|| format!("loading {}", dir.display()))?;
-    let arch = cfg.model.net.architecture;
-    let wanted = match args.predictor {
-        PredictorName::Infer => infer_model::Architecture::Infer,
-        PredictorName::InferSkip => infer_model::Architecture::InferSkip,
-        _ => infer_model::Architecture::EncoderDecoder,
-    };
-    anyhow::ensure!(arch == wanted, "{}: the checkpoint holds {}, not {}", dir.display(), arch.name(), wanted.name());
-    // The decoding the checkpoint's maps were trained for; --refine adds refinement to the paper's.
-    let base = infer_model::Decoding::for_model(&cfg.model);
-    let decoding = infer_model::Decoding { refine: base.refine || args.refine, rollouts: args.rollouts.max(1), ..base };
-    Ok(Box::new(infer_model::InferPredictor::new(net, cfg.model, decoding, device)))
+    let (spec, arch) = args.model_spec()?;
+    spec.load(arch, &args.network_options()?)
 }
 
-/// A model named the one way every command names it: a baseline (`cv`, `ctrv`, `markov`,
-/// `frozen`), a checkpoint folder, whose architecture is read from its `config.json`, or a file
-/// of predictions made elsewhere (`.json` / `.csv`, see `--predictions`).
-/// Sets `eval.predictor` (and `eval.checkpoint`) to match and builds the predictor.
+/// A model named the one way every command names it (see [`ModelSpec::parse`]). Sets
+/// `eval.predictor` (and `eval.checkpoint`) to match and builds the predictor.
 pub fn predictor_from_spec(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Box<dyn Predictor>> {
     resolve_model(spec, eval)?;
     build_predictor(eval)
 }
 
 /// Sets `eval.predictor`, `eval.checkpoint` and `eval.predictions` to what the model name
-/// `spec` means (see [`predictor_from_spec`]), without loading anything but a checkpoint's
-/// config.
+/// `spec` means, without loading anything but a checkpoint's config.
 pub fn resolve_model(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<()> {
+    let spec = ModelSpec::parse(spec)?;
     eval.model = None;
-    if let Some(b) = PredictorName::from_str(spec, false).ok().filter(|p| p.baseline().is_some()) {
-        eval.predictor = b;
-        eval.checkpoint = None;
-        return Ok(());
-    }
-    let dir = PathBuf::from(spec);
-    if dir.is_file() && matches!(dir.extension().and_then(|e| e.to_str()), Some("json" | "csv")) {
-        eval.predictions = Some(dir);
-        eval.checkpoint = None;
-        return Ok(());
-    }
-    anyhow::ensure!(
-        dir.join("config.json").exists(),
-        "model {spec:?}: neither a baseline (cv, ctrv, markov, frozen), a checkpoint folder with config.json, nor a predictions file (.json or .csv)"
-    );
-    let cfg = infer_model::checkpoint::load_config(&dir).with_context(|| format!("reading {}", dir.display()))?;
-    eval.predictor = match cfg.model.net.architecture {
-        infer_model::Architecture::Infer => PredictorName::Infer,
-        infer_model::Architecture::InferSkip => PredictorName::InferSkip,
-        infer_model::Architecture::EncoderDecoder => PredictorName::EncoderDecoder,
+    eval.predictor = PredictorName::of(&spec, spec.architecture()?);
+    (eval.checkpoint, eval.predictions) = match spec {
+        ModelSpec::Baseline(_) => (None, None),
+        ModelSpec::Checkpoint(dir) => (Some(dir), None),
+        ModelSpec::Predictions(file) => (None, Some(file)),
     };
-    eval.checkpoint = Some(dir);
     Ok(())
 }
 
@@ -346,21 +380,15 @@ pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
     let loaded = load_scenes(&args)?;
     // Predictions are kept only when asked for: the recorder converts and stores every one.
     let recorder = args.save_predictions.as_ref().map(|_| infer_eval::external::Recorder::new(predictor.as_ref()));
-    let (report, tracks) = score(
-        &args,
-        &loaded.name,
-        &loaded.scenes,
-        loaded.fold_reference.as_deref(),
-        loaded.observed.as_deref(),
-        recorder.as_ref().map_or(predictor.as_ref(), |r| r as &dyn Predictor),
-    )?;
+    let (report, tracks) =
+        score(&args, &loaded, recorder.as_ref().map_or(predictor.as_ref(), |r| r as &dyn Predictor))?;
     print!("{}", report.to_table());
     write_outputs(&args, &report)?;
     if let (Some(path), Some(r)) = (&args.save_predictions, &recorder) {
         write_atomic(path, &r.to_json())?;
     }
     if let Some((path, csv)) = per_track {
-        let horizons = suite_config(&args).horizons_s;
+        let horizons = args.scoring().suite.horizons_s;
         let text = if csv {
             infer_eval::tracks_csv(&tracks, &horizons)
         } else {
@@ -375,163 +403,24 @@ pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
-/// Scenes ready to score.
-pub struct LoadedScenes {
-    /// The scenes `--data` names, mirrored, shifted to `--domain`s and stripped of `--drop`
-    /// layers as asked.
-    pub scenes: Vec<Scene>,
-    /// The dataset's name, with what was done to it.
-    pub name: String,
-    /// The scenes before `--domain` shifts, when there were any: folds are assigned on them
-    /// and carried over ([`infer_eval::carry_folds`]), so a fold is the same vehicles in every
-    /// domain.
-    pub fold_reference: Option<Vec<Scene>>,
-    /// What the predictor observes instead of `scenes` (`--inputs detections`,
-    /// `--position-noise`), transformed like them.
-    pub observed: Option<Vec<Scene>>,
-}
-
-/// The scenes `--data` names (mirrored with `--mirror`) and the dataset's name.
+/// The scenes the arguments score, transformed as they say.
 pub fn load_scenes(args: &EvalArgs) -> anyhow::Result<LoadedScenes> {
-    anyhow::ensure!(
-        args.position_noise.is_finite() && args.position_noise >= 0.0,
-        "--position-noise must be a distance in metres, got {}",
-        args.position_noise
-    );
-    let (mut scenes, mut name, mut observed) = match args.inputs {
-        InputsArg::Labels => {
-            let (scenes, name) = args.data.load()?;
-            (scenes, name, None)
-        }
-        InputsArg::Detections => {
-            anyhow::ensure!(args.data.is_kitti(), "--inputs detections needs the KITTI data (det_02_pointrcnn)");
-            let data = args.data.kitti.load()?;
-            let observed = data
-                .scenes
-                .iter()
-                .zip(&data.detection_boxes)
-                .map(|(s, b)| match b {
-                    // The association gate of `infer track`.
-                    Some(b) => infer_eval::observation::detector_scene(
-                        s,
-                        b,
-                        infer_eval::tracking::AssociationConfig::default().gate_m,
-                    ),
-                    None => s.clone(),
-                })
-                .collect();
-            (data.scenes, "kitti observed through det_02_pointrcnn".to_string(), Some(observed))
-        }
-    };
-    select_frame_rate(args.frame_rate, &name, &mut scenes, observed.as_mut())?;
-    if args.position_noise > 0.0 {
-        let base = observed.as_ref().unwrap_or(&scenes);
-        observed = Some(
-            base.iter()
-                .map(|s| infer_eval::observation::noisy_scene(s, args.position_noise, args.noise_seed))
-                .collect(),
-        );
-        name += &format!(" with {} m position noise", args.position_noise);
-    }
-    // Every transform below is applied to the observed copy too, so both stay frame for frame.
-    if args.mirror {
-        scenes = scenes.iter().map(Scene::mirrored).collect();
-        observed = observed.map(|o| o.iter().map(Scene::mirrored).collect());
-        name += " (mirrored)";
-    }
-    let fold_reference = (!args.domain.is_empty()).then(|| scenes.clone());
-    for d in &args.domain {
-        scenes = d.apply(&scenes)?;
-        observed = observed.map(|o| d.apply(&o)).transpose()?;
-        name += &format!(" as {}", d.name());
-    }
-    if !args.drop.is_empty() {
-        let drop: Vec<infer_sim::StaticChannel> = args.drop.iter().map(|d| d.channel()).collect();
-        let strip = |s: &mut Scene| {
-            s.map.retain_mut(|layer| match layer {
-                infer_sim::MapLayer::Vector(v) => !drop.contains(&v.channel),
-                infer_sim::MapLayer::Raster(r) => {
-                    r.class_channels.retain(|(_, c)| !drop.contains(c));
-                    !r.class_channels.is_empty()
-                }
-            });
-        };
-        scenes.iter_mut().for_each(strip);
-        if let Some(o) = observed.as_mut() {
-            o.iter_mut().for_each(strip);
-        }
-        let names: Vec<String> = args.drop.iter().map(|d| format!("{d:?}").to_lowercase()).collect();
-        name += &format!(" without {}", names.join(", "));
-    }
-    Ok(LoadedScenes { scenes, name, fold_reference, observed })
+    args.test_data().load()
 }
 
-/// Keeps the scenes at `--frame-rate` (and their observed copies), or refuses a dataset whose
-/// scenes have several rates: the same vehicles would be pooled once per rate under one header.
-fn select_frame_rate(
-    rate: Option<f64>,
-    name: &str,
-    scenes: &mut Vec<Scene>,
-    observed: Option<&mut Vec<Scene>>,
-) -> anyhow::Result<()> {
-    use infer_sim::synth::scenes::fmt_rate;
-    let mut rates: Vec<f64> = scenes.iter().map(|s| s.frame_rate).collect();
-    rates.sort_by(f64::total_cmp);
-    rates.dedup();
-    let list = rates.iter().map(|r| fmt_rate(*r)).collect::<Vec<_>>().join(", ");
-    let Some(want) = rate else {
-        anyhow::ensure!(
-            rates.len() <= 1,
-            "{name} has scenes at {list} Hz, the same vehicles at each rate: score one rate with --frame-rate HZ"
-        );
-        return Ok(());
-    };
-    let keep: Vec<bool> = scenes.iter().map(|s| (s.frame_rate - want).abs() < 1e-9).collect();
-    anyhow::ensure!(keep.iter().any(|k| *k), "--frame-rate {}: {name} has scenes at {list} Hz", fmt_rate(want));
-    let filter = |v: &mut Vec<Scene>| {
-        let mut k = keep.iter();
-        v.retain(|_| *k.next().expect("one flag per scene"));
-    };
-    filter(scenes);
-    if let Some(o) = observed {
-        filter(o);
-    }
-    Ok(())
-}
-
-/// Runs the suite for one predictor on already loaded scenes. With `fold_reference` (the same
-/// scenes before a domain shift) folds are assigned there and carried over.
+/// Runs the suite for one predictor on already loaded scenes, with a progress bar.
 /// Returns the report and every track's results.
 pub fn score(
     args: &EvalArgs,
-    dataset: &str,
-    scenes: &[Scene],
-    fold_reference: Option<&[Scene]>,
-    observed: Option<&[Scene]>,
+    loaded: &LoadedScenes,
     predictor: &dyn Predictor,
 ) -> anyhow::Result<(AdeReport, Vec<infer_eval::TrackResult>)> {
-    let (filter, split) = (filter_of(args.filter), split_of(args.split));
-    let (episodes, folds) = scored_episodes(args, scenes, fold_reference)?;
-    let cfg = suite_config(args);
-    let mut dataset = dataset.to_string();
-    if let Some(f) = args.only_fold {
-        dataset += &format!(", fold {f} only");
-    }
-    let data = DataDescription { dataset, filter, split, folds: args.folds, fold_seed: args.fold_seed };
+    let scoring = args.scoring();
+    let (episodes, _) = scoring.episodes(loaded)?;
     let bar = tracks_bar(episodes.len(), &predictor.name());
-    let observed = observed.unwrap_or(scenes);
-    let scored = evaluate_observed(predictor, scenes, observed, &episodes, &folds, &data, &cfg, &|| bar.inc(1))?;
+    let scored = scoring.score(loaded, predictor, &|| bar.inc(1));
     bar.finish_and_clear();
-    Ok(scored)
-}
-
-/// The suite's settings from the arguments.
-pub fn suite_config(args: &EvalArgs) -> SuiteConfig {
-    let mut cfg = SuiteConfig::new(args.protocol.into());
-    cfg.k = args.k;
-    cfg.bootstrap = args.bootstrap;
-    cfg.seed = args.bootstrap_seed;
-    cfg
+    scored
 }
 
 /// A progress bar over tracks.
@@ -543,33 +432,6 @@ pub fn tracks_bar(n: usize, label: &str) -> ProgressBar {
             .progress_chars("=> "),
     );
     bar
-}
-
-/// The episodes the arguments score and their folds (carried from `fold_reference` when the
-/// scenes were shifted to another domain), restricted to `--only-fold`.
-pub fn scored_episodes(
-    args: &EvalArgs,
-    scenes: &[Scene],
-    fold_reference: Option<&[Scene]>,
-) -> anyhow::Result<(Vec<infer_eval::Episode>, Vec<usize>)> {
-    let (filter, split) = (filter_of(args.filter), split_of(args.split));
-    let mut episodes = select_episodes(scenes, &filter, &GridSpec::PAPER);
-    // Sequence-wise folds depend only on the sequences, which no domain shift changes.
-    let mut folds = match fold_reference.filter(|_| split == SplitKind::Trajectories) {
-        Some(reference) => {
-            let ref_episodes = select_episodes(reference, &filter, &GridSpec::PAPER);
-            let ref_folds = assign_folds(&ref_episodes, args.folds, split, args.fold_seed)?;
-            carry_folds(reference, &ref_episodes, &ref_folds, scenes, &episodes, args.folds)
-        }
-        None => assign_folds(&episodes, args.folds, split, args.fold_seed)?,
-    };
-    if let Some(only) = args.only_fold {
-        anyhow::ensure!(only < args.folds, "--only-fold {only} must be below --folds {}", args.folds);
-        let keep: Vec<bool> = folds.iter().map(|f| *f == only).collect();
-        episodes = episodes.into_iter().zip(&keep).filter(|(_, k)| **k).map(|(e, _)| e).collect();
-        folds.retain(|f| *f == only);
-    }
-    Ok((episodes, folds))
 }
 
 fn write_outputs(args: &EvalArgs, report: &AdeReport) -> anyhow::Result<()> {

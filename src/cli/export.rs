@@ -8,7 +8,7 @@ use clap::Args;
 
 use infer_model::{InferNetConfig, ModelConfig};
 
-use super::eval::{EvalArgs, load_scenes, scored_episodes};
+use super::eval::{EvalArgs, load_scenes};
 
 #[derive(Args, Debug)]
 pub struct ExportArgs {
@@ -37,7 +37,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<i32> {
         .with_target_sigma(args.target_sigma);
     model.validate().map_err(|m| anyhow::anyhow!("--grid-size / --resolution / --target-sigma: {m}"))?;
     let loaded = load_scenes(&args.eval)?;
-    let (episodes, folds) = scored_episodes(&args.eval, &loaded.scenes, loaded.fold_reference.as_deref())?;
+    let (episodes, folds) = args.eval.scoring().episodes(&loaded)?;
     anyhow::ensure!(!episodes.is_empty(), "no episodes to export (check --only-fold and --filter)");
     let protocol: infer_eval::Protocol = args.eval.protocol.into();
     let bytes = infer_model::export::export_episodes(&loaded.scenes, &episodes, &folds, &model, protocol, &args.out)

@@ -163,26 +163,21 @@ impl DataArgs {
         self.data == "kitti"
     }
 
+    /// Where the scenes come from.
+    pub fn source(&self) -> infer_experiment::DataSource {
+        infer_experiment::DataSource::named(&self.data, &self.kitti.kitti_root, !self.kitti.no_raw_drives)
+    }
+
     /// The scenes, and a one-line name of the dataset for reports.
     pub fn load(&self) -> anyhow::Result<(Vec<infer_sim::Scene>, String)> {
-        use anyhow::Context;
-        if self.is_kitti() {
-            return Ok((self.kitti.load()?.scenes, "kitti".into()));
-        }
-        let dir = std::path::Path::new(&self.data);
-        let (manifest, scenes) = infer_sim::synth::load_dataset(dir)
-            .with_context(|| format!("--data {}: reading the synthetic dataset", dir.display()))?;
-        let name = data::dataset_name(&manifest, scenes.len());
-        Ok((scenes, name))
+        self.source().load()
     }
 }
 
 impl KittiArgs {
-    fn load(&self) -> anyhow::Result<infer_eval::kitti::KittiDataset> {
-        use anyhow::Context;
-        let mut opts = infer_eval::kitti::KittiOptions::new(&self.kitti_root);
-        opts.include_raw_only = !self.no_raw_drives;
-        infer_eval::kitti::load(&opts).with_context(|| format!("loading KITTI from {}", self.kitti_root.display()))
+    /// The KITTI dataset with its detections and registration.
+    pub fn load(&self) -> anyhow::Result<infer_eval::kitti::KittiDataset> {
+        infer_experiment::DataSource::named("kitti", &self.kitti_root, !self.no_raw_drives).kitti()
     }
 }
 

@@ -7,6 +7,7 @@ use clap::Args;
 use plotters::prelude::*;
 
 use super::write_atomic;
+use infer_experiment::ModelSpec;
 use infer_experiment::sweep::{Cell, CellResult, SweepResults};
 
 #[derive(Args, Debug)]
@@ -264,8 +265,7 @@ fn figure_setup(args: &[String]) -> anyhow::Result<(super::eval::EvalArgs, infer
         super::eval::resolve_model(&m, &mut eval)?;
     }
     if let (None, Some(dir)) = (eval.only_fold, &eval.checkpoint) {
-        let cfg = infer_model::checkpoint::load_config(dir).with_context(|| format!("reading {}", dir.display()))?;
-        eval.only_fold = cfg.data.and_then(|d| d.test_fold.filter(|_| d.folds == eval.folds));
+        eval.only_fold = ModelSpec::Checkpoint(dir.clone()).held_out_fold(eval.folds)?;
     }
     let protocol = eval.protocol.into();
     Ok((eval, protocol))
@@ -288,11 +288,12 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
         }
         seen.push(c.cell.model.clone());
         let (eval, protocol) = figure_setup(&c.cell.args)?;
-        let super::eval::LoadedScenes { scenes, name: dataset, fold_reference, .. } = super::eval::load_scenes(&eval)?;
+        let loaded = super::eval::load_scenes(&eval)?;
+        let (scenes, dataset) = (&loaded.scenes, &loaded.name);
         let predictor = super::eval::build_predictor(&eval)?;
         // The tracks the cell was scored on.
-        let (mut episodes, _) = super::eval::scored_episodes(&eval, &scenes, fold_reference.as_deref())?;
-        episodes.sort_by(|a, b| b.travel(&scenes).total_cmp(&a.travel(&scenes)));
+        let (mut episodes, _) = eval.scoring().episodes(&loaded)?;
+        episodes.sort_by(|a, b| b.travel(scenes).total_cmp(&a.travel(scenes)));
         for (n, ep) in episodes.iter().take(2).enumerate() {
             let scene = &scenes[ep.scene];
             let query = Query::new(scene, ep, protocol);

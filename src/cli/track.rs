@@ -5,8 +5,9 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use infer_eval::tracking::{AssociationConfig, AssociationReport, association};
-use infer_eval::{EpisodeFilter, select_episodes};
+use anyhow::Context;
+use infer_eval::tracking::AssociationConfig;
+use infer_experiment::tracking::{Detections, TrackingData};
 
 use super::eval::{EvalArgs, FilterArg, PredictorName, ProtocolArg, build_predictor, filter_of};
 use super::{DataArgs, write_atomic};
@@ -47,20 +48,22 @@ pub struct TrackArgs {
     #[arg(long, value_name = "DIR")]
     checkpoint: Option<PathBuf>,
     /// Future information: `strict` (predictions from the last observed frame only) or `paper`.
+    /// Unlike `infer eval` (whose default is the paper's protocol) this defaults to `strict`:
+    /// a tracker runs online, so it cannot know the ego's future poses or future maps.
     #[arg(long, value_enum, default_value_t = ProtocolArg::Strict)]
     protocol: ProtocolArg,
     /// Which trajectories are tracked.
     #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
     filter: FilterArg,
     /// Seconds of next frames associated per track.
-    #[arg(long, default_value_t = 1.0)]
-    horizon: f64,
+    #[arg(long, value_name = "SECONDS", default_value_t = 1.0, alias = "horizon")]
+    horizon_s: f64,
     /// Detections farther than this from the prediction are never picked, metres.
-    #[arg(long, default_value_t = 2.0)]
-    gate: f64,
+    #[arg(long, value_name = "METRES", default_value_t = 2.0, alias = "gate")]
+    gate_m: f64,
     /// The VoI's own detection must lie within this distance of its label, metres.
-    #[arg(long, default_value_t = 1.0)]
-    truth_match: f64,
+    #[arg(long, value_name = "METRES", default_value_t = 1.0, alias = "truth-match")]
+    truth_match_m: f64,
     /// Also write both reports as JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -77,82 +80,47 @@ pub fn run(mut args: TrackArgs) -> anyhow::Result<i32> {
         (args.predictor, args.checkpoint) = (e.predictor, e.checkpoint);
     }
     anyhow::ensure!(
-        args.horizon > 0.0 && args.gate > 0.0 && args.truth_match > 0.0,
-        "--horizon, --gate and --truth-match must be positive"
+        args.horizon_s > 0.0 && args.gate_m > 0.0 && args.truth_match_m > 0.0,
+        "--horizon-s, --gate-m and --truth-match-m must be positive"
     );
     anyhow::ensure!(
         args.detection_noise.is_finite() && args.detection_noise >= 0.0,
         "--detection-noise must be a non-negative number of metres"
     );
-    let source = args.detections.unwrap_or(if args.data.is_kitti() {
+    let detections = match args.detections.unwrap_or(if args.data.is_kitti() {
         DetectionSource::Recorded
     } else {
         DetectionSource::Labels
-    });
-    let (scenes, detections, described) = match source {
-        DetectionSource::Recorded => {
-            anyhow::ensure!(
-                args.data.is_kitti(),
-                "--data {}: only KITTI has recorded detections; use --detections labels",
-                args.data.data
-            );
-            let data = args.data.kitti.load()?;
-            (data.scenes, data.detections, "det_02_pointrcnn cars".to_string())
-        }
-        DetectionSource::Labels => {
-            let (scenes, name) = args.data.load()?;
-            let dets = scenes
-                .iter()
-                .map(|s| Some(infer_eval::tracking::label_detections(s, args.detection_noise, args.noise_seed)))
-                .collect();
-            (scenes, dets, format!("the labelled vehicles of {name} with {} m of noise", args.detection_noise))
-        }
+    }) {
+        DetectionSource::Recorded => Detections::Recorded,
+        DetectionSource::Labels => Detections::Labels { noise_m: args.detection_noise, seed: args.noise_seed },
     };
-    let filter: EpisodeFilter = filter_of(args.filter);
-    let episodes = select_episodes(&scenes, &filter, &infer_sim::GridSpec::PAPER);
+    let data =
+        TrackingData::load(&args.data.source(), detections).with_context(|| format!("--data {}", args.data.data))?;
     let cfg = AssociationConfig {
         protocol: args.protocol.into(),
-        horizon_s: args.horizon,
-        gate_m: args.gate,
-        truth_match_m: args.truth_match,
+        horizon_s: args.horizon_s,
+        gate_m: args.gate_m,
+        truth_match_m: args.truth_match_m,
         ..Default::default()
     };
+    // Constant velocity always runs beside the model.
     let mut names = vec![PredictorName::Cv];
     if args.predictor != PredictorName::Cv {
         names.push(args.predictor);
     }
-    let mut reports: Vec<AssociationReport> = Vec::new();
-    for name in names {
-        let mut e = EvalArgs::defaults();
-        e.predictor = name;
-        e.checkpoint = if name == args.predictor { args.checkpoint.clone() } else { None };
-        let predictor = build_predictor(&e)?;
-        reports.push(association(predictor.as_ref(), &scenes, &detections, &episodes, &cfg)?);
-    }
-    println!(
-        "association of the VoI's predicted position with {described} (nearest in L2, gate {} m) over the next {} s, scored against the labels ({} protocol)",
-        cfg.gate_m,
-        cfg.horizon_s,
-        cfg.protocol.name()
-    );
-    println!(
-        "{:<12} {:>7} {:>7} {:>9} {:>6} {:>10}  per-track mean [95% CI]",
-        "predictor", "tracks", "frames", "accuracy", "lost", "undetected"
-    );
-    for r in &reports {
-        println!(
-            "{:<12} {:>7} {:>7} {:>8.2}% {:>6} {:>10}  {:.2}% [{:.2}, {:.2}]",
-            r.predictor,
-            r.tracks,
-            r.frames,
-            100.0 * r.accuracy,
-            r.lost,
-            r.undetected,
-            100.0 * r.per_track.mean,
-            100.0 * r.per_track.ci_low,
-            100.0 * r.per_track.ci_high
-        );
-    }
+    let predictors = names
+        .into_iter()
+        .map(|name| {
+            let mut e = EvalArgs::defaults();
+            e.predictor = name;
+            e.checkpoint = if name == args.predictor { args.checkpoint.clone() } else { None };
+            build_predictor(&e)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let refs: Vec<&dyn infer_eval::Predictor> = predictors.iter().map(|p| p.as_ref()).collect();
+    let reports = data.associate(&refs, &filter_of(args.filter), &cfg)?;
+    print!("{}", data.table(&reports, &cfg));
     if let Some(p) = &args.json {
         write_atomic(p, &serde_json::to_string_pretty(&reports)?)?;
     }

@@ -6,10 +6,12 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use infer_eval::{Episode, assign_folds, select_episodes, select_windows};
+use infer_experiment::training::{
+    ModelFlag, Recipe as LibRecipe, RecipeDefaults, fine_tune_model, loss_for, start_fresh, training_split,
+};
 use infer_model::checkpoint;
 use infer_model::config::ChannelSet;
-use infer_model::training::{DataRecord, Event, Loss};
+use infer_model::training::{DataRecord, Event};
 use infer_model::{
     AugmentConfig, Feedback, InferNetConfig, MapKind, ModelConfig, PriorConfig, Trainer, TrainingConfig, TrainingData,
     Upsampling,
@@ -80,89 +82,47 @@ pub enum Recipe {
     Paper,
 }
 
-struct RecipeDefaults {
-    grid_size: usize,
-    resolution: f64,
-    target_sigma: f64,
-    prior: bool,
-    turn_channel: bool,
-    map: MapArg,
-    position: PositionArg,
-    feedback: FeedbackArg,
-    zero_classifier: bool,
-    prior_gain: f64,
-    upsampling: UpsamplingArg,
-    lr: f64,
-    batch_size: usize,
-    epochs: usize,
-    curriculum_epochs: usize,
-    train_filter: FilterArg,
-    window_stride_s: f64,
-    mirror_prob: f64,
-    warmup_steps: usize,
-}
-
 impl Recipe {
     fn defaults(self) -> RecipeDefaults {
         match self {
-            Recipe::MeanPosition => RecipeDefaults {
-                prior_gain: 0.0,
-                position: PositionArg::Mean,
-                upsampling: UpsamplingArg::NearestConv,
-                lr: 1e-3,
-                train_filter: FilterArg::Loose,
-                window_stride_s: 4.0,
-                ..Recipe::CvPrior.defaults()
-            },
-            Recipe::PaperNetwork => RecipeDefaults {
-                prior: false,
-                turn_channel: false,
-                upsampling: UpsamplingArg::Transposed,
-                epochs: 9,
-                ..Recipe::MeanPosition.defaults()
-            },
-            Recipe::CvPrior => RecipeDefaults {
-                grid_size: 64,
-                resolution: 2.0,
-                target_sigma: 2.0,
-                prior: true,
-                turn_channel: true,
-                map: MapArg::Logits,
-                position: PositionArg::Peak,
-                feedback: FeedbackArg::Peak,
-                zero_classifier: true,
-                prior_gain: 1.0,
-                upsampling: UpsamplingArg::Transposed,
-                lr: 3e-4,
-                batch_size: 4,
-                epochs: 3,
-                curriculum_epochs: 0,
-                train_filter: FilterArg::Paper,
-                window_stride_s: 0.0,
-                mirror_prob: 0.5,
-                warmup_steps: 15,
-            },
-            Recipe::Paper => RecipeDefaults {
-                grid_size: 64,
-                resolution: 2.0,
-                target_sigma: 2.0,
-                prior: false,
-                turn_channel: false,
-                map: MapArg::Likelihood,
-                position: PositionArg::Peak,
-                feedback: FeedbackArg::MinMax,
-                zero_classifier: false,
-                prior_gain: 1.0,
-                upsampling: UpsamplingArg::Transposed,
-                lr: 1e-4,
-                batch_size: 1,
-                epochs: 60,
-                curriculum_epochs: 10,
-                train_filter: FilterArg::Loose,
-                window_stride_s: 4.0,
-                mirror_prob: 0.0,
-                warmup_steps: 0,
-            },
+            Recipe::MeanPosition => LibRecipe::MeanPosition,
+            Recipe::PaperNetwork => LibRecipe::PaperNetwork,
+            Recipe::CvPrior => LibRecipe::CvPrior,
+            Recipe::Paper => LibRecipe::Paper,
+        }
+        .defaults()
+    }
+}
+
+impl From<PositionArg> for bool {
+    fn from(p: PositionArg) -> bool {
+        p == PositionArg::Mean
+    }
+}
+
+impl From<UpsamplingArg> for Upsampling {
+    fn from(u: UpsamplingArg) -> Self {
+        match u {
+            UpsamplingArg::Transposed => Upsampling::Transposed,
+            UpsamplingArg::NearestConv => Upsampling::NearestConv,
+        }
+    }
+}
+
+impl From<MapArg> for MapKind {
+    fn from(m: MapArg) -> Self {
+        match m {
+            MapArg::Likelihood => MapKind::Likelihood,
+            MapArg::Logits => MapKind::Logits,
+        }
+    }
+}
+
+impl From<FeedbackArg> for Feedback {
+    fn from(f: FeedbackArg) -> Self {
+        match f {
+            FeedbackArg::MinMax => Feedback::MinMax,
+            FeedbackArg::Peak => Feedback::Peak,
         }
     }
 }
@@ -227,9 +187,9 @@ pub struct TrainArgs {
     /// The set of defaults for the options marked "recipe".
     #[arg(long, value_enum, default_value_t = Recipe::MeanPosition)]
     recipe: Recipe,
-    /// Network.
-    #[arg(long, value_enum, default_value_t = ArchArg::InferSkip)]
-    architecture: ArchArg,
+    /// Network [default: infer-skip].
+    #[arg(long, value_enum)]
+    architecture: Option<ArchArg>,
     /// Recipe: input grid cells per side (multiple of 8). 256 is the paper's; both recipes use
     /// 64 (x 2 m: the paper's 128 m x 128 m), what a 2-core CPU trains in under an hour.
     #[arg(long)]
@@ -244,12 +204,14 @@ pub struct TrainArgs {
     #[arg(long, value_name = "BOOL")]
     prior: Option<bool>,
     /// Recipe: weight of the constant-velocity log-prior added to the output logits (0: input
-    /// channels only; 1: as sharp as the label).
+    /// channels only; 1: as sharp as the label). With --init it replaces the checkpoint's gain
+    /// (fine-tuning the network's map fused with constant velocity's).
     #[arg(long)]
     prior_gain: Option<f64>,
-    /// Seconds of observed track drawn in the history channel (0: no history channel).
-    #[arg(long, default_value_t = 2.0)]
-    history_s: f64,
+    /// Seconds of observed track drawn in the history channel (0: no history channel)
+    /// [default: 2].
+    #[arg(long)]
+    history_s: Option<f64>,
     /// Recipe: also read the constant-turn-rate position as a channel (a second motion
     /// hypothesis; `true`/`false`).
     #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
@@ -357,7 +319,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 1.0)]
     train_fraction: f64,
     /// Start from this checkpoint's weights (fine-tuning): its network, grids, prior, map and
-    /// feedback are kept; the recipe still sets the training options.
+    /// feedback are kept (but --prior-gain, if given); the recipe still sets the training options.
     #[arg(long, value_name = "CHECKPOINT")]
     init: Option<PathBuf>,
     /// Freeze the encoder while fine-tuning.
@@ -393,18 +355,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     let device = devices.remove(0);
     let (scenes, dataset) = args.data.load()?;
     if !args.resume {
-        let held: Vec<PathBuf> =
-            [checkpoint::last(&args.out), checkpoint::best(&args.out)].into_iter().filter(|p| p.exists()).collect();
-        if !held.is_empty() && !args.force {
-            anyhow::bail!(
-                "{} already holds a training run ({}): --resume continues it, --force deletes it and starts over",
-                args.out.display(),
-                held.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
-            );
-        }
-        for dir in held {
-            std::fs::remove_dir_all(&dir).with_context(|| format!("--force: deleting {}", dir.display()))?;
-        }
+        start_fresh(&args.out, args.force)?;
     }
     let mut trainer = if args.resume {
         Trainer::resume(&checkpoint::last(&args.out), &device)
@@ -451,7 +402,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         cfg.batch_size,
         match trainer.parallelism() {
             1 => String::new(),
-            n => format!(" split over {n} {:?} devices", args.device).to_lowercase(),
+            n => format!(" split over {n} {} devices", args.device.name()),
         },
         plural(cfg.epochs, "epoch")
     );
@@ -507,35 +458,6 @@ pub fn plural(n: usize, noun: &str) -> String {
     if n == 1 { format!("1 {noun}") } else { format!("{n} {noun}s") }
 }
 
-/// Training windows and validation episodes of `rec`: folds are assigned over the scored
-/// episodes (`rec.filter`, as `infer eval` does), validation is the validation fold's episodes,
-/// and training windows come from runs passing `rec.train_filter` of every vehicle that has no
-/// episode in the validation or test fold.
-fn training_split(scenes: &[infer_sim::Scene], rec: &DataRecord) -> anyhow::Result<(Vec<Episode>, Vec<Episode>)> {
-    let visible = infer_sim::GridSpec::PAPER;
-    let episodes = select_episodes(scenes, &rec.filter, &visible);
-    let folds = assign_folds(&episodes, rec.folds, rec.split, rec.fold_seed)?;
-    let held: std::collections::HashSet<(usize, infer_sim::AgentId)> = episodes
-        .iter()
-        .zip(&folds)
-        .filter(|(_, f)| Some(**f) == rec.val_fold || Some(**f) == rec.test_fold)
-        .map(|(e, _)| (e.scene, e.voi))
-        .collect();
-    let val = episodes.iter().zip(&folds).filter(|(_, f)| Some(**f) == rec.val_fold).map(|(e, _)| e.clone()).collect();
-    let windows = match (rec.train_filter, rec.window_stride_s) {
-        (None, None) => episodes.clone(),
-        (filter, stride) => select_windows(scenes, &filter.unwrap_or(rec.filter), &visible, stride),
-    };
-    let windows: Vec<Episode> = windows.into_iter().filter(|e| !held.contains(&(e.scene, e.voi))).collect();
-    // Subsets (--train-fraction) are of vehicles, so a vehicle's windows stay together.
-    let mut seen = std::collections::HashSet::new();
-    let vehicles: Vec<(usize, infer_sim::AgentId)> =
-        windows.iter().map(|e| (e.scene, e.voi)).filter(|v| seen.insert(*v)).collect();
-    let kept: std::collections::HashSet<_> = rec.training_subset(&vehicles).into_iter().collect();
-    let train = windows.into_iter().filter(|e| kept.contains(&(e.scene, e.voi))).collect();
-    Ok((train, val))
-}
-
 fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
     let recipe = args.recipe.defaults();
     let removed: Vec<Channel> = args
@@ -552,82 +474,52 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
     let prior = args.prior.unwrap_or(recipe.prior).then(|| {
         PriorConfig::new()
             .with_residual_gain(args.prior_gain.unwrap_or(recipe.prior_gain))
-            .with_history_s(args.history_s)
+            .with_history_s(args.history_s.unwrap_or(2.0))
             .with_turn_channel(Some(args.turn_channel.unwrap_or(recipe.turn_channel)))
     });
-    let map = match args.map.unwrap_or(recipe.map) {
-        MapArg::Likelihood => MapKind::Likelihood,
-        MapArg::Logits => MapKind::Logits,
-    };
-    let feedback = match args.feedback.unwrap_or(recipe.feedback) {
-        FeedbackArg::MinMax => Feedback::MinMax,
-        FeedbackArg::Peak => Feedback::Peak,
-    };
     let extra = prior.as_ref().map_or(0, PriorConfig::extra_channels);
-    let net = InferNetConfig::new(args.architecture.into())
+    let net = InferNetConfig::new(args.architecture.unwrap_or(ArchArg::InferSkip).into())
         .with_in_channels(channels.len() + extra)
         .with_zero_classifier(Some(args.zero_classifier.unwrap_or(recipe.zero_classifier)))
-        .with_upsampling(Some(match args.upsampling.unwrap_or(recipe.upsampling) {
-            UpsamplingArg::Transposed => Upsampling::Transposed,
-            UpsamplingArg::NearestConv => Upsampling::NearestConv,
-        }));
-    let grid_size = args.grid_size.unwrap_or(recipe.grid_size);
+        .with_upsampling(Some(args.upsampling.map_or(recipe.upsampling, Into::into)));
     let model = ModelConfig::new(net)
-        .with_grid_size(grid_size)
+        .with_grid_size(args.grid_size.unwrap_or(recipe.grid_size))
         .with_resolution(args.resolution.unwrap_or(recipe.resolution))
         .with_channels(channels)
         .with_target_sigma(args.target_sigma.unwrap_or(recipe.target_sigma))
         .with_prior(prior)
-        .with_map(Some(map))
-        .with_feedback(Some(feedback))
-        .with_soft_argmax(Some(args.position.unwrap_or(recipe.position) == PositionArg::Mean));
+        .with_map(Some(args.map.map_or(recipe.map, Into::into)))
+        .with_feedback(Some(args.feedback.map_or(recipe.feedback, Into::into)))
+        .with_soft_argmax(Some(args.position.map_or(recipe.mean_position, Into::into)));
     // Fine-tuning continues the checkpoint's network on its own grids (the recipe's model
-    // defaults do not apply); grid options given explicitly must agree with it.
+    // defaults do not apply); model flags given explicitly must agree with it.
     let (model, init_loss) = match &args.init {
         None => (model, None),
         Some(dir) => {
-            let init_cfg = infer_model::checkpoint::load_config(dir)
-                .with_context(|| format!("--init {}: reading its config.json", dir.display()))?;
-            // Its own loss (runs from before the knob: MSE on plain labels), so fine-tuning
-            // does not rescale what the network regresses onto.
-            let init_loss = init_cfg.loss.unwrap_or(Loss::default_for(init_cfg.model.map_kind()));
-            let init = init_cfg.model;
-            for (flag, given, theirs) in [
-                ("--grid-size", args.grid_size.map(|g| g as f64), init.grid_size as f64),
-                ("--resolution", args.resolution, init.resolution),
-                ("--target-sigma", args.target_sigma, init.target_sigma),
-            ] {
-                anyhow::ensure!(
-                    given.is_none_or(|g| g == theirs),
-                    "{flag} {} differs from the --init checkpoint's {theirs}",
-                    given.unwrap_or(theirs)
-                );
-            }
-            (init, Some(init_loss))
+            let given: Vec<ModelFlag> = [
+                (ModelFlag::Architecture, args.architecture.is_some()),
+                (ModelFlag::GridSize, args.grid_size.is_some()),
+                (ModelFlag::Resolution, args.resolution.is_some()),
+                (ModelFlag::TargetSigma, args.target_sigma.is_some()),
+                (ModelFlag::Drop, !args.drop.is_empty()),
+                (ModelFlag::Prior, args.prior.is_some()),
+                (ModelFlag::HistoryS, args.history_s.is_some()),
+                (ModelFlag::TurnChannel, args.turn_channel.is_some()),
+                (ModelFlag::Map, args.map.is_some()),
+                (ModelFlag::Position, args.position.is_some()),
+                (ModelFlag::Feedback, args.feedback.is_some()),
+                (ModelFlag::ZeroClassifier, args.zero_classifier.is_some()),
+                (ModelFlag::Upsampling, args.upsampling.is_some()),
+            ]
+            .into_iter()
+            .filter_map(|(f, given)| given.then_some(f))
+            .collect();
+            let (model, loss) = fine_tune_model(dir, &model, &given, args.prior_gain)?;
+            (model, Some(loss))
         }
     };
     model.validate().map_err(anyhow::Error::msg)?;
-    let grid_size = model.grid_size;
-    let loss = match model.map_kind() {
-        MapKind::Likelihood => match (args.label_scale, init_loss) {
-            (Some(label_scale), _) => Loss::Mse { label_scale },
-            (None, Some(loss)) => loss,
-            (None, None) => Loss::Mse { label_scale: (grid_size * grid_size) as f64 },
-        },
-        MapKind::Logits => {
-            anyhow::ensure!(args.label_scale.is_none(), "--label-scale is for --map likelihood (MSE)");
-            if model.decodes_mean() {
-                anyhow::ensure!(
-                    args.ce_weight.is_finite() && args.ce_weight >= 0.0,
-                    "--ce-weight must be >= 0, got {}",
-                    args.ce_weight
-                );
-                Loss::SoftArgmax { ce_weight: args.ce_weight }
-            } else {
-                Loss::SoftmaxCe
-            }
-        }
-    };
+    let loss = loss_for(&model, args.label_scale, args.ce_weight, init_loss)?;
     let stride = args.window_stride_s.unwrap_or(recipe.window_stride_s);
     anyhow::ensure!(stride.is_finite() && stride >= 0.0, "--window-stride-s must be >= 0 seconds, got {stride}");
     let mirror = args.mirror_prob.unwrap_or(recipe.mirror_prob);
@@ -682,7 +574,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
             train_fraction: args.train_fraction,
             // The scored episodes themselves (one window per run) are recorded as no choice,
             // as runs from before these knobs were.
-            train_filter: Some(filter_of(args.train_filter.unwrap_or(recipe.train_filter)))
+            train_filter: Some(args.train_filter.map_or(recipe.train_filter, filter_of))
                 .filter(|f| stride > 0.0 || *f != filter_of(args.filter)),
             window_stride_s: (stride > 0.0).then_some(stride),
             train_tracks: 0,

@@ -1,0 +1,265 @@
+//! Making a synthetic dataset: which shards a folder still needs, the worker processes that
+//! simulate them (libsumo runs one simulation per process, so the parent never embeds Python)
+//! and the manifest that records each as it lands. Shard `i` depends only on the scenario and
+//! `i`, so the dataset is the same bytes whatever the executor, and a rerun after an
+//! interruption makes only the shards the manifest lacks.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+use infer_exec::{Event, Executor, Task, TaskFailure};
+use infer_sim::synth::shard::{self, Manifest, ShardEntry};
+use infer_sim::synth::{Scenario, SumoInstall};
+
+/// A dataset to make (or complete).
+#[derive(Clone, Debug)]
+pub struct Generation {
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// The dataset folder.
+    pub out: PathBuf,
+    /// Make this many shards instead of the scenario's `output.shards`.
+    pub shards: Option<u32>,
+    /// Replace a dataset of another scenario, start over where the manifest is unreadable, or
+    /// shrink the folder to fewer shards.
+    pub force: bool,
+}
+
+/// What [`Generation::plan`] found and decided.
+#[derive(Debug)]
+pub struct GenerationPlan {
+    /// The scenario, with the shard count asked for.
+    pub scenario: Scenario,
+    /// The manifest as it stands: the verified shards already made.
+    pub manifest: Manifest,
+    /// The shards still to make.
+    pub pending: Vec<u32>,
+    /// What was done to the folder to get here (`--force` starting over or shrinking it).
+    pub notes: Vec<String>,
+}
+
+/// What the run reports as it goes.
+#[derive(Debug)]
+pub enum GenerationEvent<'a> {
+    /// The executor is ready (a Ray cluster's description).
+    Ready(&'a str),
+    /// Ray retried a task.
+    Retry(&'a str),
+    /// Simulated seconds advanced by this much in some shard.
+    Simulated(f64),
+    /// A shard landed and is in the manifest.
+    Shard(&'a ShardEntry),
+}
+
+/// What a worker prints, one JSON object per line.
+#[derive(Serialize, Deserialize)]
+enum WorkerMessage {
+    /// Simulated seconds so far.
+    Progress(f64),
+    /// The shard is written.
+    Done(ShardEntry, String),
+}
+
+impl Generation {
+    /// Reads the scenario and the folder, and decides which shards to make: an existing
+    /// dataset of the same scenario resumes (only listed shards whose file has the recorded
+    /// hash count as made); one of another scenario, an unreadable manifest, or fewer shards
+    /// than the folder holds are refused unless `force`. Writes the scenario copy and the
+    /// reconciled manifest.
+    pub fn plan(&self) -> anyhow::Result<GenerationPlan> {
+        let bytes = std::fs::read(&self.scenario).with_context(|| format!("reading {}", self.scenario.display()))?;
+        let mut scenario = Scenario::load(&self.scenario)?;
+        if let Some(n) = self.shards {
+            anyhow::ensure!(n >= 1, "--shards must be at least 1");
+            scenario.output.shards = n;
+        }
+        let install = SumoInstall::locate()?;
+        let out = &self.out;
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        shard::remove_temporaries(out)?;
+        let mut notes = Vec::new();
+        let found = match shard::read_manifest(out) {
+            Ok(m) => m,
+            Err(e) if self.force => {
+                notes.push(format!("--force: starting over ({e})"));
+                None
+            }
+            Err(e) => bail!("{e}\nthe manifest is unreadable: --force deletes the dataset's shards and starts over"),
+        };
+        let mut manifest = match found {
+            Some(m) if m.scenario_sha256 == shard::sha256_hex(&bytes) => m,
+            Some(m) if !self.force => bail!(
+                "{} holds a dataset of another scenario ({}, sha256 {}); use another --out, or --force to replace it",
+                out.display(),
+                m.name,
+                &m.scenario_sha256[..12]
+            ),
+            _ => {
+                remove_shard_files(out, |_| true)?;
+                Manifest::new(&scenario, &bytes, install.version())
+            }
+        };
+        // Fewer shards than the folder holds would silently shrink the dataset.
+        let planned = scenario.output.shards;
+        let extra: Vec<u32> = manifest.shards.iter().map(|e| e.index).filter(|i| *i >= planned).collect();
+        if !extra.is_empty() {
+            if !self.force {
+                bail!(
+                    "{} holds {} shards; making {planned} would drop shards {}: use another --out, or --force to shrink it",
+                    out.display(),
+                    manifest.shards.len(),
+                    fmt_indices(&extra)
+                );
+            }
+            notes.push(format!("--force: shrinking to {planned} shards (deleting shards {})", fmt_indices(&extra)));
+            remove_shard_files(out, |i| i >= planned)?;
+        }
+        manifest.shards_planned = planned;
+        // Keep only listed shards whose file is there with the recorded hash.
+        let listed = std::mem::take(&mut manifest.shards);
+        for e in listed {
+            let ok = std::fs::read(out.join(&e.file)).is_ok_and(|b| shard::sha256_hex(&b) == e.sha256);
+            if ok && e.index < planned {
+                manifest.record(e);
+            }
+        }
+        shard::write_atomic(&out.join(shard::SCENARIO_COPY), &bytes)?;
+        shard::write_manifest(out, &manifest)?;
+        let done: Vec<u32> = manifest.shards.iter().map(|e| e.index).collect();
+        let pending = (0..planned).filter(|i| !done.contains(i)).collect();
+        Ok(GenerationPlan { scenario, manifest, pending, notes })
+    }
+
+    /// Makes the pending shards of `plan`, one `worker generate-shard` process each through
+    /// `executor`, recording each in the manifest as it lands. On a failure the finished
+    /// shards are kept and every worker's temporaries removed; the error names the shard.
+    /// Returns the final manifest.
+    pub fn run(
+        &self,
+        plan: GenerationPlan,
+        executor: &Executor,
+        worker: &Path,
+        on_event: &mut dyn FnMut(GenerationEvent) -> anyhow::Result<()>,
+    ) -> anyhow::Result<Manifest> {
+        let GenerationPlan { scenario, mut manifest, pending, .. } = plan;
+        // Absolute, so a worker on another machine (Ray) writes to the same shared folder.
+        let out_dir = std::path::absolute(&self.out).with_context(|| format!("resolving {}", self.out.display()))?;
+        let out_arg = out_dir.to_str().with_context(|| format!("{} is not UTF-8", out_dir.display()))?.to_string();
+        let tasks = pending
+            .iter()
+            .map(|i| {
+                let args = ["generate-shard", "--shard", &i.to_string(), "--out", &out_arg].map(String::from).to_vec();
+                Task::new(worker, args)
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let sim_per_shard = scenario.simulation.warmup_s + scenario.simulation.duration_s;
+        // Simulated seconds reported so far, per task.
+        let mut simulated = vec![0.0f64; tasks.len()];
+        let result = executor.run(&tasks, &mut |event| {
+            let (k, line) = match event {
+                Event::Ready(what) => return on_event(GenerationEvent::Ready(&what)),
+                Event::Retry(what) => return on_event(GenerationEvent::Retry(&what)),
+                Event::Line(k, line) => (k, line),
+                Event::Done(_) => return Ok(()),
+            };
+            match serde_json::from_str::<WorkerMessage>(&line) {
+                Ok(WorkerMessage::Progress(t)) => {
+                    let step = (t - simulated[k]).max(0.0);
+                    simulated[k] = t.max(simulated[k]);
+                    on_event(GenerationEvent::Simulated(step))
+                }
+                Ok(WorkerMessage::Done(entry, sumo_version)) => {
+                    on_event(GenerationEvent::Simulated((sim_per_shard - simulated[k]).max(0.0)))?;
+                    simulated[k] = sim_per_shard;
+                    manifest.sumo_version = sumo_version;
+                    manifest.record(entry.clone());
+                    shard::write_manifest(&self.out, &manifest)?;
+                    on_event(GenerationEvent::Shard(&entry))
+                }
+                // Not a message of ours (a library writing to stdout).
+                Err(_) => Ok(()),
+            }
+        });
+        if let Err(e) = result {
+            // Every worker's .work-* folder and temporary files.
+            let _ = shard::remove_temporaries(&self.out);
+            let Some(f) = e.downcast_ref::<TaskFailure>() else { return Err(e) };
+            bail!(
+                "shard {} failed ({}){}; the {} finished shards are kept, rerun to resume",
+                pending[f.task],
+                f.exit,
+                f.last_line().map_or(String::new(), |l| format!(": {l}")),
+                manifest.shards.len(),
+            );
+        }
+        // What killed attempts that Ray retried left behind.
+        shard::remove_temporaries(&self.out)?;
+        Ok(manifest)
+    }
+}
+
+/// The worker: simulates shard `index` of the dataset in `out` (reading its scenario copy),
+/// writes it atomically, and prints its progress and entry as JSON lines on stdout for
+/// [`Generation::run`].
+pub fn run_shard(out: &Path, index: u32) -> anyhow::Result<()> {
+    let scenario = Scenario::load(&out.join(shard::SCENARIO_COPY))?;
+    let install = SumoInstall::locate()?;
+    let work = out.join(format!(".work-{index:05}"));
+    let emit = |m: &WorkerMessage| println!("{}", serde_json::to_string(m).expect("serialisable"));
+    let result = shard::generate_shard(&install, &scenario, index, &work, &mut |t| emit(&WorkerMessage::Progress(t)));
+    let _ = std::fs::remove_dir_all(&work);
+    let file = result?;
+    let entry = shard::write_shard(out, &file)?;
+    emit(&WorkerMessage::Done(entry, format!("{} (eclipse-sumo {})", file.sumo_version, install.version())));
+    Ok(())
+}
+
+/// Shard `1, 3` or `2-9`: a list of indices, ranges collapsed.
+fn fmt_indices(v: &[u32]) -> String {
+    match v {
+        [] => String::new(),
+        [one] => one.to_string(),
+        _ if v.windows(2).all(|w| w[1] == w[0] + 1) => format!("{}-{}", v[0], v[v.len() - 1]),
+        _ => v.iter().map(u32::to_string).collect::<Vec<_>>().join(", "),
+    }
+}
+
+/// Deletes the shard files of `dir` whose index passes `pick`.
+fn remove_shard_files(dir: &Path, pick: impl Fn(u32) -> bool) -> anyhow::Result<()> {
+    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let index = name.strip_prefix("shard-").and_then(|r| r.split('.').next()).and_then(|n| n.parse::<u32>().ok());
+        if index.is_some_and(&pick) {
+            std::fs::remove_file(e.path()).with_context(|| format!("deleting {}", e.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shard_lists_collapse_runs() {
+        assert_eq!(fmt_indices(&[]), "");
+        assert_eq!(fmt_indices(&[4]), "4");
+        assert_eq!(fmt_indices(&[2, 3, 4, 5]), "2-5");
+        assert_eq!(fmt_indices(&[1, 3]), "1, 3");
+    }
+
+    #[test]
+    fn only_the_picked_shard_files_are_deleted() {
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["shard-00000.json.gz", "shard-00001.json.gz", "shard-00002.json.gz", "manifest.json", "notes.txt"] {
+            std::fs::write(dir.path().join(f), "x").unwrap();
+        }
+        remove_shard_files(dir.path(), |i| i >= 1).unwrap();
+        let mut left: Vec<String> =
+            std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        left.sort();
+        assert_eq!(left, ["manifest.json", "notes.txt", "shard-00000.json.gz"]);
+    }
+}

@@ -1,0 +1,134 @@
+//! Tracking by prediction (the paper's Table V) as an experiment: which detections, which
+//! tracks, the association run for constant velocity and the model, and the table.
+
+use nalgebra::Point2;
+
+use infer_eval::tracking::{AssociationConfig, AssociationReport, association, label_detections};
+use infer_eval::{EpisodeFilter, Predictor, select_episodes};
+use infer_sim::{GridSpec, Scene};
+
+use crate::evaluation::DataSource;
+
+/// Where the detections come from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Detections {
+    /// The detector's output recorded with the data (KITTI's det_02_pointrcnn cars).
+    Recorded,
+    /// Every labelled vehicle of each frame moved by Gaussian noise of `noise_m` metres (a
+    /// perfect detector at 0): for data without detector output.
+    Labels {
+        /// Standard deviation of the position noise, metres.
+        noise_m: f64,
+        /// Seed of the noise.
+        seed: u64,
+    },
+}
+
+/// Scenes with detections per frame (`None` for a scene without any), and what they are.
+pub struct TrackingData {
+    /// The scenes, scored against their labels.
+    pub scenes: Vec<Scene>,
+    /// Per scene, per frame, the detected vehicle positions (world metres).
+    pub detections: Vec<Option<Vec<Vec<Point2<f64>>>>>,
+    /// What the detections are, for the table's header.
+    pub described: String,
+}
+
+impl TrackingData {
+    /// Loads `source` with `detections`.
+    pub fn load(source: &DataSource, detections: Detections) -> anyhow::Result<Self> {
+        match detections {
+            Detections::Recorded => {
+                anyhow::ensure!(
+                    source.is_kitti(),
+                    "only KITTI has recorded detections; use --detections labels for other data"
+                );
+                let data = source.kitti()?;
+                Ok(Self { scenes: data.scenes, detections: data.detections, described: "det_02_pointrcnn cars".into() })
+            }
+            Detections::Labels { noise_m, seed } => {
+                anyhow::ensure!(
+                    noise_m.is_finite() && noise_m >= 0.0,
+                    "--detection-noise must be a non-negative number of metres"
+                );
+                let (scenes, name) = source.load()?;
+                Self::from_labels(scenes, &name, noise_m, seed)
+            }
+        }
+    }
+
+    /// Detections made from the labels of `scenes` (see [`Detections::Labels`]).
+    pub fn from_labels(scenes: Vec<Scene>, name: &str, noise_m: f64, seed: u64) -> anyhow::Result<Self> {
+        let detections = scenes.iter().map(|s| Some(label_detections(s, noise_m, seed))).collect();
+        Ok(Self { scenes, detections, described: format!("the labelled vehicles of {name} with {noise_m} m of noise") })
+    }
+
+    /// Associates each predictor's predicted position of every track's vehicle with the
+    /// detections (see [`infer_eval::tracking::association`]), one report per predictor.
+    pub fn associate(
+        &self,
+        predictors: &[&dyn Predictor],
+        filter: &EpisodeFilter,
+        cfg: &AssociationConfig,
+    ) -> anyhow::Result<Vec<AssociationReport>> {
+        let episodes = select_episodes(&self.scenes, filter, &GridSpec::PAPER);
+        anyhow::ensure!(!episodes.is_empty(), "no tracks to associate (check the data and --filter)");
+        predictors.iter().map(|p| Ok(association(*p, &self.scenes, &self.detections, &episodes, cfg)?)).collect()
+    }
+
+    /// The table `infer track` prints.
+    pub fn table(&self, reports: &[AssociationReport], cfg: &AssociationConfig) -> String {
+        let mut out = format!(
+            "association of the VoI's predicted position with {} (nearest in L2, gate {} m) over the next {} s, scored against the labels ({} protocol)\n",
+            self.described,
+            cfg.gate_m,
+            cfg.horizon_s,
+            cfg.protocol.name()
+        );
+        out += &format!(
+            "{:<12} {:>7} {:>7} {:>9} {:>6} {:>10}  per-track mean [95% CI]\n",
+            "predictor", "tracks", "frames", "accuracy", "lost", "undetected"
+        );
+        for r in reports {
+            out += &format!(
+                "{:<12} {:>7} {:>7} {:>8.2}% {:>6} {:>10}  {:.2}% [{:.2}, {:.2}]\n",
+                r.predictor,
+                r.tracks,
+                r.frames,
+                100.0 * r.accuracy,
+                r.lost,
+                r.undetected,
+                100.0 * r.per_track.mean,
+                100.0 * r.per_track.ci_low,
+                100.0 * r.per_track.ci_high
+            );
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::evaluation::Baseline;
+    use crate::testing::convoy;
+    use infer_eval::Protocol;
+
+    #[test]
+    fn constant_velocity_tracks_exact_label_detections_and_frozen_loses_them() {
+        let data = TrackingData::from_labels(vec![convoy("a", 10.0, 7.0, 2, 6.0)], "t", 0.0, 0).unwrap();
+        assert_eq!(data.described, "the labelled vehicles of t with 0 m of noise");
+        let cfg = AssociationConfig { protocol: Protocol::Strict, horizon_s: 2.0, ..Default::default() };
+        let (cv, frozen) = (Baseline::Cv.predictor(), Baseline::Frozen.predictor());
+        let reports = data.associate(&[cv.as_ref(), frozen.as_ref()], &EpisodeFilter::PAPER, &cfg).unwrap();
+        assert_eq!(reports.len(), 2);
+        assert_eq!(reports[0].accuracy, 1.0, "constant velocity follows constant motion exactly");
+        assert!(reports[1].accuracy < 1.0, "staying put loses a car moving 1 m per frame: {}", reports[1].accuracy);
+        let table = data.table(&reports, &cfg);
+        assert!(table.lines().nth(2).unwrap().starts_with("cv ") && table.contains("100.00%"), "{table}");
+        let e = TrackingData::load(&DataSource::Synthetic("x".into()), Detections::Recorded).err().unwrap();
+        assert!(e.to_string().contains("only KITTI has recorded detections"), "{e}");
+        let e = TrackingData::load(&DataSource::Synthetic("x".into()), Detections::Labels { noise_m: -1.0, seed: 0 });
+        assert!(e.err().unwrap().to_string().contains("--detection-noise"));
+    }
+}

@@ -1,0 +1,421 @@
+//! Training as an experiment: the named recipes, which tracks train and validate, what a
+//! fine-tune may change, and the run folder's life cycle. `infer train` maps its flags onto
+//! these.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use infer_eval::{Episode, EpisodeFilter, assign_folds, select_episodes, select_windows};
+use infer_model::checkpoint;
+use infer_model::training::{DataRecord, Loss};
+use infer_model::{Feedback, MapKind, ModelConfig, Upsampling};
+use infer_sim::{AgentId, GridSpec, Scene};
+
+/// A named set of training defaults: the recipes whose checkpoints are committed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Recipe {
+    /// The best network here (`models/infer-skip-mean-position-kitti-64`): prior channels
+    /// without a log-prior, the aligned decoder, the soft-argmax position, every run of at
+    /// least 3 s.
+    MeanPosition,
+    /// The paper's network (its five channels, transposed-convolution decoder) trained the way
+    /// that works here (`models/infer-skip-paper-network-kitti-64`).
+    PaperNetwork,
+    /// Prior channels and the constant-velocity log-prior on the output
+    /// (`models/infer-skip-cv-prior-kitti-64`; it ties constant velocity).
+    CvPrior,
+    /// The official training as its saved arguments show it (`models/infer-skip-paper-kitti-64`).
+    Paper,
+}
+
+/// What a recipe sets (every one of them a flag of `infer train`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecipeDefaults {
+    /// Grid cells per side.
+    pub grid_size: usize,
+    /// Metres per cell.
+    pub resolution: f64,
+    /// Standard deviation of the target and label Gaussians, metres.
+    pub target_sigma: f64,
+    /// Read the prior channels.
+    pub prior: bool,
+    /// The constant-turn-rate channel too.
+    pub turn_channel: bool,
+    /// What the output map is.
+    pub map: MapKind,
+    /// Decode (and train) the spatial softmax's mean rather than its peak.
+    pub mean_position: bool,
+    /// What the rollout feeds back.
+    pub feedback: Feedback,
+    /// Start the classifier at zero.
+    pub zero_classifier: bool,
+    /// Weight of the constant-velocity log-prior on the output logits.
+    pub prior_gain: f64,
+    /// How the decoder upsamples.
+    pub upsampling: Upsampling,
+    /// Adam's learning rate.
+    pub lr: f64,
+    /// Tracks per batch.
+    pub batch_size: usize,
+    /// Epochs.
+    pub epochs: usize,
+    /// Epochs of one-step prediction before the rollout.
+    pub curriculum_epochs: usize,
+    /// Which runs give training windows.
+    pub train_filter: EpisodeFilter,
+    /// Seconds between training windows along a run (0: one window per scored track).
+    pub window_stride_s: f64,
+    /// Probability of mirroring a training track.
+    pub mirror_prob: f64,
+    /// Observed steps that only warm the state up.
+    pub warmup_steps: usize,
+}
+
+impl Recipe {
+    /// The recipe's settings.
+    pub fn defaults(self) -> RecipeDefaults {
+        match self {
+            Recipe::MeanPosition => RecipeDefaults {
+                prior_gain: 0.0,
+                mean_position: true,
+                upsampling: Upsampling::NearestConv,
+                lr: 1e-3,
+                train_filter: EpisodeFilter::LOOSE,
+                window_stride_s: 4.0,
+                ..Recipe::CvPrior.defaults()
+            },
+            Recipe::PaperNetwork => RecipeDefaults {
+                prior: false,
+                turn_channel: false,
+                upsampling: Upsampling::Transposed,
+                epochs: 9,
+                ..Recipe::MeanPosition.defaults()
+            },
+            Recipe::CvPrior => RecipeDefaults {
+                grid_size: 64,
+                resolution: 2.0,
+                target_sigma: 2.0,
+                prior: true,
+                turn_channel: true,
+                map: MapKind::Logits,
+                mean_position: false,
+                feedback: Feedback::Peak,
+                zero_classifier: true,
+                prior_gain: 1.0,
+                upsampling: Upsampling::Transposed,
+                lr: 3e-4,
+                batch_size: 4,
+                epochs: 3,
+                curriculum_epochs: 0,
+                train_filter: EpisodeFilter::PAPER,
+                window_stride_s: 0.0,
+                mirror_prob: 0.5,
+                warmup_steps: 15,
+            },
+            Recipe::Paper => RecipeDefaults {
+                grid_size: 64,
+                resolution: 2.0,
+                target_sigma: 2.0,
+                prior: false,
+                turn_channel: false,
+                map: MapKind::Likelihood,
+                mean_position: false,
+                feedback: Feedback::MinMax,
+                zero_classifier: false,
+                prior_gain: 1.0,
+                upsampling: Upsampling::Transposed,
+                lr: 1e-4,
+                batch_size: 1,
+                epochs: 60,
+                curriculum_epochs: 10,
+                train_filter: EpisodeFilter::LOOSE,
+                window_stride_s: 4.0,
+                mirror_prob: 0.0,
+                warmup_steps: 0,
+            },
+        }
+    }
+}
+
+/// The loss a model trains with: MSE on labels times `label_scale` (default H x W, the
+/// official code) for likelihood maps, the soft-argmax distance plus `ce_weight` times the
+/// cross-entropy for mean-decoding logits, the cross-entropy for the others. A fine-tune keeps
+/// its checkpoint's loss (`init_loss`) unless a scale is given.
+pub fn loss_for(
+    model: &ModelConfig,
+    label_scale: Option<f64>,
+    ce_weight: f64,
+    init_loss: Option<Loss>,
+) -> anyhow::Result<Loss> {
+    Ok(match model.map_kind() {
+        MapKind::Likelihood => match (label_scale, init_loss) {
+            (Some(label_scale), _) => Loss::Mse { label_scale },
+            (None, Some(loss)) => loss,
+            (None, None) => Loss::Mse { label_scale: (model.grid_size * model.grid_size) as f64 },
+        },
+        MapKind::Logits => {
+            anyhow::ensure!(label_scale.is_none(), "--label-scale is for --map likelihood (MSE)");
+            if model.decodes_mean() {
+                anyhow::ensure!(ce_weight.is_finite() && ce_weight >= 0.0, "--ce-weight must be >= 0, got {ce_weight}");
+                Loss::SoftArgmax { ce_weight }
+            } else {
+                Loss::SoftmaxCe
+            }
+        }
+    })
+}
+
+/// A model setting a fine-tune keeps from its checkpoint, by the flag that sets it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModelFlag {
+    /// `--architecture`.
+    Architecture,
+    /// `--grid-size`.
+    GridSize,
+    /// `--resolution`.
+    Resolution,
+    /// `--target-sigma`.
+    TargetSigma,
+    /// `--drop`.
+    Drop,
+    /// `--prior`.
+    Prior,
+    /// `--history-s`.
+    HistoryS,
+    /// `--turn-channel`.
+    TurnChannel,
+    /// `--map`.
+    Map,
+    /// `--position`.
+    Position,
+    /// `--feedback`.
+    Feedback,
+    /// `--zero-classifier`.
+    ZeroClassifier,
+    /// `--upsampling`.
+    Upsampling,
+}
+
+impl ModelFlag {
+    /// The flag.
+    pub fn flag(self) -> &'static str {
+        match self {
+            ModelFlag::Architecture => "--architecture",
+            ModelFlag::GridSize => "--grid-size",
+            ModelFlag::Resolution => "--resolution",
+            ModelFlag::TargetSigma => "--target-sigma",
+            ModelFlag::Drop => "--drop",
+            ModelFlag::Prior => "--prior",
+            ModelFlag::HistoryS => "--history-s",
+            ModelFlag::TurnChannel => "--turn-channel",
+            ModelFlag::Map => "--map",
+            ModelFlag::Position => "--position",
+            ModelFlag::Feedback => "--feedback",
+            ModelFlag::ZeroClassifier => "--zero-classifier",
+            ModelFlag::Upsampling => "--upsampling",
+        }
+    }
+
+    /// Whether `a` and `b` agree on what this flag sets.
+    fn agrees(self, a: &ModelConfig, b: &ModelConfig) -> bool {
+        let history = |m: &ModelConfig| m.prior.as_ref().map(|p| p.history_s);
+        let turn = |m: &ModelConfig| m.prior.as_ref().map(|p| p.turn_channel);
+        match self {
+            ModelFlag::Architecture => a.net.architecture == b.net.architecture,
+            ModelFlag::GridSize => a.grid_size == b.grid_size,
+            ModelFlag::Resolution => a.resolution == b.resolution,
+            ModelFlag::TargetSigma => a.target_sigma == b.target_sigma,
+            ModelFlag::Drop => a.channels == b.channels,
+            ModelFlag::Prior => a.prior.is_some() == b.prior.is_some(),
+            ModelFlag::HistoryS => history(a) == history(b),
+            ModelFlag::TurnChannel => turn(a) == turn(b),
+            ModelFlag::Map => a.map_kind() == b.map_kind(),
+            ModelFlag::Position => a.decodes_mean() == b.decodes_mean(),
+            ModelFlag::Feedback => a.feedback_kind() == b.feedback_kind(),
+            ModelFlag::ZeroClassifier => a.net.zero_classifier == b.net.zero_classifier,
+            ModelFlag::Upsampling => a.net.upsampling == b.net.upsampling,
+        }
+    }
+}
+
+/// The model a fine-tune of the checkpoint in `init` trains, and that checkpoint's loss.
+/// Fine-tuning keeps the checkpoint's network, grids, prior, map and feedback: `asked` is the
+/// model the flags describe, and every flag in `given` (the ones the user set) must agree
+/// with the checkpoint, or the run would silently train another network than the one asked
+/// for. `prior_gain`, which leaves the weights' shapes alone, replaces the checkpoint's.
+pub fn fine_tune_model(
+    init: &Path,
+    asked: &ModelConfig,
+    given: &[ModelFlag],
+    prior_gain: Option<f64>,
+) -> anyhow::Result<(ModelConfig, Loss)> {
+    let cfg =
+        checkpoint::load_config(init).with_context(|| format!("--init {}: reading its config.json", init.display()))?;
+    // Its own loss (runs from before the knob: MSE on plain labels), so fine-tuning does not
+    // rescale what the network regresses onto.
+    let loss = cfg.loss.unwrap_or(Loss::default_for(cfg.model.map_kind()));
+    let mut model = cfg.model;
+    for f in given {
+        anyhow::ensure!(
+            f.agrees(asked, &model),
+            "{} differs from the --init checkpoint {}: fine-tuning keeps its network, grids, prior, map and \
+             feedback (leave {} out, or train from scratch without --init)",
+            f.flag(),
+            init.display(),
+            f.flag()
+        );
+    }
+    if let Some(gain) = prior_gain {
+        let prior = model.prior.as_mut().with_context(|| {
+            format!("--prior-gain: the --init checkpoint {} has no prior to weight", init.display())
+        })?;
+        prior.residual_gain = gain;
+    }
+    Ok((model, loss))
+}
+
+/// Makes `out` ready for a new run: a folder already holding a run is refused unless `force`,
+/// which deletes it (nothing is deleted before the refusal).
+pub fn start_fresh(out: &Path, force: bool) -> anyhow::Result<()> {
+    let held: Vec<PathBuf> =
+        [checkpoint::last(out), checkpoint::best(out)].into_iter().filter(|p| p.exists()).collect();
+    if !held.is_empty() && !force {
+        anyhow::bail!(
+            "{} already holds a training run ({}): --resume continues it, --force deletes it and starts over",
+            out.display(),
+            held.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    for dir in held {
+        std::fs::remove_dir_all(&dir).with_context(|| format!("--force: deleting {}", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// Training windows and validation episodes of `rec`: folds are assigned over the scored
+/// episodes (`rec.filter`, as `infer eval` does), validation is the validation fold's episodes,
+/// and training windows come from runs passing `rec.train_filter` of every vehicle that has no
+/// episode in the validation or test fold.
+pub fn training_split(scenes: &[Scene], rec: &DataRecord) -> anyhow::Result<(Vec<Episode>, Vec<Episode>)> {
+    let visible = GridSpec::PAPER;
+    let episodes = select_episodes(scenes, &rec.filter, &visible);
+    let folds = assign_folds(&episodes, rec.folds, rec.split, rec.fold_seed)?;
+    let held: HashSet<(usize, AgentId)> = episodes
+        .iter()
+        .zip(&folds)
+        .filter(|(_, f)| Some(**f) == rec.val_fold || Some(**f) == rec.test_fold)
+        .map(|(e, _)| (e.scene, e.voi))
+        .collect();
+    let val = episodes.iter().zip(&folds).filter(|(_, f)| Some(**f) == rec.val_fold).map(|(e, _)| e.clone()).collect();
+    let windows = match (rec.train_filter, rec.window_stride_s) {
+        (None, None) => episodes.clone(),
+        (filter, stride) => select_windows(scenes, &filter.unwrap_or(rec.filter), &visible, stride),
+    };
+    let windows: Vec<Episode> = windows.into_iter().filter(|e| !held.contains(&(e.scene, e.voi))).collect();
+    // Subsets (--train-fraction) are of vehicles, so a vehicle's windows stay together.
+    let mut seen = HashSet::new();
+    let vehicles: Vec<(usize, AgentId)> =
+        windows.iter().map(|e| (e.scene, e.voi)).filter(|v| seen.insert(*v)).collect();
+    let kept: HashSet<_> = rec.training_subset(&vehicles).into_iter().collect();
+    let train = windows.into_iter().filter(|e| kept.contains(&(e.scene, e.voi))).collect();
+    Ok((train, val))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::convoy;
+    use infer_eval::SplitKind;
+    use infer_model::InferNetConfig;
+
+    fn record(window_stride_s: Option<f64>, train_fraction: f64) -> DataRecord {
+        DataRecord {
+            dataset: "t".into(),
+            filter: EpisodeFilter::PAPER,
+            folds: 5,
+            val_fold: Some(1),
+            test_fold: Some(0),
+            split: SplitKind::Trajectories,
+            fold_seed: 0,
+            train_fraction,
+            train_filter: window_stride_s.map(|_| EpisodeFilter::LOOSE),
+            window_stride_s,
+            train_tracks: 0,
+            val_tracks: 0,
+        }
+    }
+
+    #[test]
+    fn no_training_window_belongs_to_a_validation_or_test_vehicle() {
+        let scenes = vec![convoy("a", 10.0, 14.0, 10, 3.0)];
+        let rec = record(Some(4.0), 1.0);
+        let (train, val) = training_split(&scenes, &rec).unwrap();
+        let episodes = select_episodes(&scenes, &rec.filter, &GridSpec::PAPER);
+        let folds = assign_folds(&episodes, 5, SplitKind::Trajectories, 0).unwrap();
+        let held: HashSet<AgentId> =
+            episodes.iter().zip(&folds).filter(|(_, f)| **f <= 1).map(|(e, _)| e.voi).collect();
+        assert_eq!(val.len(), folds.iter().filter(|f| **f == 1).count());
+        assert!(!train.is_empty() && train.iter().all(|e| !held.contains(&e.voi)));
+        let vehicles: HashSet<AgentId> = train.iter().map(|e| e.voi).collect();
+        assert!(train.len() > vehicles.len(), "windows every 4 s give several per 14 s run");
+        // A fraction keeps whole vehicles: every kept vehicle keeps all its windows.
+        let (half, _) = training_split(&scenes, &record(Some(4.0), 0.5)).unwrap();
+        let kept: HashSet<AgentId> = half.iter().map(|e| e.voi).collect();
+        assert!(kept.len() < vehicles.len());
+        assert_eq!(half.len(), train.iter().filter(|e| kept.contains(&e.voi)).count());
+    }
+
+    #[test]
+    fn a_fine_tune_refuses_flags_that_disagree_with_its_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let model = ModelConfig::new(InferNetConfig::new(infer_model::Architecture::InferSkip))
+            .with_grid_size(16)
+            .with_resolution(4.0)
+            .with_prior(Some(infer_model::PriorConfig::new()))
+            .with_map(Some(MapKind::Logits));
+        let model = ModelConfig { net: model.net.clone().with_in_channels(model.input_channels()), ..model };
+        let cfg = infer_model::TrainingConfig::new(model.clone()).with_loss(Some(Loss::SoftmaxCe));
+        // Only its config.json is read.
+        let init = checkpoint::best(dir.path());
+        std::fs::create_dir_all(&init).unwrap();
+        std::fs::write(init.join("config.json"), serde_json::to_string(&cfg).unwrap()).unwrap();
+        let (same, loss) = fine_tune_model(&init, &model, &[ModelFlag::GridSize, ModelFlag::Map], None).unwrap();
+        assert_eq!((same, loss), (model.clone(), Loss::SoftmaxCe));
+        let other = model.clone().with_grid_size(32);
+        let e = fine_tune_model(&init, &other, &[ModelFlag::GridSize], None).unwrap_err().to_string();
+        assert!(e.contains("--grid-size differs from the --init checkpoint"), "{e}");
+        // A flag not given does not count: the checkpoint's value is kept.
+        assert_eq!(fine_tune_model(&init, &other, &[], None).unwrap().0.grid_size, 16);
+        let (fused, _) = fine_tune_model(&init, &model, &[], Some(2.0)).unwrap();
+        assert_eq!(fused.prior.unwrap().residual_gain, 2.0);
+    }
+
+    #[test]
+    fn a_folder_holding_a_run_is_refused_and_force_clears_it() {
+        let dir = tempfile::tempdir().unwrap();
+        start_fresh(dir.path(), false).unwrap();
+        std::fs::create_dir_all(checkpoint::last(dir.path())).unwrap();
+        let e = start_fresh(dir.path(), false).unwrap_err().to_string();
+        assert!(e.contains("already holds a training run") && e.contains("--force"), "{e}");
+        assert!(checkpoint::last(dir.path()).exists(), "refused: nothing deleted");
+        start_fresh(dir.path(), true).unwrap();
+        assert!(!checkpoint::last(dir.path()).exists());
+    }
+
+    #[test]
+    fn the_default_recipe_is_the_best_networks() {
+        let d = Recipe::MeanPosition.defaults();
+        assert!(d.mean_position && d.prior && d.prior_gain == 0.0 && d.upsampling == Upsampling::NearestConv);
+        let m = ModelConfig::new(InferNetConfig::new(infer_model::Architecture::InferSkip))
+            .with_map(Some(MapKind::Logits))
+            .with_soft_argmax(Some(true));
+        assert_eq!(loss_for(&m, None, 0.1, None).unwrap(), Loss::SoftArgmax { ce_weight: 0.1 });
+        assert!(loss_for(&m, Some(2.0), 0.1, None).is_err(), "a label scale is for MSE");
+        let p = ModelConfig::new(InferNetConfig::new(infer_model::Architecture::InferSkip))
+            .with_grid_size(64)
+            .with_map(Some(MapKind::Likelihood));
+        assert_eq!(loss_for(&p, None, 0.1, None).unwrap(), Loss::Mse { label_scale: 4096.0 });
+    }
+}
