@@ -109,7 +109,18 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
         serde_json::from_str(&std::fs::read_to_string(out.join("finetuned_kitti_fold0.json")).unwrap()).unwrap();
     assert_eq!(ft["predictor"], "infer-skip");
     assert_eq!(ft["n_tracks"], 20);
-    assert!(std::fs::read_to_string(out.join("report").join("index.html")).unwrap().contains("transfer_matrix.png"));
+    let page = std::fs::read_to_string(out.join("report").join("index.html")).unwrap();
+    assert!(page.contains("transfer_matrix.png"));
+    // The learned models are in the sweep and its report, each with its paired verdicts.
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep").join("results.json")).unwrap()).unwrap();
+    let verdicts = results["verdicts"].as_array().unwrap();
+    for m in ["infer-skip-mean-position-kitti-64", "infer-skip-paper-network-kitti-64", "cv"] {
+        assert!(page.contains(m), "{m} missing from the report");
+        let of = |q: &str| verdicts.iter().filter(|v| v["model"] == m && v["question"] == q).count();
+        assert!(of("handedness") >= 1 && of("frame-rate") >= 1, "{m}: {verdicts:?}");
+    }
+    assert!(page.contains("<h2>Verdicts</h2>") && page.contains("rht to lht transfer on kitti"), "no verdicts");
     let tables = std::fs::read_to_string(out.join("baselines.md")).unwrap();
     for p in ["cv", "ctrv", "markov", "frozen"] {
         for protocol in ["paper", "strict"] {

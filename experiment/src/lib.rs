@@ -7,6 +7,7 @@ pub mod generation;
 pub mod sweep;
 pub mod tracking;
 pub mod training;
+pub mod verdicts;
 
 pub use evaluation::{
     Baseline, DataSource, LoadedScenes, ModelSpec, NetworkOptions, Observation, Scoring, TestData, dataset_name,

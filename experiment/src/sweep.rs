@@ -198,6 +198,23 @@ pub struct CellResult {
     pub horizons: Vec<CellHorizon>,
     /// Per-step top-1 errors: bin width (metres) and counts.
     pub step_errors: (f64, Vec<u64>),
+    /// Every scored track's top-1 ADE per horizon, for paired verdicts across cells.
+    #[serde(default)]
+    pub tracks: Vec<CellTrack>,
+}
+
+/// One scored track of a cell.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CellTrack {
+    /// Its sequence.
+    pub sequence: String,
+    /// The vehicle's track id.
+    pub vehicle: u32,
+    /// When its observation starts, seconds into the scene (the same vehicle's track starts
+    /// within a frame of this at every rate).
+    pub start_s: f64,
+    /// Top-1 ADE per horizon of the cell (None where the track does not reach it).
+    pub ade_m: Vec<Option<f64>>,
 }
 
 /// `results.json`.
@@ -212,6 +229,10 @@ pub struct SweepResults {
     /// Transfer matrix: mean top-1 ADE at the longest common horizon, rows = train domains,
     /// columns = test domains (`handedness` and rate of the test data).
     pub transfer_matrix: TransferMatrix,
+    /// One paired verdict per question the cells answer (left-hand transfer, frame rate,
+    /// channels), see [`crate::verdicts`].
+    #[serde(default)]
+    pub verdicts: Vec<crate::verdicts::Verdict>,
 }
 
 /// Train domain x test domain.
@@ -444,16 +465,25 @@ impl Sweep {
         std::fs::create_dir_all(&cache).with_context(|| format!("creating {}", cache.display()))?;
         let cached_file = |c: &Cell| cache.join(format!("{}.json", c.key));
         let tmp_of = |c: &Cell| cache.join(format!("{}.json.tmp", c.key));
-        let todo: Vec<&Cell> = cells.iter().filter(|c| recompute || !cached_file(c).exists()).collect();
+        // Each cell's per-track results beside its report (the paired verdicts read them).
+        let tracks_file = |c: &Cell| cache.join(format!("{}.tracks.json", c.key));
+        let tracks_tmp = |c: &Cell| cache.join(format!("{}.tracks.tmp.json", c.key));
+        let todo: Vec<&Cell> =
+            cells.iter().filter(|c| recompute || !cached_file(c).exists() || !tracks_file(c).exists()).collect();
         on_event(SweepEvent::Planned { cells: cells.len(), cached: cells.len() - todo.len() });
         let tasks = todo
             .iter()
             .map(|c| {
-                let tmp = tmp_of(c);
-                let tmp = tmp.to_str().with_context(|| format!("{} is not UTF-8", tmp.display()))?;
-                let args = std::iter::once("eval".to_string())
-                    .chain(c.args.iter().cloned())
-                    .chain(["--json".into(), tmp.into()]);
+                let utf8 = |p: PathBuf| -> anyhow::Result<String> {
+                    p.to_str().map(str::to_string).with_context(|| format!("{} is not UTF-8", p.display()))
+                };
+                let (tmp, tracks) = (utf8(tmp_of(c))?, utf8(tracks_tmp(c))?);
+                let args = std::iter::once("eval".to_string()).chain(c.args.iter().cloned()).chain([
+                    "--json".into(),
+                    tmp,
+                    "--per-track".into(),
+                    tracks,
+                ]);
                 Task::new(worker, args.collect())
             })
             .collect::<anyhow::Result<Vec<_>>>()?;
@@ -463,6 +493,8 @@ impl Sweep {
                 Event::Retry(what) => on_event(SweepEvent::Retry(what)),
                 Event::Done(k) => {
                     let c = todo[k];
+                    std::fs::rename(tracks_tmp(c), tracks_file(c))
+                        .with_context(|| format!("keeping cell {}'s tracks", c.key))?;
                     std::fs::rename(tmp_of(c), cached_file(c))
                         .with_context(|| format!("keeping cell {}'s report", c.key))?;
                     on_event(SweepEvent::Scored(c));
@@ -474,6 +506,7 @@ impl Sweep {
         if let Err(e) = result {
             for c in &todo {
                 let _ = std::fs::remove_file(tmp_of(c));
+                let _ = std::fs::remove_file(tracks_tmp(c));
             }
             let Some(f) = e.downcast_ref::<TaskFailure>() else { return Err(e) };
             let c = todo[f.task];
@@ -496,20 +529,45 @@ impl Sweep {
             let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
             let report: infer_eval::AdeReport =
                 serde_json::from_str(&text).with_context(|| format!("reading {} (an ADE report)", path.display()))?;
-            results.push(CellResult::from_report(c.clone(), !computed.contains(c.key.as_str()), report));
+            let mut result = CellResult::from_report(c.clone(), !computed.contains(c.key.as_str()), report);
+            let path = tracks_file(c);
+            let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+            let tracks: PerTrackFile = serde_json::from_str(&text)
+                .with_context(|| format!("reading {} (per-track results)", path.display()))?;
+            result.tracks = tracks.tracks.into_iter().map(CellTrack::from).collect();
+            results.push(result);
         }
         let matrix = transfer_matrix(&results);
-        let results = SweepResults {
+        let mut results = SweepResults {
             name: self.file.name.clone(),
             protocol: self.file.protocol.clone(),
             cells: results,
             transfer_matrix: matrix,
+            verdicts: Vec::new(),
         };
+        results.verdicts = crate::verdicts::verdicts(&results, self.file.bootstrap, self.file.bootstrap_seed);
         let json = serde_json::to_string_pretty(&results).context("serialising the results")?;
         write_atomic(&out.join("results.json"), json.as_bytes())?;
         let markdown = to_markdown(&results);
         write_atomic(&out.join("results.md"), markdown.as_bytes())?;
         Ok(SweepOutcome { results, markdown, computed: todo.len() })
+    }
+}
+
+/// What `infer eval --per-track FILE.json` writes.
+#[derive(Deserialize)]
+struct PerTrackFile {
+    tracks: Vec<infer_eval::TrackResult>,
+}
+
+impl From<infer_eval::TrackResult> for CellTrack {
+    fn from(t: infer_eval::TrackResult) -> Self {
+        CellTrack {
+            sequence: t.sequence,
+            vehicle: t.vehicle,
+            start_s: t.first_frame as f64 / t.frame_rate,
+            ade_m: t.ade_m,
+        }
     }
 }
 
@@ -526,7 +584,13 @@ impl CellResult {
                 ci: (h.ade.ci_low, h.ade.ci_high),
             })
             .collect();
-        CellResult { cell, cached, horizons, step_errors: (report.step_errors.bin_m, report.step_errors.counts) }
+        CellResult {
+            cell,
+            cached,
+            horizons,
+            step_errors: (report.step_errors.bin_m, report.step_errors.counts),
+            tracks: Vec::new(),
+        }
     }
 }
 
@@ -595,6 +659,13 @@ pub fn to_markdown(r: &SweepResults) -> String {
         "# Sweep {} (protocol {})\n\nTop-1 ADE in metres [95% bootstrap interval] (N tracks).\n\n",
         r.name, r.protocol
     );
+    if !r.verdicts.is_empty() {
+        md += "## Verdicts (paired over the same vehicles, 95% bootstrap intervals)\n\n";
+        for v in &r.verdicts {
+            md += &format!("- {}\n", v.line());
+        }
+        md.push('\n');
+    }
     let horizons = r.horizons();
     md += &format!("| {} |", Cell::COLUMNS.join(" | "));
     for h in &horizons {
@@ -732,6 +803,7 @@ mod tests {
             cached: false,
             horizons: [1.0, 2.0].map(|h| CellHorizon { horizon_s: h, n: 10, ade: ade * h, ci: (0.0, 9.0) }).to_vec(),
             step_errors: (0.1, vec![]),
+            tracks: vec![],
         }
     }
 
@@ -754,7 +826,13 @@ mod tests {
         assert_eq!(m.values[0][0].map(|v| (v * 100.0).round()), Some(240.0), "the mean of 2.2 and 2.6");
         assert_eq!(m.values[0][1], None);
         assert_eq!(m.values[1], vec![Some(3.0), Some(2.0)]);
-        let md = to_markdown(&SweepResults { name: "t".into(), protocol: "paper".into(), cells, transfer_matrix: m });
+        let md = to_markdown(&SweepResults {
+            name: "t".into(),
+            protocol: "paper".into(),
+            cells,
+            transfer_matrix: m,
+            verdicts: vec![],
+        });
         assert!(
             md.contains("| m | kitti | lht | as is | all | labels | 1.50 [0.00, 9.00] (10) | 3.00 [0.00, 9.00] (10) |"),
             "{md}"

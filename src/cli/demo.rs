@@ -28,6 +28,14 @@ pub struct DemoArgs {
     /// The committed INFER-Skip checkpoint, fine-tuned briefly on the right-hand synthetic set.
     #[arg(long, value_name = "DIR", default_value = "models/infer-skip-cv-prior-kitti-64")]
     checkpoint: PathBuf,
+    /// Learned models the sweep and its report score beside the baselines (repeatable). All
+    /// of them were trained with KITTI fold 0 held out, so the sweep scores fold 0 only.
+    #[arg(
+        long,
+        value_name = "CHECKPOINT",
+        default_values = ["models/infer-skip-mean-position-kitti-64", "models/infer-skip-paper-network-kitti-64"]
+    )]
+    learned: Vec<PathBuf>,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
@@ -115,7 +123,9 @@ fn run_cli(argv: &[&str]) -> anyhow::Result<i32> {
     super::run(cli)
 }
 
-/// The demo's sweep: the baselines on KITTI and, unless skipped, the synthetic sets.
+/// The demo's sweep: the baselines and the learned models on KITTI and, unless skipped, the
+/// synthetic sets; fold 0 only when there are learned models (the fold they were trained
+/// without), so every model is scored on the same tracks.
 fn sweep_toml(args: &DemoArgs) -> String {
     let abs = |p: &std::path::Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string();
     let mut t = format!(
@@ -123,8 +133,15 @@ fn sweep_toml(args: &DemoArgs) -> String {
         args.bootstrap.min(500),
         abs(&args.kitti.kitti_root)
     );
+    if !args.learned.is_empty() {
+        t += "only_fold = 0\n";
+    }
     for m in ["cv", "ctrv", "markov", "frozen"] {
         t += &format!("\n[[model]]\nname = \"{m}\"\nbaseline = \"{m}\"\ndomain = \"rht\"\n");
+    }
+    for dir in &args.learned {
+        let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
+        t += &format!("\n[[model]]\nname = {name:?}\ncheckpoint = {:?}\ndomain = \"rht\"\n", abs(dir));
     }
     t += "\n[[test_set]]\nname = \"kitti\"\ndata = \"kitti\"\n";
     if !args.no_synthetic {

@@ -361,6 +361,13 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
         escape(&r.protocol),
         Cell::COLUMNS.len()
     );
+    if !r.verdicts.is_empty() {
+        html += "<h2>Verdicts</h2>\n<p>Each a paired comparison over the same vehicles, with a 95% bootstrap interval of the mean per-track difference.</p>\n<ul id=\"verdicts\">\n";
+        for v in &r.verdicts {
+            html += &format!("<li>{}</li>\n", escape(&v.line()));
+        }
+        html += "</ul>\n";
+    }
     for (title, file) in sections {
         html += &format!("<h2>{}</h2>\n<img src=\"{}\" alt=\"{}\">\n", escape(title), file, escape(title));
     }

@@ -1,0 +1,323 @@
+//! One line per question a sweep answers, each a paired comparison over the same vehicles:
+//! does left-hand transfer hold (left- against right-hand cells of one model), does a frame
+//! rate transfer (each rate against the first), and what each input channel is worth (a cell
+//! without it against the cell with all). Every line gives both ADEs, their ratio, and the
+//! mean per-track difference with a bootstrap 95% interval, so "holds" means the interval.
+
+use std::collections::BTreeMap;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use infer_eval::metrics::bootstrap_mean;
+
+use crate::sweep::{CellResult, CellTrack, SweepResults};
+
+/// The question a verdict answers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Question {
+    /// Left- against right-hand traffic.
+    Handedness,
+    /// Another frame rate against the first.
+    FrameRate,
+    /// A channel removed against all channels.
+    Channel,
+}
+
+/// One paired comparison of two cells of the same model and test set.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    /// What it answers.
+    pub question: Question,
+    /// The model.
+    pub model: String,
+    /// The test set and the settings both cells share.
+    pub context: String,
+    /// The reference cell's label (`rht`, `10hz`, `all`) and the compared one's.
+    pub reference: String,
+    /// The compared cell's label.
+    pub compared: String,
+    /// Horizon, seconds (the longest both reach).
+    pub horizon_s: f64,
+    /// Tracks paired.
+    pub n_tracks: usize,
+    /// Mean top-1 ADE of the reference and the compared cell over the paired tracks.
+    pub ade: (f64, f64),
+    /// Compared minus reference, mean over tracks, and its 95% interval.
+    pub difference: (f64, f64, f64),
+}
+
+impl Verdict {
+    /// The compared cell's ADE over the reference's.
+    pub fn ratio(&self) -> f64 {
+        self.ade.1 / self.ade.0
+    }
+
+    /// `Some(true)` when the compared cell is clearly worse (interval above zero), `Some(false)`
+    /// when clearly better, `None` when the interval includes zero.
+    pub fn worse(&self) -> Option<bool> {
+        let (_, lo, hi) = self.difference;
+        if lo > 0.0 {
+            Some(true)
+        } else if hi < 0.0 {
+            Some(false)
+        } else {
+            None
+        }
+    }
+
+    /// The one-line verdict.
+    pub fn line(&self) -> String {
+        let (d, lo, hi) = self.difference;
+        let numbers = format!(
+            "ADE at {} s {:.2} ({}) vs {:.2} ({}) m, ratio {:.2}, difference {:+.2} [{:+.2}, {:+.2}] m over {} tracks",
+            self.horizon_s,
+            self.ade.0,
+            self.reference,
+            self.ade.1,
+            self.compared,
+            self.ratio(),
+            d,
+            lo,
+            hi,
+            self.n_tracks
+        );
+        let (subject, answer) = match self.question {
+            Question::Handedness => (
+                format!("{} to {} transfer", self.reference, self.compared),
+                match self.worse() {
+                    None => "holds (no clear difference)".to_string(),
+                    Some(true) => format!("fails: {} is worse", self.compared),
+                    Some(false) => format!("holds: {} is better", self.compared),
+                },
+            ),
+            Question::FrameRate => (
+                format!("{} to {}", self.reference, self.compared),
+                match self.worse() {
+                    None => "no clear difference".to_string(),
+                    Some(true) => format!("worse at {}", self.compared),
+                    Some(false) => format!("better at {}", self.compared),
+                },
+            ),
+            Question::Channel => (
+                format!("{} against {}", self.compared, self.reference),
+                match self.worse() {
+                    None => "the channel's worth is not distinguishable from zero".to_string(),
+                    Some(true) => format!("the channel is worth {d:.2} m"),
+                    Some(false) => format!("removing it helps by {:.2} m", -d),
+                },
+            ),
+        };
+        format!("{}, {} on {}: {answer}; {numbers}", self.model, subject, self.context)
+    }
+}
+
+/// Every verdict a sweep's cells support (cells need their per-track results), in cell order.
+pub fn verdicts(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Verdict> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    for question in [Question::Handedness, Question::FrameRate, Question::Channel] {
+        // Cells that agree on everything but the compared setting, in cell order.
+        let mut groups: BTreeMap<(usize, [String; 5]), Vec<&CellResult>> = BTreeMap::new();
+        let mut first_seen: BTreeMap<[String; 5], usize> = BTreeMap::new();
+        for c in &results.cells {
+            let x = &c.cell;
+            let key = match question {
+                Question::Handedness => [&x.model, &x.test_set, &x.frame_rate, &x.channels, &x.inputs],
+                Question::FrameRate => [&x.model, &x.test_set, &x.handedness, &x.channels, &x.inputs],
+                Question::Channel => [&x.model, &x.test_set, &x.handedness, &x.frame_rate, &x.inputs],
+            }
+            .map(String::clone);
+            let n = first_seen.len();
+            let order = *first_seen.entry(key.clone()).or_insert(n);
+            groups.entry((order, key)).or_default().push(c);
+        }
+        for ((_, key), cells) in groups {
+            let setting = |c: &CellResult| match question {
+                Question::Handedness => c.cell.handedness.clone(),
+                Question::FrameRate => c.cell.frame_rate.clone(),
+                Question::Channel => c.cell.channels.clone(),
+            };
+            let reference = match question {
+                Question::Handedness => cells.iter().find(|c| c.cell.handedness == "rht"),
+                Question::FrameRate => cells.first(),
+                Question::Channel => cells.iter().find(|c| c.cell.channels == "all"),
+            };
+            let Some(reference) = reference else { continue };
+            for other in cells.iter().filter(|c| setting(c) != setting(reference)) {
+                if question == Question::Handedness && other.cell.handedness != "lht" {
+                    continue;
+                }
+                // The shared settings: key[3] is the channel set except for the channel question.
+                let context = match question {
+                    Question::Channel => format!("{} ({}, {}, {})", key[1], key[2], key[3], key[4]),
+                    _ => format!("{} ({}, {} channels, {})", key[1], key[2], key[3], key[4]),
+                };
+                if let Some(v) = paired(
+                    question,
+                    &key[0],
+                    context,
+                    reference,
+                    other,
+                    setting(reference),
+                    setting(other),
+                    bootstrap,
+                    &mut rng,
+                ) {
+                    out.push(v);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The paired comparison of `b` against `a` at the longest horizon both reach, over the
+/// vehicles both scored (matched by sequence and track id, starting within a frame).
+#[allow(clippy::too_many_arguments)]
+fn paired(
+    question: Question,
+    model: &str,
+    context: String,
+    a: &CellResult,
+    b: &CellResult,
+    reference: String,
+    compared: String,
+    bootstrap: usize,
+    rng: &mut ChaCha8Rng,
+) -> Option<Verdict> {
+    let h = a
+        .horizons
+        .iter()
+        .zip(&b.horizons)
+        .enumerate()
+        .filter(|(_, (x, y))| x.n > 0 && y.n > 0 && x.horizon_s == y.horizon_s)
+        .map(|(i, _)| i)
+        .next_back()?;
+    let mut by_vehicle: BTreeMap<(&str, u32), Vec<&CellTrack>> = BTreeMap::new();
+    for t in &b.tracks {
+        by_vehicle.entry((t.sequence.as_str(), t.vehicle)).or_default().push(t);
+    }
+    let mut pairs = Vec::new();
+    for t in &a.tracks {
+        let Some(candidates) = by_vehicle.get(&(t.sequence.as_str(), t.vehicle)) else { continue };
+        // The same run: the nearest start, within a 5 Hz frame.
+        let best =
+            candidates.iter().min_by(|x, y| (x.start_s - t.start_s).abs().total_cmp(&(y.start_s - t.start_s).abs()));
+        if let Some(u) = best.filter(|u| (u.start_s - t.start_s).abs() <= 0.2 + 1e-9)
+            && let (Some(Some(x)), Some(Some(y))) = (t.ade_m.get(h), u.ade_m.get(h))
+        {
+            pairs.push((*x, *y));
+        }
+    }
+    if pairs.len() < 2 {
+        return None;
+    }
+    let n = pairs.len() as f64;
+    let diffs: Vec<f64> = pairs.iter().map(|(x, y)| y - x).collect();
+    let e = bootstrap_mean(&diffs, bootstrap, rng);
+    Some(Verdict {
+        question,
+        model: model.to_string(),
+        context,
+        reference,
+        compared,
+        horizon_s: a.horizons[h].horizon_s,
+        n_tracks: pairs.len(),
+        ade: (pairs.iter().map(|p| p.0).sum::<f64>() / n, pairs.iter().map(|p| p.1).sum::<f64>() / n),
+        difference: (e.mean, e.ci_low, e.ci_high),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sweep::{Cell, CellHorizon, TransferMatrix};
+
+    /// A cell of model `m` on `kitti` whose track `i` (of 20) has ADE `ade(i)` at 1 and 2 s.
+    fn cell(handedness: &str, rate: &str, channels: &str, start_s: f64, ade: impl Fn(u32) -> f64) -> CellResult {
+        let tracks: Vec<CellTrack> = (0..20)
+            .map(|i| CellTrack {
+                sequence: format!("{:04}", i % 4),
+                vehicle: i,
+                start_s,
+                ade_m: vec![Some(ade(i) / 2.0), Some(ade(i))],
+            })
+            .collect();
+        let mean = tracks.iter().map(|t| t.ade_m[1].unwrap()).sum::<f64>() / 20.0;
+        CellResult {
+            cell: Cell {
+                model: "m".into(),
+                model_domain: "rht".into(),
+                test_set: "kitti".into(),
+                handedness: handedness.into(),
+                frame_rate: rate.into(),
+                channels: channels.into(),
+                inputs: "labels".into(),
+                args: vec![],
+                key: format!("{handedness}{rate}{channels}"),
+            },
+            cached: false,
+            horizons: [1.0, 2.0]
+                .map(|h| CellHorizon { horizon_s: h, n: 20, ade: mean * h / 2.0, ci: (0.0, 9.0) })
+                .to_vec(),
+            step_errors: (0.1, vec![]),
+            tracks,
+        }
+    }
+
+    fn results(cells: Vec<CellResult>) -> SweepResults {
+        let transfer_matrix =
+            TransferMatrix { horizon_s: 2.0, train_domains: vec![], test_domains: vec![], values: vec![] };
+        SweepResults { name: "t".into(), protocol: "paper".into(), cells, transfer_matrix, verdicts: vec![] }
+    }
+
+    #[test]
+    fn a_consistent_gap_fails_transfer_and_noise_around_zero_holds() {
+        let base = |i: u32| 1.0 + 0.1 * i as f64;
+        // Every vehicle 0.2 m worse when mirrored: a clear failure.
+        let worse =
+            results(vec![cell("rht", "10hz", "all", 3.0, base), cell("lht", "10hz", "all", 3.0, |i| base(i) + 0.2)]);
+        let v = verdicts(&worse, 500, 0);
+        assert_eq!(v.len(), 1);
+        assert_eq!((v[0].question, v[0].n_tracks, v[0].horizon_s), (Question::Handedness, 20, 2.0));
+        assert!((v[0].difference.0 - 0.2).abs() < 1e-9 && v[0].difference.1 > 0.0, "{:?}", v[0]);
+        assert_eq!(v[0].worse(), Some(true));
+        assert!(v[0].line().contains("rht to lht transfer on kitti") && v[0].line().contains("fails: lht is worse"));
+        // Half the vehicles better, half worse by the same amount: no clear difference.
+        let mixed = |i: u32| base(i) + if i.is_multiple_of(2) { 0.3 } else { -0.3 };
+        let v = verdicts(
+            &results(vec![cell("rht", "10hz", "all", 3.0, base), cell("lht", "10hz", "all", 3.0, mixed)]),
+            500,
+            0,
+        );
+        assert_eq!(v[0].worse(), None);
+        assert!(v[0].line().contains("holds (no clear difference)"), "{}", v[0].line());
+    }
+
+    #[test]
+    fn rates_pair_the_same_runs_and_channels_say_their_worth() {
+        let base = |i: u32| 1.0 + 0.1 * i as f64;
+        let r = results(vec![
+            cell("rht", "10hz", "all", 3.0, base),
+            // The same runs at 5 Hz start within a frame of their 10 Hz start.
+            cell("rht", "5hz", "all", 3.1, |i| base(i) + 0.1),
+            cell("rht", "10hz", "no-road", 3.0, |i| base(i) + 0.5),
+        ]);
+        let v = verdicts(&r, 500, 0);
+        let rate = v.iter().find(|v| v.question == Question::FrameRate).unwrap();
+        assert_eq!((rate.reference.as_str(), rate.compared.as_str(), rate.n_tracks), ("10hz", "5hz", 20));
+        assert!(rate.line().contains("worse at 5hz"), "{}", rate.line());
+        let channel = v.iter().find(|v| v.question == Question::Channel).unwrap();
+        assert!(
+            channel.line().contains("no-road against all") && channel.line().contains("worth 0.50 m"),
+            "{}",
+            channel.line()
+        );
+        // Runs that start far apart are different runs: nothing to pair.
+        let apart = results(vec![cell("rht", "10hz", "all", 3.0, base), cell("rht", "5hz", "all", 9.0, base)]);
+        assert!(verdicts(&apart, 100, 0).is_empty());
+    }
+}
