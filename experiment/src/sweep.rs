@@ -661,8 +661,15 @@ pub fn to_markdown(r: &SweepResults) -> String {
     );
     if !r.verdicts.is_empty() {
         md += "## Verdicts (paired over the same vehicles, 95% bootstrap intervals)\n\n";
-        for v in &r.verdicts {
+        let few = r.verdicts.iter().filter(|v| v.n_tracks < crate::verdicts::MIN_TRACKS).count();
+        for v in r.verdicts.iter().filter(|v| v.n_tracks >= crate::verdicts::MIN_TRACKS) {
             md += &format!("- {}\n", v.line());
+        }
+        if few > 0 {
+            md += &format!(
+                "\n({few} comparisons of fewer than {} paired tracks left out; results.json lists them.)\n",
+                crate::verdicts::MIN_TRACKS
+            );
         }
         md.push('\n');
     }

@@ -14,6 +14,10 @@ use infer_eval::metrics::bootstrap_mean;
 
 use crate::sweep::{CellResult, CellTrack, SweepResults};
 
+/// Fewer paired tracks than this give a verdict of "too few tracks": a bootstrap over a
+/// handful of tracks gives intervals far narrower than the truth.
+pub const MIN_TRACKS: usize = 10;
+
 /// The question a verdict answers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -56,10 +60,13 @@ impl Verdict {
     }
 
     /// `Some(true)` when the compared cell is clearly worse (interval above zero), `Some(false)`
-    /// when clearly better, `None` when the interval includes zero.
+    /// when clearly better, `None` when the interval includes zero or there are too few tracks
+    /// ([`MIN_TRACKS`]) for a bootstrap interval to mean anything.
     pub fn worse(&self) -> Option<bool> {
         let (_, lo, hi) = self.difference;
-        if lo > 0.0 {
+        if self.n_tracks < MIN_TRACKS {
+            None
+        } else if lo > 0.0 {
             Some(true)
         } else if hi < 0.0 {
             Some(false)
@@ -68,49 +75,57 @@ impl Verdict {
         }
     }
 
+    /// What is compared: `rht to lht transfer`, `10hz to 5hz`, `no-road against all`.
+    pub fn subject(&self) -> String {
+        match self.question {
+            Question::Handedness => format!("{} to {} transfer", self.reference, self.compared),
+            Question::FrameRate => format!("{} to {}", self.reference, self.compared),
+            Question::Channel => format!("{} against {}", self.compared, self.reference),
+        }
+    }
+
+    /// The answer the interval gives.
+    pub fn answer(&self) -> String {
+        if self.n_tracks < MIN_TRACKS {
+            return format!("too few tracks to tell (under {MIN_TRACKS})");
+        }
+        let d = self.difference.0;
+        match (self.question, self.worse()) {
+            (Question::Handedness, None) => "holds (no clear difference)".to_string(),
+            (Question::Handedness, Some(true)) => format!("fails: {} is worse", self.compared),
+            (Question::Handedness, Some(false)) => format!("holds: {} is better", self.compared),
+            (Question::FrameRate, None) => "no clear difference".to_string(),
+            (Question::FrameRate, Some(true)) => format!("worse at {}", self.compared),
+            (Question::FrameRate, Some(false)) => format!("better at {}", self.compared),
+            (Question::Channel, None) => "the channel's worth is not distinguishable from zero".to_string(),
+            (Question::Channel, Some(true)) => format!("the channel is worth {d:.2} m"),
+            (Question::Channel, Some(false)) => format!("removing it helps by {:.2} m", -d),
+        }
+    }
+
+    /// The difference with its interval: `+0.09 [+0.02, +0.16]`.
+    pub fn difference_text(&self) -> String {
+        let (d, lo, hi) = self.difference;
+        format!("{d:+.2} [{lo:+.2}, {hi:+.2}]")
+    }
+
     /// The one-line verdict.
     pub fn line(&self) -> String {
-        let (d, lo, hi) = self.difference;
-        let numbers = format!(
-            "ADE at {} s {:.2} ({}) vs {:.2} ({}) m, ratio {:.2}, difference {:+.2} [{:+.2}, {:+.2}] m over {} tracks",
+        format!(
+            "{}, {} on {}: {}; ADE at {} s {:.2} ({}) vs {:.2} ({}) m, ratio {:.2}, difference {} m over {} tracks",
+            self.model,
+            self.subject(),
+            self.context,
+            self.answer(),
             self.horizon_s,
             self.ade.0,
             self.reference,
             self.ade.1,
             self.compared,
             self.ratio(),
-            d,
-            lo,
-            hi,
+            self.difference_text(),
             self.n_tracks
-        );
-        let (subject, answer) = match self.question {
-            Question::Handedness => (
-                format!("{} to {} transfer", self.reference, self.compared),
-                match self.worse() {
-                    None => "holds (no clear difference)".to_string(),
-                    Some(true) => format!("fails: {} is worse", self.compared),
-                    Some(false) => format!("holds: {} is better", self.compared),
-                },
-            ),
-            Question::FrameRate => (
-                format!("{} to {}", self.reference, self.compared),
-                match self.worse() {
-                    None => "no clear difference".to_string(),
-                    Some(true) => format!("worse at {}", self.compared),
-                    Some(false) => format!("better at {}", self.compared),
-                },
-            ),
-            Question::Channel => (
-                format!("{} against {}", self.compared, self.reference),
-                match self.worse() {
-                    None => "the channel's worth is not distinguishable from zero".to_string(),
-                    Some(true) => format!("the channel is worth {d:.2} m"),
-                    Some(false) => format!("removing it helps by {:.2} m", -d),
-                },
-            ),
-        };
-        format!("{}, {} on {}: {answer}; {numbers}", self.model, subject, self.context)
+        )
     }
 }
 
@@ -316,6 +331,13 @@ mod tests {
             "{}",
             channel.line()
         );
+        // Two tracks are no evidence either way.
+        let mut few =
+            results(vec![cell("rht", "10hz", "all", 3.0, base), cell("lht", "10hz", "all", 3.0, |i| base(i) + 1.0)]);
+        few.cells.iter_mut().for_each(|c| c.tracks.truncate(2));
+        let v = verdicts(&few, 100, 0);
+        assert_eq!((v[0].n_tracks, v[0].worse()), (2, None));
+        assert!(v[0].line().contains("too few tracks to tell"), "{}", v[0].line());
         // Runs that start far apart are different runs: nothing to pair.
         let apart = results(vec![cell("rht", "10hz", "all", 3.0, base), cell("rht", "5hz", "all", 9.0, base)]);
         assert!(verdicts(&apart, 100, 0).is_empty());

@@ -362,11 +362,32 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
         Cell::COLUMNS.len()
     );
     if !r.verdicts.is_empty() {
-        html += "<h2>Verdicts</h2>\n<p>Each a paired comparison over the same vehicles, with a 95% bootstrap interval of the mean per-track difference.</p>\n<ul id=\"verdicts\">\n";
-        for v in &r.verdicts {
-            html += &format!("<li>{}</li>\n", escape(&v.line()));
+        html += "<h2>Verdicts</h2>\n<p>Each row a paired comparison of one model over the same vehicles: both ADEs at the longest horizon both cells reach, their ratio, and the mean per-track difference (compared minus reference) with its 95% bootstrap interval; the verdict is what the interval says.</p>\n<table id=\"verdicts\">\n<tr><th>model</th><th>compared</th><th>on</th><th>verdict</th><th>horizon</th><th>ADE (m)</th><th>ratio</th><th>difference (m) [95% CI]</th><th>tracks</th></tr>\n";
+        let (shown, few): (Vec<_>, Vec<_>) =
+            r.verdicts.iter().partition(|v| v.n_tracks >= infer_experiment::verdicts::MIN_TRACKS);
+        for v in shown {
+            html += &format!(
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} s</td><td>{:.2} / {:.2}</td><td>{:.2}</td><td>{}</td><td>{}</td></tr>\n",
+                escape(&v.model),
+                escape(&v.subject()),
+                escape(&v.context),
+                escape(&v.answer()),
+                v.horizon_s,
+                v.ade.0,
+                v.ade.1,
+                v.ratio(),
+                v.difference_text(),
+                v.n_tracks
+            );
         }
-        html += "</ul>\n";
+        html += "</table>\n";
+        if !few.is_empty() {
+            html += &format!(
+                "<p>{} comparisons of fewer than {} paired tracks are left out (results.json lists them).</p>\n",
+                few.len(),
+                infer_experiment::verdicts::MIN_TRACKS
+            );
+        }
     }
     for (title, file) in sections {
         html += &format!("<h2>{}</h2>\n<img src=\"{}\" alt=\"{}\">\n", escape(title), file, escape(title));
