@@ -103,37 +103,96 @@ pub(super) fn save(
     path: &Path,
     draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
-    let mut buf = vec![0u8; (W * H * 3) as usize];
+    save_sized(path, (W, H), draw)
+}
+
+/// [`save`] at another size, pixels.
+fn save_sized(
+    path: &Path,
+    (w, h): (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let mut buf = vec![0u8; (w * h * 3) as usize];
     {
-        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
         draw(&root)?;
         root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     }
-    let img = image::RgbImage::from_raw(W, H, buf).expect("buffer of the right size");
+    let img = image::RgbImage::from_raw(w, h, buf).expect("buffer of the right size");
     infer_sim::render::save_png(&img, path).with_context(|| format!("writing {}", path.display()))
 }
 
+/// What a cell was scored under besides its model: its facet of the ADE plot.
+fn facet(c: &CellResult) -> String {
+    let parts: Vec<&str> = [&c.cell.handedness, &c.cell.frame_rate, &c.cell.channels, &c.cell.inputs]
+        .into_iter()
+        .map(String::as_str)
+        .filter(|p| !matches!(*p, "as is" | "labels" | "all"))
+        .collect();
+    if parts.is_empty() { "as recorded".into() } else { parts.join(", ") }
+}
+
+/// ADE versus horizon, one panel per setting (handedness, rate, channels, inputs), one colour
+/// per model across all panels (dashed after the palette's eight), with the 95% intervals.
 fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<()> {
+    let mut facets: Vec<String> = Vec::new();
+    let mut models: Vec<&str> = Vec::new();
+    for c in cells {
+        let f = facet(c);
+        if !facets.contains(&f) {
+            facets.push(f);
+        }
+        if !models.contains(&c.cell.model.as_str()) {
+            models.push(&c.cell.model);
+        }
+    }
     let ymax =
         cells.iter().flat_map(|c| c.horizons.iter().filter(|h| h.n > 0).map(|h| h.ci.1.max(h.ade))).fold(0.5, f64::max)
             * 1.1;
     let xmax = cells.iter().flat_map(|c| c.horizons.iter().map(|h| h.horizon_s)).fold(1.0, f64::max) + 0.5;
-    save(path, |root| {
-        let mut chart = xy_chart(root, title, 0.0..xmax, 0.0..ymax, "horizon (s)", "top-1 ADE (m)")?;
-        for (i, c) in cells.iter().enumerate() {
-            // Small offsets keep the intervals of overlapping series apart.
-            let dx = (i as f64 - cells.len() as f64 / 2.0) * 0.03;
-            let scored = || c.horizons.iter().filter(|h| h.n > 0);
-            let color = add_line(&mut chart, i, label(c), scored().map(|h| (h.horizon_s + dx, h.ade)).collect())?;
-            chart
-                .draw_series(
-                    scored()
-                        .map(|h| ErrorBar::new_vertical(h.horizon_s + dx, h.ci.0, h.ade, h.ci.1, color.filled(), 6)),
-                )
-                .map_err(plot_err)?;
+    let cols = facets.len().clamp(1, 2);
+    let rows = facets.len().div_ceil(cols).max(1);
+    let (pw, ph) = (620u32, 400u32);
+    save_sized(path, (pw * cols as u32, ph * rows as u32 + 36), |root| {
+        let (top, body) = root.split_vertically(36);
+        top.titled(title, ("sans-serif", 22)).map_err(plot_err)?;
+        let panels = body.split_evenly((rows, cols));
+        for (f, panel) in facets.iter().zip(&panels) {
+            let mut chart = xy_chart(panel, f, 0.0..xmax, 0.0..ymax, "horizon (s)", "top-1 ADE (m)")?;
+            for c in cells.iter().filter(|c| facet(c) == *f) {
+                let m = models.iter().position(|m| *m == c.cell.model).expect("every model is listed");
+                // Small offsets keep the intervals of overlapping series apart.
+                let dx = (m as f64 - models.len() as f64 / 2.0) * 0.03;
+                let color = PALETTE[m % PALETTE.len()];
+                let style = color.stroke_width(2);
+                let pts: Vec<(f64, f64)> =
+                    c.horizons.iter().filter(|h| h.n > 0).map(|h| (h.horizon_s + dx, h.ade)).collect();
+                let legend = move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], style);
+                if m < PALETTE.len() {
+                    chart
+                        .draw_series(LineSeries::new(pts, style))
+                        .map_err(plot_err)?
+                        .label(&c.cell.model)
+                        .legend(legend);
+                } else {
+                    chart
+                        .draw_series(DashedLineSeries::new(pts, 6, 4, style))
+                        .map_err(plot_err)?
+                        .label(&c.cell.model)
+                        .legend(legend);
+                }
+                chart
+                    .draw_series(
+                        c.horizons.iter().filter(|h| h.n > 0).map(|h| {
+                            ErrorBar::new_vertical(h.horizon_s + dx, h.ci.0, h.ade, h.ci.1, color.filled(), 6)
+                        }),
+                    )
+                    .map_err(plot_err)?;
+            }
+            draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         }
-        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)
+        Ok(())
     })
 }
 
