@@ -236,18 +236,21 @@ impl PredictorName {
         }
     }
 
-    fn of(spec: &ModelSpec, arch: Option<Architecture>) -> Self {
-        match (spec, arch) {
+    /// The name of a baseline, or of the architecture a checkpoint holds (`None` for a
+    /// predictions file, which no predictor name describes).
+    fn of(spec: &ModelSpec, arch: Option<Architecture>) -> Option<Self> {
+        Some(match (spec, arch) {
             (ModelSpec::Baseline(b), _) => match b {
                 Baseline::Cv => PredictorName::Cv,
                 Baseline::Ctrv => PredictorName::Ctrv,
                 Baseline::Frozen => PredictorName::Frozen,
                 Baseline::Markov => PredictorName::Markov,
             },
+            (ModelSpec::Predictions(_), _) | (_, None) => return None,
             (_, Some(Architecture::Infer)) => PredictorName::Infer,
+            (_, Some(Architecture::InferSkip)) => PredictorName::InferSkip,
             (_, Some(Architecture::EncoderDecoder)) => PredictorName::EncoderDecoder,
-            _ => PredictorName::InferSkip,
-        }
+        })
     }
 }
 
@@ -330,7 +333,9 @@ pub fn predictor_from_spec(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<Bo
 pub fn resolve_model(spec: &str, eval: &mut EvalArgs) -> anyhow::Result<()> {
     let spec = ModelSpec::parse(spec)?;
     eval.model = None;
-    eval.predictor = PredictorName::of(&spec, spec.architecture()?);
+    if let Some(name) = PredictorName::of(&spec, spec.architecture()?) {
+        eval.predictor = name;
+    }
     (eval.checkpoint, eval.predictions) = match spec {
         ModelSpec::Baseline(_) => (None, None),
         ModelSpec::Checkpoint(dir) => (Some(dir), None),

@@ -94,12 +94,6 @@ impl Recipe {
     }
 }
 
-impl From<PositionArg> for bool {
-    fn from(p: PositionArg) -> bool {
-        p == PositionArg::Mean
-    }
-}
-
 impl From<UpsamplingArg> for Upsampling {
     fn from(u: UpsamplingArg) -> Self {
         match u {
@@ -490,7 +484,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
         .with_prior(prior)
         .with_map(Some(args.map.map_or(recipe.map, Into::into)))
         .with_feedback(Some(args.feedback.map_or(recipe.feedback, Into::into)))
-        .with_soft_argmax(Some(args.position.map_or(recipe.mean_position, Into::into)));
+        .with_soft_argmax(Some(args.position.map_or(recipe.mean_position, |p| p == PositionArg::Mean)));
     // Fine-tuning continues the checkpoint's network on its own grids (the recipe's model
     // defaults do not apply); model flags given explicitly must agree with it.
     let (model, init_loss) = match &args.init {
