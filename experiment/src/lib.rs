@@ -1,6 +1,7 @@
 //! The experiment layer of `infer`: what the commands run, as a library with its own tests.
 //! The binary parses arguments and calls these.
 
+pub mod bench;
 pub mod diagnosis;
 pub mod evaluation;
 pub mod generation;

@@ -1,0 +1,213 @@
+//! The speed figures of `infer bench`, each beside its goal or its peer: the rasteriser in
+//! frames per second, one shard's generation against libsumo's raw stepping, and the
+//! network's training step against the PyTorch reference run back to back.
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::Context;
+
+use infer_sim::synth::shard::{self, StageTimes};
+use infer_sim::synth::{Scenario, SumoInstall};
+use infer_sim::{AgentId, Grid, GridSpec, Rasterizer, Scene};
+
+/// Whole-shard generation time over libsumo's raw stepping: goal, stretch goal.
+pub const GENERATION_RATIO_GOAL: (f64, f64) = (1.5, 1.2);
+/// Training step time over PyTorch's at the same shape: goal, stretch goal.
+pub const TRAIN_RATIO_GOAL: (f64, f64) = (1.0, 0.7);
+/// Rasterised frames per second per thread at 256 x 256 (the goal at other sizes scales with
+/// the cell count).
+pub const RASTER_GOAL_256: f64 = 10_000.0;
+
+/// `goal at most 1.5 (stretch 1.2): met` for a ratio where lower is better.
+pub fn at_most(value: f64, (goal, stretch): (f64, f64)) -> String {
+    let verdict = if value <= stretch {
+        "stretch goal met"
+    } else if value <= goal {
+        "met"
+    } else {
+        "not met"
+    };
+    format!("goal at most {goal} (stretch {stretch}): {verdict}")
+}
+
+/// One grid size's rasterising speed.
+#[derive(Clone, Debug)]
+pub struct RasterFigure {
+    /// The grid.
+    pub spec: GridSpec,
+    /// Frames rendered.
+    pub frames: usize,
+    /// Seconds they took.
+    pub seconds: f64,
+}
+
+impl RasterFigure {
+    /// Frames per second.
+    pub fn rate(&self) -> f64 {
+        self.frames as f64 / self.seconds
+    }
+
+    /// The goal at this grid's cell count, frames per second per thread.
+    pub fn goal(&self) -> f64 {
+        RASTER_GOAL_256 * (256.0 * 256.0) / (self.spec.rows * self.spec.cols) as f64
+    }
+}
+
+/// Renders `frames` frames cycling over `scenes` (every channel, the frame's first agent as
+/// VoI) at the paper's grid and the network's, on one thread, after 20 frames of warm-up.
+pub fn raster(scenes: &[&Scene], frames: usize) -> anyhow::Result<Vec<RasterFigure>> {
+    anyhow::ensure!(!scenes.is_empty(), "no scene to benchmark on");
+    let work: Vec<(&Scene, usize, Option<AgentId>)> = scenes
+        .iter()
+        .flat_map(|s| (0..s.frames.len()).map(move |f| (*s, f, s.frames[f].agents.first().map(|a| a.id))))
+        .cycle()
+        .take(frames.max(1))
+        .collect();
+    Ok([GridSpec::PAPER, GridSpec::NETWORK]
+        .into_iter()
+        .map(|spec| {
+            let r = Rasterizer::new(spec);
+            let mut grid = Grid::zeros(spec);
+            for (s, f, v) in work.iter().take(20) {
+                r.render_into(&mut grid, s, *f, *v);
+            }
+            let t = Instant::now();
+            for (s, f, v) in &work {
+                r.render_into(&mut grid, s, *f, *v);
+            }
+            RasterFigure { spec, frames: work.len(), seconds: t.elapsed().as_secs_f64() }
+        })
+        .collect())
+}
+
+/// One shard's generation, stage by stage, beside libsumo stepping the same simulation.
+#[derive(Clone, Debug)]
+pub struct GenerationFigures {
+    /// The scenario's name.
+    pub scenario: String,
+    /// Scenes made.
+    pub scenes: usize,
+    /// Frames made.
+    pub frames: usize,
+    /// Bytes of the encoded shard.
+    pub bytes: usize,
+    /// Each stage's seconds.
+    pub stages: StageTimes,
+    /// Encoding the shard, seconds.
+    pub encode_s: f64,
+    /// The whole shard (tools, simulation, layout, scenes, encoding), seconds.
+    pub total_s: f64,
+    /// Rasterising every frame at the paper's grid, seconds.
+    pub raster_s: f64,
+    /// libsumo stepping the same simulation without reading anything, seconds.
+    pub raw_s: f64,
+    /// Its steps.
+    pub raw_steps: usize,
+    /// Seconds simulated.
+    pub simulated_s: f64,
+}
+
+impl GenerationFigures {
+    /// The whole shard's time over libsumo's raw stepping (the harness's overhead).
+    pub fn ratio(&self) -> f64 {
+        self.total_s / self.raw_s
+    }
+}
+
+/// Makes shard `index` of the scenario at `path` in a scratch folder, timing each stage,
+/// rasterises its frames, and runs libsumo's raw stepping on the same simulation.
+pub fn generation(path: &Path, index: u32) -> anyhow::Result<GenerationFigures> {
+    let scenario = Scenario::load(path)?;
+    let install = SumoInstall::locate()?;
+    let work = tempfile::tempdir().context("making a scratch folder")?;
+    let started = Instant::now();
+    let (file, stages, req) = shard::generate_shard_timed(&install, &scenario, index, work.path(), &mut |_| {})?;
+    let clock = Instant::now();
+    let bytes = shard::encode_shard(&file).len();
+    let encode_s = clock.elapsed().as_secs_f64();
+    let total_s = started.elapsed().as_secs_f64();
+    let frames: usize = file.scenes.iter().map(|s| s.frames.len()).sum();
+    // Rasterise every frame of every scene at the paper's grid, the first agent as VoI.
+    let raster = Rasterizer::new(GridSpec::PAPER);
+    let mut grid = Grid::zeros(GridSpec::PAPER);
+    let clock = Instant::now();
+    for s in &file.scenes {
+        for f in 0..s.frames.len() {
+            raster.render_into(&mut grid, s, f, s.frames[f].agents.first().map(|a| a.id));
+        }
+    }
+    let raster_s = clock.elapsed().as_secs_f64();
+    let (raw_s, raw_steps) = infer_sim::synth::sumo::raw_stepping(&install, &req)?;
+    Ok(GenerationFigures {
+        scenario: scenario.name.clone(),
+        scenes: file.scenes.len(),
+        frames,
+        bytes,
+        stages,
+        encode_s,
+        total_s,
+        raster_s,
+        raw_s,
+        raw_steps,
+        simulated_s: req.end_s,
+    })
+}
+
+/// The PyTorch peer's milliseconds per frame-sample: `python script SIZE BATCH SEQ MODE` on one
+/// thread (`OMP_NUM_THREADS=1`), read from its `ms_per_frame_sample=` line.
+pub fn torch_peer(
+    python: &Path,
+    script: &Path,
+    size: usize,
+    batch: usize,
+    seq: usize,
+    mode: &str,
+) -> anyhow::Result<f64> {
+    let out = Command::new(python)
+        .env("OMP_NUM_THREADS", "1")
+        .arg(script)
+        .args([size.to_string(), batch.to_string(), seq.to_string(), mode.to_string()])
+        .output()
+        .with_context(|| format!("running {} {}", python.display(), script.display()))?;
+    anyhow::ensure!(out.status.success(), "the PyTorch peer failed: {}", String::from_utf8_lossy(&out.stderr));
+    peer_figure(&String::from_utf8_lossy(&out.stdout))
+}
+
+/// The last `ms_per_frame_sample=` value the peer printed.
+fn peer_figure(stdout: &str) -> anyhow::Result<f64> {
+    stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("ms_per_frame_sample="))
+        .next_back()
+        .and_then(|v| v.trim().parse().ok())
+        .context("the PyTorch peer printed no ms_per_frame_sample= line")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ratios_are_judged_against_the_goal_and_the_stretch_goal() {
+        assert_eq!(at_most(2.44, GENERATION_RATIO_GOAL), "goal at most 1.5 (stretch 1.2): not met");
+        assert!(at_most(1.3, GENERATION_RATIO_GOAL).ends_with(": met"));
+        assert!(at_most(0.7, TRAIN_RATIO_GOAL).ends_with("stretch goal met"));
+    }
+
+    #[test]
+    fn the_peers_last_figure_is_read_and_a_missing_one_is_an_error() {
+        assert_eq!(peer_figure("warm-up\nms_per_frame_sample=9.5\nms_per_frame_sample= 8.25\n").unwrap(), 8.25);
+        assert!(peer_figure("nothing\n").unwrap_err().to_string().contains("no ms_per_frame_sample= line"));
+    }
+
+    #[test]
+    fn the_raster_goal_scales_with_the_cells() {
+        let scene = crate::testing::convoy("a", 10.0, 3.0, 2, 4.0);
+        let figures = raster(&[&scene], 30).unwrap();
+        assert_eq!(figures.len(), 2);
+        assert!(figures.iter().all(|f| f.frames == 30 && f.rate() > 0.0));
+        assert_eq!(figures[0].goal(), RASTER_GOAL_256 / 4.0, "512 x 512 has four times the cells of 256 x 256");
+    }
+}
