@@ -120,7 +120,7 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
         let of = |q: &str| verdicts.iter().filter(|v| v["model"] == m && v["question"] == q).count();
         assert!(of("handedness") >= 1 && of("frame-rate") >= 1, "{m}: {verdicts:?}");
     }
-    assert!(page.contains("<h2>Verdicts</h2>") && page.contains("rht to lht transfer on kitti"), "no verdicts");
+    assert!(page.contains("<table id=\"verdicts\">") && page.contains("<td>rht to lht transfer</td>"), "no verdicts");
     let tables = std::fs::read_to_string(out.join("baselines.md")).unwrap();
     for p in ["cv", "ctrv", "markov", "frozen"] {
         for protocol in ["paper", "strict"] {
