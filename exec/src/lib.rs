@@ -136,12 +136,25 @@ impl Executor {
             return Ok(());
         }
         forward_interrupts();
-        match self {
+        let result = match self {
             Executor::Local { jobs } => run_local(*jobs, tasks, on_event),
             Executor::Ray(cluster) => run_ray(cluster, tasks, on_event),
+        };
+        // The interrupt handler kills the workers and then exits with 130; their deaths end
+        // the run here with an error a moment later. Returning it would race the handler's
+        // exit with the caller's (two threads in exit() at once can crash the process, which
+        // then reports a signal instead of 130), so this thread waits for the handler instead.
+        if result.is_err() && INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
+            loop {
+                std::thread::park();
+            }
         }
+        result
     }
 }
+
+/// Set by the interrupt handler before it stops the workers.
+static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 /// Process groups of the running local workers, for the interrupt handler (a signal handler is
 /// process-wide by nature).
@@ -154,6 +167,7 @@ static WORKER_GROUPS: Mutex<Vec<u32>> = Mutex::new(Vec::new());
 /// the caller's next run to clear.
 fn forward_interrupts() {
     let _ = ctrlc::try_set_handler(|| {
+        INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
         for pgid in WORKER_GROUPS.lock().map(|g| g.clone()).unwrap_or_default() {
             kill_group(pgid);
         }
