@@ -83,10 +83,6 @@ pub fn run(mut args: TrackArgs) -> anyhow::Result<i32> {
         args.horizon_s > 0.0 && args.gate_m > 0.0 && args.truth_match_m > 0.0,
         "--horizon-s, --gate-m and --truth-match-m must be positive"
     );
-    anyhow::ensure!(
-        args.detection_noise.is_finite() && args.detection_noise >= 0.0,
-        "--detection-noise must be a non-negative number of metres"
-    );
     let detections = match args.detections.unwrap_or(if args.data.is_kitti() {
         DetectionSource::Recorded
     } else {
