@@ -121,6 +121,15 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
         assert!(of("handedness") >= 1 && of("frame-rate") >= 1, "{m}: {verdicts:?}");
     }
     assert!(page.contains("<table id=\"verdicts\">") && page.contains("<td>rht to lht transfer</td>"), "no verdicts");
+    // Per-step curves beside cv and frozen, and each network's rolled-out maps.
+    assert!(page.contains("<img src=\"per_step_0.png\""), "no per-step curves");
+    for m in ["infer-skip-mean-position-kitti-64", "infer-skip-paper-network-kitti-64"] {
+        assert!(page.contains(&format!("Rolled-out maps: {m}")), "no rollout strips of {m}");
+    }
+    // A transfer-matrix row per model, each entry with its ratio to the model's own domain.
+    let rows = results["transfer_matrix"]["rows"].as_array().unwrap();
+    assert!(rows.iter().any(|r| r["model"] == "infer-skip-mean-position-kitti-64" && r["train_domain"] == "rht 10hz"));
+    assert!(results["transfer_matrix"]["values"][0][0]["ratio"].as_f64() == Some(1.0), "the own domain's ratio is 1");
     let tables = std::fs::read_to_string(out.join("baselines.md")).unwrap();
     for p in ["cv", "ctrv", "markov", "frozen"] {
         for protocol in ["paper", "strict"] {

@@ -52,12 +52,26 @@ fn a_sweep_scores_every_cell_builds_the_matrix_and_reruns_from_the_cache() {
         assert!(h[0]["n"].as_u64().unwrap() >= 90 && h[3]["ade"].as_f64().unwrap() > h[0]["ade"].as_f64().unwrap());
     }
     let m = &r["transfer_matrix"];
-    assert_eq!(m["train_domains"], serde_json::json!(["rht"]));
-    assert_eq!(m["test_domains"].as_array().unwrap().len(), 4);
-    // cv is mirror-invariant: kitti rht and lht columns agree.
-    let cols: Vec<&str> = m["test_domains"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
-    let at = |name: &str| m["values"][0][cols.iter().position(|c| *c == name).unwrap()].as_f64().unwrap();
-    assert!((at("kitti lht 10hz") - at("kitti rht 10hz")).abs() < 0.05);
+    // One row per model (cv and ctrv share a domain, and are not averaged together).
+    assert_eq!(
+        m["rows"],
+        serde_json::json!([{"model": "cv", "train_domain": "rht"}, {"model": "ctrv", "train_domain": "rht"}])
+    );
+    assert_eq!(m["columns"].as_array().unwrap().len(), 4);
+    // cv is mirror-invariant: kitti rht and lht columns agree, and lht's ratio to the model's
+    // own domain (rht) is about 1.
+    let cols: Vec<String> = m["columns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| format!("{} {}", c["test_set"].as_str().unwrap(), c["setting"].as_str().unwrap()))
+        .collect();
+    let at = |name: &str| &m["values"][0][cols.iter().position(|c| c == name).unwrap()];
+    assert!(
+        (at("kitti lht 10hz")["ade"].as_f64().unwrap() - at("kitti rht 10hz")["ade"].as_f64().unwrap()).abs() < 0.05
+    );
+    assert!((at("kitti lht 10hz")["ratio"].as_f64().unwrap() - 1.0).abs() < 0.05);
+    assert_eq!(at("kitti rht 10hz")["ratio"].as_f64(), Some(1.0));
     assert!(std::fs::read_to_string(out.join("results.md")).unwrap().contains("| cv | kitti | lht | 5hz | all |"));
 
     let o = run();
@@ -166,13 +180,24 @@ fn the_report_page_renders_with_its_plots_in_headless_chromium() {
     let report = dir.path().join("report");
     let o = infer(&["report", out.join("results.json").to_str().unwrap(), "--out", report.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    for f in
-        ["index.html", "ade_0.png", "errors_0.png", "transfer_matrix.png", "trajectory_0_0.png", "trajectory_1_1.png"]
-    {
+    for f in [
+        "index.html",
+        "ade_0.png",
+        "per_step_0.png",
+        "errors_0.png",
+        "transfer_matrix.png",
+        "trajectory_0_0.png",
+        "trajectory_1_1.png",
+    ] {
         assert!(report.join(f).exists(), "{f}");
     }
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
     assert!(html.contains("<img src=\"ade_0.png\"") && html.contains("<td>cv</td>"));
+    // The provenance line: data, filter, folds, commit and date.
+    let meta = html.split("<p id=\"meta\">").nth(1).expect("a metadata line").split("</p>").next().unwrap();
+    assert!(meta.starts_with("Data: kitti = ") && meta.contains("filter ") && meta.contains(" UTC."), "{meta}");
+    let commit = meta.split("commit ").nth(1).unwrap().split(';').next().unwrap();
+    assert!(commit.len() == 12 && commit.chars().all(|c| c.is_ascii_hexdigit()), "{meta}");
 
     let chromium = std::path::Path::new("/usr/bin/chromium");
     if std::env::var_os("INFER_SKIP_BROWSER").is_some() {

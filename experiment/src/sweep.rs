@@ -5,7 +5,6 @@
 //! `results.json` and `results.md` with ADE per horizon, 95% intervals and N for every cell,
 //! and a transfer matrix of training domain against test data.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -77,7 +76,8 @@ pub struct ModelEntry {
     pub baseline: Option<String>,
     /// Checkpoint folder (config.json + model.bpk).
     pub checkpoint: Option<PathBuf>,
-    /// The domain it was trained on (`rht`, `lht`, `10hz`, ...): the transfer matrix's row.
+    /// The domain it was trained on (`rht`, `lht`, `10hz`, or several words: `rht 10hz`): the
+    /// transfer matrix's row label and the test setting its ratios are taken against.
     #[serde(default = "any_domain")]
     pub domain: String,
 }
@@ -201,6 +201,33 @@ pub struct CellResult {
     /// Every scored track's top-1 ADE per horizon, for paired verdicts across cells.
     #[serde(default)]
     pub tracks: Vec<CellTrack>,
+    /// Mean top-1 error at every future step over the tracks that reach it, metres, with the
+    /// frame rate of the steps (Hz): the per-step curve of the report.
+    #[serde(default)]
+    pub step_curve: StepCurve,
+}
+
+/// Mean top-1 error per future step.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepCurve {
+    /// Frames per second of the steps (0 when the cell scored no track).
+    pub frame_rate: f64,
+    /// Metres, step `k` being `(k + 1) / frame_rate` seconds ahead.
+    pub mean_error_m: Vec<f64>,
+}
+
+impl StepCurve {
+    /// The curve of a cell's per-track results.
+    pub fn of(tracks: &[infer_eval::TrackResult]) -> Self {
+        let n = tracks.iter().map(|t| t.step_errors_m.len()).max().unwrap_or(0);
+        let mean_error_m = (0..n)
+            .map(|k| {
+                let v: Vec<f64> = tracks.iter().filter_map(|t| t.step_errors_m.get(k).copied()).collect();
+                v.iter().sum::<f64>() / v.len() as f64
+            })
+            .collect();
+        StepCurve { frame_rate: tracks.first().map_or(0.0, |t| t.frame_rate), mean_error_m }
+    }
 }
 
 /// One scored track of a cell.
@@ -226,30 +253,176 @@ pub struct SweepResults {
     pub protocol: String,
     /// Cells.
     pub cells: Vec<CellResult>,
-    /// Transfer matrix: mean top-1 ADE at the longest common horizon, rows = train domains,
-    /// columns = test domains (`handedness` and rate of the test data).
+    /// Transfer matrix: top-1 ADE at the longest common horizon, rows = models with their
+    /// training domain, columns = test domains grouped by test set.
     pub transfer_matrix: TransferMatrix,
     /// One paired verdict per question the cells answer (left-hand transfer, frame rate,
     /// channels), see [`crate::verdicts`].
     #[serde(default)]
     pub verdicts: Vec<crate::verdicts::Verdict>,
+    /// What the results were computed from, by which build, when (`None` in results written
+    /// before it was recorded).
+    #[serde(default)]
+    pub meta: Option<SweepMeta>,
 }
 
-/// Train domain x test domain.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+/// The provenance of a sweep's results: the report's header.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepMeta {
+    /// Track filter: `paper` (at least 2 s observed and 4 s future) or `loose` (3 s in all).
+    pub filter: String,
+    /// Folds of the trajectory split.
+    pub folds: usize,
+    /// The one fold scored, if not all.
+    pub only_fold: Option<usize>,
+    /// Bootstrap resamples of every interval, and their seed.
+    pub bootstrap: usize,
+    /// Seed of the bootstrap.
+    pub bootstrap_seed: u64,
+    /// Each test set's name and folder (the KITTI folder for `data = "kitti"`).
+    pub data: Vec<(String, String)>,
+    /// The commit the binary was built from (`git rev-parse HEAD` at build time).
+    pub commit: String,
+    /// When the results were assembled, UTC, `YYYY-MM-DD HH:MM`.
+    pub created_utc: String,
+}
+
+impl SweepMeta {
+    /// The provenance of `sweep`'s results, now.
+    fn of(sweep: &SweepFile, base: &Path) -> Self {
+        let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+        SweepMeta {
+            filter: sweep.filter.clone(),
+            folds: sweep.folds,
+            only_fold: sweep.only_fold,
+            bootstrap: sweep.bootstrap,
+            bootstrap_seed: sweep.bootstrap_seed,
+            data: sweep
+                .test_sets
+                .iter()
+                .map(|t| (t.name.clone(), data_folder(t, sweep, base).display().to_string()))
+                .collect(),
+            commit: env!("INFER_COMMIT").to_string(),
+            created_utc: utc_minute(secs),
+        }
+    }
+
+    /// One line for a page or table header.
+    pub fn line(&self) -> String {
+        let data: Vec<String> = self.data.iter().map(|(n, d)| format!("{n} = {d}")).collect();
+        let folds = match self.only_fold {
+            Some(f) => format!("fold {f} of {}", self.folds),
+            None => format!("all {} folds", self.folds),
+        };
+        format!(
+            "Data: {}; filter {}; {folds}; {} bootstrap resamples (seed {}); commit {}; made {} UTC.",
+            data.join(", "),
+            self.filter,
+            self.bootstrap,
+            self.bootstrap_seed,
+            self.commit,
+            self.created_utc
+        )
+    }
+}
+
+/// `YYYY-MM-DD HH:MM` of a UNIX time (proleptic Gregorian, UTC; Hinnant's days-to-civil).
+fn utc_minute(secs: u64) -> String {
+    let days = (secs / 86_400) as i64;
+    let (hour, minute) = (secs % 86_400 / 3600, secs % 3600 / 60);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!("{year:04}-{month:02}-{day:02} {hour:02}:{minute:02}")
+}
+
+/// Models against test data at one horizon: does a model keep its accuracy away from the
+/// domain it was trained on?
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TransferMatrix {
-    /// Horizon of the entries, seconds.
+    /// Horizon of the entries, seconds: the longest every cell reaches.
     pub horizon_s: f64,
-    /// Row labels.
-    pub train_domains: Vec<String>,
-    /// Column labels.
-    pub test_domains: Vec<String>,
+    /// One row per model, in the sweep's order.
+    pub rows: Vec<MatrixRow>,
+    /// Grouped by test set (the sweep's order), then the settings in the order the axes list them.
+    pub columns: Vec<MatrixColumn>,
     /// `values[row][col]`, `None` where no cell exists.
-    pub values: Vec<Vec<Option<f64>>>,
+    pub values: Vec<Vec<Option<MatrixEntry>>>,
+}
+
+/// A row of the transfer matrix.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MatrixRow {
+    /// Model label.
+    pub model: String,
+    /// The domain it was trained on (`-` when not stated).
+    pub train_domain: String,
+}
+
+/// A column of the transfer matrix.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MatrixColumn {
+    /// Test-set label: the column's group.
+    pub test_set: String,
+    /// Handedness, rate and inputs the test data was brought to, space-separated
+    /// (`as recorded` when unperturbed).
+    pub setting: String,
+}
+
+/// One entry of the transfer matrix.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MatrixEntry {
+    /// Mean top-1 ADE, metres.
+    pub ade: f64,
+    /// `ade` over the same row's ADE on its reference column of the same test set
+    /// ([`TransferMatrix::reference_column`]: the model's own training domain, other settings
+    /// alike). `None` where the row has no entry on that column.
+    pub ratio: Option<f64>,
+}
+
+impl TransferMatrix {
+    /// The reference column of `row` for column `col` (see [`MatrixEntry::ratio`]): among the
+    /// columns of `col`'s test set whose setting names the row's training domain (every word of
+    /// it that some column is set to: `rht`, or `rht 10hz`), the one that shares most of `col`'s
+    /// other settings (so `lht 5hz` of an `rht` model is compared with `rht 5hz`, of an
+    /// `rht 10hz` model with `rht 10hz`); the group's first column where none names it.
+    pub fn reference_column(&self, row: usize, col: usize) -> usize {
+        let group = &self.columns[col].test_set;
+        let in_group: Vec<usize> = (0..self.columns.len()).filter(|&c| &self.columns[c].test_set == group).collect();
+        let parts = |c: usize| self.columns[c].setting.split(' ').collect::<Vec<_>>();
+        // The domain's words that some column of the group is set to (`rht 10hz` names both).
+        let domain: Vec<&str> = self.rows[row]
+            .train_domain
+            .split_whitespace()
+            .filter(|d| in_group.iter().any(|&c| parts(c).contains(d)))
+            .collect();
+        let shared = |c: usize| parts(c).iter().filter(|p| parts(col).contains(p)).count();
+        let mut best: Option<(usize, usize)> = None;
+        let own = |c: &&usize| !domain.is_empty() && domain.iter().all(|d| parts(**c).contains(d));
+        for &c in in_group.iter().filter(own) {
+            if best.is_none_or(|(_, s)| shared(c) > s) {
+                best = Some((c, shared(c)));
+            }
+        }
+        best.map_or(in_group[0], |(c, _)| c)
+    }
 }
 
 fn labelled() -> String {
     "labels".into()
+}
+
+/// A test set's folder: the KITTI folder for `data = "kitti"`, else the dataset folder, relative
+/// paths taken from `base`.
+fn data_folder(t: &TestSet, sweep: &SweepFile, base: &Path) -> PathBuf {
+    let path = if t.data == "kitti" { &sweep.kitti_root } else { &t.data };
+    if Path::new(path).is_absolute() { PathBuf::from(path) } else { base.join(path) }
 }
 
 /// Every cell of the sweep with its `infer eval` arguments and cache key; relative paths are
@@ -331,17 +504,13 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
         .iter()
         .map(|t| -> anyhow::Result<(&TestSet, Vec<String>, String)> {
             let (args, hash) = if t.data == "kitti" {
-                let root = if Path::new(&sweep.kitti_root).is_absolute() {
-                    PathBuf::from(&sweep.kitti_root)
-                } else {
-                    base.join(&sweep.kitti_root)
-                };
+                let root = data_folder(t, sweep, base);
                 let hash =
                     tree_hash(&root).with_context(|| format!("test set {}: hashing {}", t.name, root.display()))?;
                 let root = root.display().to_string();
                 (vec!["--data".into(), "kitti".into(), "--kitti-root".into(), root], format!("kitti:{hash}"))
             } else {
-                let dir = if Path::new(&t.data).is_absolute() { PathBuf::from(&t.data) } else { base.join(&t.data) };
+                let dir = data_folder(t, sweep, base);
                 let manifest = std::fs::read(dir.join("manifest.json"))
                     .with_context(|| format!("test set {}: {} is not a dataset folder", t.name, dir.display()))?;
                 (vec!["--data".into(), dir.display().to_string()], sha256_hex(&manifest))
@@ -534,6 +703,7 @@ impl Sweep {
             let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
             let tracks: PerTrackFile = serde_json::from_str(&text)
                 .with_context(|| format!("reading {} (per-track results)", path.display()))?;
+            result.step_curve = StepCurve::of(&tracks.tracks);
             result.tracks = tracks.tracks.into_iter().map(CellTrack::from).collect();
             results.push(result);
         }
@@ -544,6 +714,7 @@ impl Sweep {
             cells: results,
             transfer_matrix: matrix,
             verdicts: Vec::new(),
+            meta: Some(SweepMeta::of(&self.file, &self.base)),
         };
         results.verdicts = crate::verdicts::verdicts(&results, self.file.bootstrap, self.file.bootstrap_seed);
         let json = serde_json::to_string_pretty(&results).context("serialising the results")?;
@@ -590,6 +761,7 @@ impl CellResult {
             horizons,
             step_errors: (report.step_errors.bin_m, report.step_errors.counts),
             tracks: Vec::new(),
+            step_curve: StepCurve::default(),
         }
     }
 }
@@ -621,36 +793,66 @@ fn build_hash(worker: &Path) -> anyhow::Result<String> {
     Ok(sha256_hex(&std::fs::read(worker).with_context(|| format!("reading {}", worker.display()))?))
 }
 
-/// Mean ADE at the longest horizon every cell reaches, by model domain and test domain (the
-/// test set with its handedness and rate), over the cells with all channels.
+/// ADE at the longest horizon every cell reaches, per model and test domain (the test set with
+/// its handedness, rate and inputs), over the cells with all channels; rows and columns keep the
+/// order the sweep planned them in.
 fn transfer_matrix(cells: &[CellResult]) -> TransferMatrix {
     let horizon = cells
         .iter()
         .filter_map(|c| c.horizons.iter().filter(|h| h.n > 0).map(|h| h.horizon_s).reduce(f64::max))
         .reduce(f64::min)
         .unwrap_or(0.0);
-    let mut acc: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+    let mut rows: Vec<MatrixRow> = Vec::new();
+    let mut columns: Vec<MatrixColumn> = Vec::new();
+    let mut acc: Vec<(usize, usize, f64)> = Vec::new();
     for c in cells.iter().filter(|c| c.cell.channels == "all") {
-        let test = format!("{} {} {} {}", c.cell.test_set, c.cell.handedness, c.cell.frame_rate, c.cell.inputs)
-            .replace(" as is", "")
-            .replace(" labels", "");
+        let row = MatrixRow { model: c.cell.model.clone(), train_domain: c.cell.model_domain.clone() };
+        let parts: Vec<&str> = [&c.cell.handedness, &c.cell.frame_rate, &c.cell.inputs]
+            .into_iter()
+            .map(String::as_str)
+            .filter(|p| !matches!(*p, "as is" | "labels"))
+            .collect();
+        let setting = if parts.is_empty() { "as recorded".to_string() } else { parts.join(" ") };
+        let column = MatrixColumn { test_set: c.cell.test_set.clone(), setting };
+        let r = rows.iter().position(|x| *x == row).unwrap_or_else(|| {
+            rows.push(row);
+            rows.len() - 1
+        });
+        let col = columns.iter().position(|x| *x == column).unwrap_or_else(|| {
+            columns.push(column);
+            columns.len() - 1
+        });
         if let Some(h) = c.horizons.iter().find(|h| h.horizon_s == horizon && h.n > 0) {
-            acc.entry((c.cell.model_domain.clone(), test)).or_default().push(h.ade);
+            acc.push((r, col, h.ade));
         }
     }
-    let rows: Vec<String> =
-        acc.keys().map(|k| k.0.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
-    let cols: Vec<String> =
-        acc.keys().map(|k| k.1.clone()).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
-    let values = rows
-        .iter()
-        .map(|r| {
-            cols.iter()
-                .map(|c| acc.get(&(r.clone(), c.clone())).map(|v| v.iter().sum::<f64>() / v.len() as f64))
-                .collect()
-        })
-        .collect();
-    TransferMatrix { horizon_s: horizon, train_domains: rows, test_domains: cols, values }
+    // Group the columns by test set, keeping the planned order within each group.
+    let mut order: Vec<usize> = (0..columns.len()).collect();
+    let group_of = |c: usize| columns.iter().position(|x| x.test_set == columns[c].test_set).unwrap_or(c);
+    order.sort_by_key(|&c| (group_of(c), c));
+    let at = |r: usize, col: usize| {
+        let v: Vec<f64> = acc.iter().filter(|(ar, ac, _)| (*ar, *ac) == (r, col)).map(|a| a.2).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let mut m = TransferMatrix {
+        horizon_s: horizon,
+        values: vec![vec![None; columns.len()]; rows.len()],
+        columns: order.iter().map(|&c| columns[c].clone()).collect(),
+        rows,
+    };
+    for r in 0..m.rows.len() {
+        for (k, &col) in order.iter().enumerate() {
+            m.values[r][k] = at(r, col).map(|ade| MatrixEntry { ade, ratio: None });
+        }
+        for k in 0..m.columns.len() {
+            let reference = m.reference_column(r, k);
+            let base = m.values[r][reference].map(|e| e.ade);
+            if let Some(e) = m.values[r][k].as_mut() {
+                e.ratio = base.filter(|b| *b > 0.0).map(|b| e.ade / b);
+            }
+        }
+    }
+    m
 }
 
 /// The results as Markdown tables.
@@ -659,6 +861,9 @@ pub fn to_markdown(r: &SweepResults) -> String {
         "# Sweep {} (protocol {})\n\nTop-1 ADE in metres [95% bootstrap interval] (N tracks).\n\n",
         r.name, r.protocol
     );
+    if let Some(meta) = &r.meta {
+        md += &format!("{}\n\n", meta.line());
+    }
     if !r.verdicts.is_empty() {
         md += "## Verdicts (paired over the same vehicles, 95% bootstrap intervals)\n\n";
         let few = r.verdicts.iter().filter(|v| v.n_tracks < crate::verdicts::MIN_TRACKS).count();
@@ -694,19 +899,23 @@ pub fn to_markdown(r: &SweepResults) -> String {
     }
     let m = &r.transfer_matrix;
     md += &format!(
-        "\n## Transfer matrix: ADE at {} s (rows: training domain, columns: test data)\n\n| train \\ test |",
+        "\n## Transfer matrix: ADE at {} s in metres (x the ratio to the model's own training domain on that test set)\n\n| model (trained on) |",
         m.horizon_s
     );
-    for c in &m.test_domains {
-        md += &format!(" {c} |");
+    for c in &m.columns {
+        md += &format!(" {}: {} |", c.test_set, c.setting);
     }
     md += "\n|---|";
-    md += &"---|".repeat(m.test_domains.len());
+    md += &"---|".repeat(m.columns.len());
     md.push('\n');
-    for (row, vals) in m.train_domains.iter().zip(&m.values) {
-        md += &format!("| {row} |");
+    for (row, vals) in m.rows.iter().zip(&m.values) {
+        md += &format!("| {} ({}) |", row.model, row.train_domain);
         for v in vals {
-            md += &v.map_or(" - |".into(), |v| format!(" {v:.2} |"));
+            md += &match v {
+                None => " - |".into(),
+                Some(MatrixEntry { ade, ratio: Some(q) }) => format!(" {ade:.2} (x{q:.2}) |"),
+                Some(MatrixEntry { ade, ratio: None }) => format!(" {ade:.2} |"),
+            };
         }
         md.push('\n');
     }
@@ -794,10 +1003,17 @@ mod tests {
         assert!(plan(&s, dir.path(), &w).unwrap_err().to_string().contains("baseline \"oracle\" is not"));
     }
 
-    fn result(model_domain: &str, test_set: &str, handedness: &str, channels: &str, ade: f64) -> CellResult {
+    fn result(
+        model: &str,
+        model_domain: &str,
+        test_set: &str,
+        handedness: &str,
+        channels: &str,
+        ade: f64,
+    ) -> CellResult {
         CellResult {
             cell: Cell {
-                model: "m".into(),
+                model: model.into(),
                 model_domain: model_domain.into(),
                 test_set: test_set.into(),
                 handedness: handedness.into(),
@@ -805,45 +1021,88 @@ mod tests {
                 channels: channels.into(),
                 inputs: "labels".into(),
                 args: vec![],
-                key: format!("{model_domain}{test_set}{handedness}{channels}"),
+                key: format!("{model}{test_set}{handedness}{channels}"),
             },
             cached: false,
             horizons: [1.0, 2.0].map(|h| CellHorizon { horizon_s: h, n: 10, ade: ade * h, ci: (0.0, 9.0) }).to_vec(),
             step_errors: (0.1, vec![]),
             tracks: vec![],
+            step_curve: StepCurve::default(),
         }
     }
 
     #[test]
-    fn the_transfer_matrix_averages_by_training_domain_and_test_data_at_the_common_horizon() {
+    fn utc_minutes_are_calendar_dates() {
+        assert_eq!(utc_minute(0), "1970-01-01 00:00");
+        assert_eq!(utc_minute(951_782_400 + 3_660), "2000-02-29 01:01", "a leap day");
+        assert_eq!(utc_minute(1_797_292_800 + 86_399), "2026-12-15 23:59");
+    }
+
+    #[test]
+    fn a_rows_reference_is_its_own_domain_with_the_other_settings_alike() {
+        let column = |setting: &str| MatrixColumn { test_set: "kitti".into(), setting: setting.into() };
+        let row = |domain: &str| MatrixRow { model: "m".into(), train_domain: domain.into() };
+        let m = TransferMatrix {
+            horizon_s: 4.0,
+            rows: vec![row("rht"), row("rht 10hz"), row("10hz"), row("-")],
+            columns: ["rht 10hz", "rht 5hz", "lht 10hz", "lht 5hz"].map(column).to_vec(),
+            values: vec![],
+        };
+        let reference =
+            |r: usize| (0..4).map(|c| m.columns[m.reference_column(r, c)].setting.clone()).collect::<Vec<_>>();
+        assert_eq!(reference(0), ["rht 10hz", "rht 5hz", "rht 10hz", "rht 5hz"], "handedness transfer at each rate");
+        assert_eq!(reference(1), ["rht 10hz"; 4], "both settings named");
+        assert_eq!(reference(2), ["rht 10hz", "rht 10hz", "lht 10hz", "lht 10hz"], "rate transfer per handedness");
+        assert_eq!(reference(3), ["rht 10hz"; 4], "no domain: the group's first column");
+    }
+
+    #[test]
+    fn the_transfer_matrix_has_a_row_per_model_columns_grouped_by_test_set_and_ratios_to_the_own_domain() {
         let cells = vec![
-            result("rht", "kitti", "rht", "all", 1.0),
-            result("rht", "kitti", "lht", "all", 1.5),
-            result("lht", "kitti", "lht", "all", 1.1),
-            result("lht", "kitti", "lht", "all", 1.3),
+            // Planned order: models, then test sets, then the axes' values as listed.
+            result("a", "rht", "kitti", "rht", "all", 1.0),
+            result("a", "rht", "kitti", "lht", "all", 1.5),
+            result("a", "rht", "synth", "lht", "all", 2.0),
+            result("b", "lht", "kitti", "rht", "all", 1.3),
+            result("b", "lht", "kitti", "lht", "all", 1.1),
+            result("b", "lht", "synth", "lht", "all", 1.2),
+            result("b", "lht", "synth", "rht", "all", 1.8),
             // Channel ablations stay out of the matrix.
-            result("rht", "kitti", "rht", "no-road", 9.0),
+            result("a", "rht", "kitti", "rht", "no-road", 9.0),
         ];
         let m = transfer_matrix(&cells);
         assert_eq!(m.horizon_s, 2.0);
-        assert_eq!(
-            (m.train_domains.clone(), m.test_domains.clone()),
-            (vec!["lht".to_string(), "rht".into()], vec!["kitti lht".to_string(), "kitti rht".into()])
-        );
-        assert_eq!(m.values[0][0].map(|v| (v * 100.0).round()), Some(240.0), "the mean of 2.2 and 2.6");
-        assert_eq!(m.values[0][1], None);
-        assert_eq!(m.values[1], vec![Some(3.0), Some(2.0)]);
+        let rows: Vec<(&str, &str)> = m.rows.iter().map(|r| (r.model.as_str(), r.train_domain.as_str())).collect();
+        assert_eq!(rows, [("a", "rht"), ("b", "lht")]);
+        let cols: Vec<String> = m.columns.iter().map(|c| format!("{} {}", c.test_set, c.setting)).collect();
+        assert_eq!(cols, ["kitti rht", "kitti lht", "synth lht", "synth rht"], "grouped, in planned order");
+        let entry = |r: usize, c: usize| {
+            m.values[r][c].map(|e| ((e.ade * 100.0).round(), e.ratio.map(|q| (q * 100.0).round())))
+        };
+        // Row a (right-hand): its reference is the rht column of each group; it was not scored
+        // on synth rht, so its synth entry has no ratio.
+        assert_eq!(entry(0, 0), Some((200.0, Some(100.0))));
+        assert_eq!(entry(0, 1), Some((300.0, Some(150.0))));
+        assert_eq!(entry(0, 2), Some((400.0, None)));
+        assert_eq!(entry(0, 3), None);
+        // Row b (left-hand): ratios to its lht columns.
+        assert_eq!(entry(1, 0), Some((260.0, Some(118.0))));
+        assert_eq!(entry(1, 1), Some((220.0, Some(100.0))));
+        assert_eq!(entry(1, 3), Some((360.0, Some(150.0))));
         let md = to_markdown(&SweepResults {
             name: "t".into(),
             protocol: "paper".into(),
             cells,
             transfer_matrix: m,
             verdicts: vec![],
+            meta: None,
         });
         assert!(
-            md.contains("| m | kitti | lht | as is | all | labels | 1.50 [0.00, 9.00] (10) | 3.00 [0.00, 9.00] (10) |"),
+            md.contains("| a | kitti | lht | as is | all | labels | 1.50 [0.00, 9.00] (10) | 3.00 [0.00, 9.00] (10) |"),
             "{md}"
         );
-        assert!(md.contains("| lht | 2.40 | - |"), "{md}");
+        assert!(md.contains("| model (trained on) | kitti: rht | kitti: lht | synth: lht | synth: rht |"), "{md}");
+        assert!(md.contains("| b (lht) | 2.60 (x1.18) | 2.20 (x1.00) | 2.40 (x1.00) | 3.60 (x1.50) |"), "{md}");
+        assert!(md.contains("| a (rht) | 2.00 (x1.00) | 3.00 (x1.50) | 4.00 | - |"), "{md}");
     }
 }

@@ -280,13 +280,20 @@ mod tests {
                 .to_vec(),
             step_errors: (0.1, vec![]),
             tracks,
+            step_curve: Default::default(),
         }
     }
 
     fn results(cells: Vec<CellResult>) -> SweepResults {
-        let transfer_matrix =
-            TransferMatrix { horizon_s: 2.0, train_domains: vec![], test_domains: vec![], values: vec![] };
-        SweepResults { name: "t".into(), protocol: "paper".into(), cells, transfer_matrix, verdicts: vec![] }
+        let transfer_matrix = TransferMatrix { horizon_s: 2.0, rows: vec![], columns: vec![], values: vec![] };
+        SweepResults {
+            name: "t".into(),
+            protocol: "paper".into(),
+            cells,
+            transfer_matrix,
+            verdicts: vec![],
+            meta: None,
+        }
     }
 
     #[test]

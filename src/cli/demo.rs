@@ -137,11 +137,11 @@ fn sweep_toml(args: &DemoArgs) -> String {
         t += "only_fold = 0\n";
     }
     for m in ["cv", "ctrv", "markov", "frozen"] {
-        t += &format!("\n[[model]]\nname = \"{m}\"\nbaseline = \"{m}\"\ndomain = \"rht\"\n");
+        t += &format!("\n[[model]]\nname = \"{m}\"\nbaseline = \"{m}\"\ndomain = \"rht 10hz\"\n");
     }
     for dir in &args.learned {
         let name = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
-        t += &format!("\n[[model]]\nname = {name:?}\ncheckpoint = {:?}\ndomain = \"rht\"\n", abs(dir));
+        t += &format!("\n[[model]]\nname = {name:?}\ncheckpoint = {:?}\ndomain = \"rht 10hz\"\n", abs(dir));
     }
     t += "\n[[test_set]]\nname = \"kitti\"\ndata = \"kitti\"\n";
     if !args.no_synthetic {

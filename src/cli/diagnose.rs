@@ -9,7 +9,7 @@
 //!   crop around the ground truth (green) with constant velocity (red) and the network's
 //!   decoded position (cyan).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
@@ -48,11 +48,7 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     anyhow::ensure!(args.eval.checkpoint.is_none(), "infer diagnose takes the checkpoint as its argument");
     super::report::register_font(args.font.as_deref())?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let device = args.eval.device.device()?;
-    let (cfg, net) = infer_model::checkpoint::load_net(&args.network, &device)
-        .with_context(|| format!("loading {}", args.network.display()))?;
-    let decoding = Decoding { rollouts: 1, ..Decoding::for_model(&cfg.model) };
-    let net = InferPredictor::new(net, cfg.model.clone(), decoding, device);
+    let net = load_network(&args.network, &args.eval.device)?;
     let loaded = load_scenes(&args.eval)?;
     let scoring = args.eval.scoring();
     let (episodes, _) = scoring.episodes(&loaded)?;
@@ -103,19 +99,46 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     println!("per-step errors: {}", args.out.join("per-step.png").display());
 
     // Strips of the tracks that travel furthest: where copying and constant velocity differ most.
-    let mut order: Vec<usize> = (0..episodes.len()).collect();
-    order.sort_by(|a, b| episodes[*b].travel(scenes).total_cmp(&episodes[*a].travel(scenes)));
-    for (n, &i) in order.iter().take(args.strips).enumerate() {
-        let ep = &episodes[i];
-        let scene = &scenes[ep.scene];
-        let q = Query::new(scene, ep, suite.protocol);
-        let maps = net.rollout(&net.inputs(&q), q.future_len()).remove(0);
-        let cv_traj = cv.predict(&q)?.trajectories.remove(0);
-        let file = args.out.join(format!("rollout-{n}.png"));
-        strip(&cfg.model, &decoding, &q, scene, ep, &maps, &cv_traj, &file)?;
+    let mut order: Vec<&infer_eval::Episode> = episodes.iter().collect();
+    order.sort_by(|a, b| b.travel(scenes).total_cmp(&a.travel(scenes)));
+    order.truncate(args.strips);
+    let files = rollout_strips(&net, scenes, &order, suite.protocol, |n| args.out.join(format!("rollout-{n}.png")))?;
+    for (file, ep) in files.iter().zip(&order) {
         println!("rollout strip: {} (track {} of {})", file.display(), ep.voi.0, ep.sequence);
     }
     Ok(0)
+}
+
+/// A checkpoint as `infer diagnose` and the report's strips look at it: its own decoding, one
+/// rollout.
+pub(super) fn load_network(dir: &Path, device: &super::device::DeviceArg) -> anyhow::Result<InferPredictor> {
+    let device = device.device()?;
+    let (cfg, net) =
+        infer_model::checkpoint::load_net(dir, &device).with_context(|| format!("loading {}", dir.display()))?;
+    let decoding = Decoding { rollouts: 1, ..Decoding::for_model(&cfg.model) };
+    Ok(InferPredictor::new(net, cfg.model, decoding, device))
+}
+
+/// Rolls `net` out on each episode and draws its strip into `path_of(n)`; returns the files.
+pub(super) fn rollout_strips(
+    net: &InferPredictor,
+    scenes: &[infer_sim::Scene],
+    episodes: &[&infer_eval::Episode],
+    protocol: infer_eval::Protocol,
+    path_of: impl Fn(usize) -> PathBuf,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let cv = ConstantVelocity::default();
+    let mut files = Vec::new();
+    for (n, ep) in episodes.iter().enumerate() {
+        let scene = &scenes[ep.scene];
+        let q = Query::new(scene, ep, protocol);
+        let maps = net.rollout(&net.inputs(&q), q.future_len()).remove(0);
+        let cv_traj = cv.predict(&q)?.trajectories.remove(0);
+        let file = path_of(n);
+        strip(&net.config, &net.decoding, &q, scene, ep, &maps, &cv_traj, &file)?;
+        files.push(file);
+    }
+    Ok(files)
 }
 
 const PANEL: u32 = 220;

@@ -73,6 +73,9 @@ pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
         let file = format!("ade_{i}.png");
         ade_plot(&cells, &format!("ADE vs horizon on {t}"), &args.out.join(&file))?;
         sections.push((format!("ADE versus horizon: {t}"), file));
+        let file = format!("per_step_{i}.png");
+        let setting = step_curve_plot(&cells, t, &args.out.join(&file))?;
+        sections.push((format!("Per-step error: {t} ({setting})"), file));
         let file = format!("errors_{i}.png");
         histogram_plot(&cells, &format!("Per-step error on {t} (all horizons)"), &args.out.join(&file))?;
         sections.push((format!("Per-step error histogram: {t}"), file));
@@ -196,6 +199,32 @@ fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<(
     })
 }
 
+/// Mean top-1 error at every future step of each model, in the first setting the sweep scored
+/// the test set under (so cv and frozen, where the sweep has them, are on the same tracks);
+/// returns that setting.
+fn step_curve_plot(cells: &[&CellResult], test_set: &str, path: &Path) -> anyhow::Result<String> {
+    let Some(first) = cells.first() else { bail!("no cells of {test_set} with all channels") };
+    let setting = facet(first);
+    let shown: Vec<&&CellResult> = cells.iter().filter(|c| facet(c) == setting).collect();
+    if shown.iter().all(|c| c.step_curve.mean_error_m.is_empty()) {
+        bail!("the results hold no per-step curves (rerun the sweep with this version: `infer sweep --recompute`)");
+    }
+    let ymax = shown.iter().flat_map(|c| c.step_curve.mean_error_m.iter().copied()).fold(0.5, f64::max) * 1.1;
+    let seconds = |c: &CellResult| c.step_curve.mean_error_m.len() as f64 / c.step_curve.frame_rate.max(1e-9);
+    let xmax = shown.iter().map(|c| seconds(c)).fold(1.0, f64::max) + 0.1;
+    let title = format!("Mean top-1 error per future step on {test_set} ({setting})");
+    save(path, |root| {
+        let mut chart = xy_chart(root, &title, 0.0..xmax, 0.0..ymax, "time ahead (s)", "mean top-1 error (m)")?;
+        for (i, c) in shown.iter().enumerate() {
+            let fps = c.step_curve.frame_rate;
+            let pts = c.step_curve.mean_error_m.iter().enumerate().map(|(k, v)| ((k + 1) as f64 / fps, *v)).collect();
+            add_line(&mut chart, i, c.cell.model.clone(), pts)?;
+        }
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)
+    })?;
+    Ok(setting)
+}
+
 fn histogram_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<()> {
     let bins = cells.iter().map(|c| c.step_errors.1.len()).max().unwrap_or(0);
     if bins == 0 {
@@ -279,38 +308,99 @@ pub(super) fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, position: Serie
         .map_err(plot_err)
 }
 
+/// The transfer matrix as a heatmap: a row per model (with its training domain), columns grouped
+/// under their test set, each cell its ADE and ratio to the model's own domain on that test set,
+/// coloured by the ratio on a log scale (white = 1, red = worse, blue = better) with a colour bar.
 fn matrix_plot(results: &SweepResults, path: &Path) -> anyhow::Result<()> {
     let m = &results.transfer_matrix;
-    let (rows, cols) = (m.train_domains.len().max(1), m.test_domains.len().max(1));
-    let vmax = m.values.iter().flatten().flatten().copied().fold(1e-9, f64::max);
-    save(path, |root| {
+    let (rows, cols) = (m.rows.len().max(1), m.columns.len().max(1));
+    let row_label = |r: &infer_experiment::sweep::MatrixRow| format!("{} (trained {})", r.model, r.train_domain);
+    // About 8 px per character at 15 px: the labels decide the left margin.
+    let left = 20 + 8 * m.rows.iter().map(|r| row_label(r).chars().count()).max().unwrap_or(10).max(10) as i32;
+    let cw = 7 * m.columns.iter().map(|c| c.setting.chars().count()).max().unwrap_or(8).max(12) as i32;
+    let (rh, head, title_h, bar_w) = (46, 54, 40, 120);
+    let title = format!("Transfer matrix: top-1 ADE at {} s (m), x ratio to the model's own domain", m.horizon_s);
+    let width = (left + cols as i32 * cw + bar_w).max(20 + 10 * title.chars().count() as i32) as u32;
+    let height = (title_h + head + rows as i32 * rh + 20).max(260) as u32;
+    let ratios = m.values.iter().flatten().flatten().filter_map(|e| e.ratio);
+    // The colour scale spans the largest departure from 1 either way (at least 10%).
+    let span = ratios.map(|q| q.ln().abs()).fold(0.1_f64.ln_1p(), f64::max);
+    let shade = |q: f64| {
+        let t = (q.ln() / span).clamp(-1.0, 1.0);
+        let fade = |full: f64| (255.0 - (255.0 - full) * t.abs()) as u8;
+        if t >= 0.0 {
+            RGBColor(fade(200.0), fade(40.0), fade(40.0))
+        } else {
+            RGBColor(fade(40.0), fade(90.0), fade(200.0))
+        }
+    };
+    save_sized(path, (width, height), |root| {
         let e = |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("{e}");
-        let title = format!("Transfer matrix: top-1 ADE at {} s (m)", m.horizon_s);
-        let (top, bottom) = root.split_vertically(40);
-        top.titled(&title, ("sans-serif", 20)).map_err(e)?;
-        // Row labels in the left 150 px, column labels in the bottom 120 px.
-        let (left, foot) = (150, 120);
-        let (w, h) = bottom.dim_in_pixel();
-        let cw = (w as i32 - left - 10) / cols as i32;
-        let rh = (h as i32 - foot - 10) / rows as i32;
-        for (r, name) in m.train_domains.iter().enumerate() {
-            let y = 10 + r as i32 * rh;
-            bottom.draw(&Text::new(format!("train {name}"), (10, y + rh / 2 - 8), ("sans-serif", 15))).map_err(e)?;
+        root.draw(&Text::new(title.clone(), (10, 10), ("sans-serif", 20))).map_err(e)?;
+        let top = title_h + head;
+        let x_of = |c: usize| left + c as i32 * cw;
+        // Group headers: the test set over its columns, a rule between groups.
+        let mut c = 0;
+        while c < m.columns.len() {
+            let group = &m.columns[c].test_set;
+            let end = (c..m.columns.len()).find(|&k| &m.columns[k].test_set != group).unwrap_or(m.columns.len());
+            root.draw(&Text::new(
+                group.clone(),
+                (x_of(c) + 4, title_h + 4),
+                ("sans-serif", 16).into_font().style(FontStyle::Bold),
+            ))
+            .map_err(e)?;
+            root.draw(&PathElement::new(
+                vec![(x_of(c) + 2, title_h + 24), (x_of(end) - 4, title_h + 24)],
+                BLACK.stroke_width(1),
+            ))
+            .map_err(e)?;
+            if c > 0 {
+                let x = x_of(c) - 1;
+                root.draw(&PathElement::new(vec![(x, title_h), (x, top + rows as i32 * rh)], BLACK.stroke_width(2)))
+                    .map_err(e)?;
+            }
+            c = end;
+        }
+        for (c, col) in m.columns.iter().enumerate() {
+            root.draw(&Text::new(col.setting.clone(), (x_of(c) + 4, title_h + 30), ("sans-serif", 13))).map_err(e)?;
+        }
+        for (r, row) in m.rows.iter().enumerate() {
+            let y = top + r as i32 * rh;
+            root.draw(&Text::new(row_label(row), (10, y + rh / 2 - 8), ("sans-serif", 15))).map_err(e)?;
             for (c, v) in m.values[r].iter().enumerate() {
-                let x = left + c as i32 * cw;
-                let shade = v.map_or(RGBColor(235, 235, 235), |v| {
-                    let t = (v / vmax).clamp(0.0, 1.0);
-                    RGBColor((255.0 - 40.0 * t) as u8, (255.0 - 190.0 * t) as u8, (255.0 - 200.0 * t) as u8)
-                });
-                bottom.draw(&Rectangle::new([(x, y), (x + cw - 2, y + rh - 2)], shade.filled())).map_err(e)?;
-                let txt = v.map_or("-".to_string(), |v| format!("{v:.2}"));
-                bottom.draw(&Text::new(txt, (x + cw / 2 - 16, y + rh / 2 - 8), ("sans-serif", 16))).map_err(e)?;
+                let x = x_of(c);
+                let fill = match v {
+                    Some(entry) => entry.ratio.map_or(RGBColor(245, 245, 245), shade),
+                    None => RGBColor(225, 225, 225),
+                };
+                root.draw(&Rectangle::new([(x + 1, y + 1), (x + cw - 3, y + rh - 3)], fill.filled())).map_err(e)?;
+                let (ade, ratio) = match v {
+                    None => ("-".to_string(), String::new()),
+                    Some(entry) => {
+                        (format!("{:.2} m", entry.ade), entry.ratio.map_or(String::new(), |q| format!("x{q:.2}")))
+                    }
+                };
+                // White text on the darkest shades.
+                let ink =
+                    if v.and_then(|e| e.ratio).is_some_and(|q| q.ln().abs() > 0.6 * span) { WHITE } else { BLACK };
+                root.draw(&Text::new(ade, (x + 8, y + 5), ("sans-serif", 15).into_font().color(&ink))).map_err(e)?;
+                root.draw(&Text::new(ratio, (x + 8, y + 24), ("sans-serif", 13).into_font().color(&ink))).map_err(e)?;
             }
         }
-        for (c, name) in m.test_domains.iter().enumerate() {
-            let style = TextStyle::from(("sans-serif", 13)).transform(FontTransform::Rotate90);
-            let at = (left + c as i32 * cw + cw / 2, 16 + rows as i32 * rh);
-            bottom.draw(&Text::new(name.clone(), at, style)).map_err(e)?;
+        // The colour bar: ratio on a log scale from exp(-span) (bottom) to exp(span) (top).
+        let (bx, by, bh) = (left + cols as i32 * cw + 24, top, (height as i32 - top - 30).max(120));
+        root.draw(&Text::new("ratio", (bx - 4, by - 22), ("sans-serif", 13))).map_err(e)?;
+        for k in 0..bh {
+            let q = (span * (1.0 - 2.0 * k as f64 / (bh - 1) as f64)).exp();
+            root.draw(&PathElement::new(vec![(bx, by + k), (bx + 18, by + k)], shade(q).stroke_width(1))).map_err(e)?;
+        }
+        root.draw(&Rectangle::new([(bx, by), (bx + 18, by + bh)], BLACK.stroke_width(1))).map_err(e)?;
+        for t in [1.0, 0.5, 0.0, -0.5, -1.0] {
+            let y = by + ((1.0 - t) / 2.0 * (bh - 1) as f64) as i32;
+            root.draw(&PathElement::new(vec![(bx + 18, y), (bx + 24, y)], BLACK.stroke_width(1))).map_err(e)?;
+            let label = format!("{:.2}", (t * span).exp());
+            root.draw(&Text::new(label, (bx + 28, y - 7), ("sans-serif", 13))).map_err(e)?;
         }
         Ok(())
     })
@@ -405,6 +495,25 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
                 file,
             ));
         }
+        // A network's rolled-out maps on the same tracks.
+        if let Some(dir) = &eval.checkpoint {
+            let net = super::diagnose::load_network(dir, &eval.device)?;
+            let tracks: Vec<&infer_eval::Episode> = episodes.iter().take(2).collect();
+            let m = seen.len() - 1;
+            let files = super::diagnose::rollout_strips(&net, scenes, &tracks, protocol, |n| {
+                out.join(format!("rollout_{m}_{n}.png"))
+            })?;
+            for f in files {
+                let file = f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                sections.push((
+                    format!(
+                        "Rolled-out maps: {} (crops around the truth; green truth, red constant velocity, cyan the network's decoded position)",
+                        c.cell.model
+                    ),
+                    file,
+                ));
+            }
+        }
     }
     Ok(sections)
 }
@@ -420,6 +529,9 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
         escape(&r.protocol),
         Cell::COLUMNS.len()
     );
+    if let Some(meta) = &r.meta {
+        html += &format!("<p id=\"meta\">{}</p>\n", escape(&meta.line()));
+    }
     if !r.verdicts.is_empty() {
         html += "<h2>Verdicts</h2>\n<p>Each row a paired comparison of one model over the same vehicles: both ADEs at the longest horizon both cells reach, their ratio, and the mean per-track difference (compared minus reference) with its 95% bootstrap interval; the verdict is what the interval says.</p>\n<table id=\"verdicts\">\n<tr><th>model</th><th>compared</th><th>on</th><th>verdict</th><th>horizon</th><th>ADE (m)</th><th>ratio</th><th>difference (m) [95% CI]</th><th>tracks</th></tr>\n";
         let (shown, few): (Vec<_>, Vec<_>) =
