@@ -165,6 +165,28 @@ fn tracking_association_on_real_detections_scores_the_predictor_beside_constant_
 }
 
 #[test]
+fn a_checkpoint_is_tracked_only_on_the_fold_it_was_trained_without() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = |name: &str| dir.path().join(name);
+    let tracks = |file: &std::path::Path| -> Vec<u64> {
+        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
+        r.as_array().unwrap().iter().map(|x| x["tracks"].as_u64().unwrap()).collect()
+    };
+    let ckpt = concat!(env!("CARGO_MANIFEST_DIR"), "/models/infer-skip-mean-position-kitti-64");
+    let o = infer(&["track", "--kitti-root", KITTI, "--model", ckpt, "--json", json("net.json").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("tracking fold 0 only"), "{}", stdout(&o));
+    let all = ["track", "--kitti-root", KITTI, "--model", "cv", "--json"];
+    let o = infer(&[&all[..], &[json("all.json").to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = infer(&[&all[..], &[json("f0.json").to_str().unwrap(), "--only-fold", "0"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (net, all, f0) = (tracks(&json("net.json")), tracks(&json("all.json")), tracks(&json("f0.json")));
+    assert_eq!(net, [f0[0], f0[0]], "the network and cv on the held-out fold's tracks");
+    assert!(f0[0] > 0 && f0[0] < all[0] / 2, "fold 0 of 5: {f0:?} of {all:?}");
+}
+
+#[test]
 fn per_track_results_average_to_the_table() {
     let dir = tempfile::tempdir().unwrap();
     let (csv, json) = (dir.path().join("t.csv"), dir.path().join("t.json"));

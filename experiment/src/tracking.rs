@@ -4,7 +4,7 @@
 use nalgebra::Point2;
 
 use infer_eval::tracking::{AssociationConfig, AssociationReport, association, label_detections};
-use infer_eval::{EpisodeFilter, Predictor, select_episodes};
+use infer_eval::{Episode, EpisodeFilter, Predictor, SplitKind, assign_folds, select_episodes};
 use infer_sim::{GridSpec, Scene};
 
 use crate::evaluation::DataSource;
@@ -22,6 +22,17 @@ pub enum Detections {
         /// Seed of the noise.
         seed: u64,
     },
+}
+
+/// One fold of the trajectory split.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FoldChoice {
+    /// The fold kept.
+    pub only: usize,
+    /// Number of folds.
+    pub folds: usize,
+    /// Seed of the fold assignment (the same as training's).
+    pub fold_seed: u64,
 }
 
 /// Scenes with detections per frame (`None` for a scene without any), and what they are.
@@ -63,17 +74,29 @@ impl TrackingData {
         Ok(Self { scenes, detections, described: format!("the labelled vehicles of {name} with {noise_m} m of noise") })
     }
 
+    /// The tracks to associate: those `filter` keeps, restricted to `fold` if given (a
+    /// checkpoint is only tracked on the fold it was trained without, never on its training
+    /// tracks; folds as `infer eval` assigns them, by trajectory).
+    pub fn episodes(&self, filter: &EpisodeFilter, fold: Option<FoldChoice>) -> anyhow::Result<Vec<Episode>> {
+        let mut episodes = select_episodes(&self.scenes, filter, &GridSpec::PAPER);
+        if let Some(f) = fold {
+            anyhow::ensure!(f.only < f.folds, "--only-fold {} must be below --folds {}", f.only, f.folds);
+            let folds = assign_folds(&episodes, f.folds, SplitKind::Trajectories, f.fold_seed)?;
+            episodes = episodes.into_iter().zip(folds).filter(|(_, k)| *k == f.only).map(|(e, _)| e).collect();
+        }
+        anyhow::ensure!(!episodes.is_empty(), "no tracks to associate (check the data, --filter and --only-fold)");
+        Ok(episodes)
+    }
+
     /// Associates each predictor's predicted position of every track's vehicle with the
     /// detections (see [`infer_eval::tracking::association`]), one report per predictor.
     pub fn associate(
         &self,
         predictors: &[&dyn Predictor],
-        filter: &EpisodeFilter,
+        episodes: &[Episode],
         cfg: &AssociationConfig,
     ) -> anyhow::Result<Vec<AssociationReport>> {
-        let episodes = select_episodes(&self.scenes, filter, &GridSpec::PAPER);
-        anyhow::ensure!(!episodes.is_empty(), "no tracks to associate (check the data and --filter)");
-        predictors.iter().map(|p| Ok(association(*p, &self.scenes, &self.detections, &episodes, cfg)?)).collect()
+        predictors.iter().map(|p| Ok(association(*p, &self.scenes, &self.detections, episodes, cfg)?)).collect()
     }
 
     /// The table `infer track` prints.
@@ -120,12 +143,28 @@ mod tests {
         assert_eq!(data.described, "the labelled vehicles of t with 0 m of noise");
         let cfg = AssociationConfig { protocol: Protocol::Strict, horizon_s: 2.0, ..Default::default() };
         let (cv, frozen) = (Baseline::Cv.predictor(), Baseline::Frozen.predictor());
-        let reports = data.associate(&[cv.as_ref(), frozen.as_ref()], &EpisodeFilter::PAPER, &cfg).unwrap();
+        let episodes = data.episodes(&EpisodeFilter::PAPER, None).unwrap();
+        assert_eq!(episodes.len(), 2);
+        let reports = data.associate(&[cv.as_ref(), frozen.as_ref()], &episodes, &cfg).unwrap();
         assert_eq!(reports.len(), 2);
         assert_eq!(reports[0].accuracy, 1.0, "constant velocity follows constant motion exactly");
         assert!(reports[1].accuracy < 1.0, "staying put loses a car moving 1 m per frame: {}", reports[1].accuracy);
         let table = data.table(&reports, &cfg);
         assert!(table.lines().nth(2).unwrap().starts_with("cv ") && table.contains("100.00%"), "{table}");
+        // One fold of two keeps one of the two cars; a fold out of range is an error.
+        let fold = |only| Some(FoldChoice { only, folds: 2, fold_seed: 0 });
+        let (a, b) = (
+            data.episodes(&EpisodeFilter::PAPER, fold(0)).unwrap(),
+            data.episodes(&EpisodeFilter::PAPER, fold(1)).unwrap(),
+        );
+        assert_eq!((a.len(), b.len()), (1, 1));
+        assert_ne!(a[0].voi, b[0].voi);
+        assert!(
+            data.episodes(&EpisodeFilter::PAPER, fold(2))
+                .unwrap_err()
+                .to_string()
+                .contains("--only-fold 2 must be below")
+        );
         let e = TrackingData::load(&DataSource::Synthetic("x".into()), Detections::Recorded).err().unwrap();
         assert!(e.to_string().contains("only KITTI has recorded detections"), "{e}");
         let e = TrackingData::load(&DataSource::Synthetic("x".into()), Detections::Labels { noise_m: -1.0, seed: 0 });

@@ -1,7 +1,8 @@
 //! One line per question a sweep answers, each a paired comparison over the same vehicles:
-//! does left-hand transfer hold (left- against right-hand cells of one model), does a frame
-//! rate transfer (each rate against the first), and what each input channel is worth (a cell
-//! without it against the cell with all). Every line gives both ADEs, their ratio, and the
+//! does transfer to the other handedness hold (left- against right-hand cells of one model, or
+//! right- against left-hand for a model whose domain says `lht`), does a frame rate transfer
+//! (each rate against the one the model's domain names, else the first listed), and what each
+//! input channel is worth (a cell without it against the cell with all). Every line gives both ADEs, their ratio, and the
 //! mean per-track difference with a bootstrap 95% interval, so "holds" means the interval.
 
 use std::collections::BTreeMap;
@@ -24,7 +25,7 @@ pub const MIN_TRACKS: usize = 10;
 pub enum Question {
     /// Left- against right-hand traffic.
     Handedness,
-    /// Another frame rate against the first.
+    /// Another frame rate against the model's own (or the first listed).
     FrameRate,
     /// A channel removed against all channels.
     Channel,
@@ -155,14 +156,18 @@ pub fn verdicts(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Verd
                 Question::FrameRate => c.cell.frame_rate.clone(),
                 Question::Channel => c.cell.channels.clone(),
             };
+            // The model's own domain is the reference: its handedness (right-hand unless the
+            // domain says `lht`) and its rate (the first listed unless the domain names one).
+            let names = |c: &CellResult, word: &str| c.cell.model_domain.split_whitespace().any(|w| w == word);
+            let home = if cells.first().is_some_and(|c| names(c, "lht")) { "lht" } else { "rht" };
             let reference = match question {
-                Question::Handedness => cells.iter().find(|c| c.cell.handedness == "rht"),
-                Question::FrameRate => cells.first(),
+                Question::Handedness => cells.iter().find(|c| c.cell.handedness == home),
+                Question::FrameRate => cells.iter().find(|c| names(c, &c.cell.frame_rate)).or_else(|| cells.first()),
                 Question::Channel => cells.iter().find(|c| c.cell.channels == "all"),
             };
             let Some(reference) = reference else { continue };
             for other in cells.iter().filter(|c| setting(c) != setting(reference)) {
-                if question == Question::Handedness && other.cell.handedness != "lht" {
+                if question == Question::Handedness && !matches!(other.cell.handedness.as_str(), "rht" | "lht") {
                     continue;
                 }
                 // The shared settings: key[3] is the channel set except for the channel question.
@@ -345,6 +350,17 @@ mod tests {
         let v = verdicts(&few, 100, 0);
         assert_eq!((v[0].n_tracks, v[0].worse()), (2, None));
         assert!(v[0].line().contains("too few tracks to tell"), "{}", v[0].line());
+        // A model whose domain names its rate and handedness is compared from them.
+        let mut own = results(vec![
+            cell("lht", "5hz", "all", 3.1, |i| base(i) + 0.1),
+            cell("lht", "10hz", "all", 3.0, base),
+            cell("rht", "10hz", "all", 3.0, |i| base(i) + 0.2),
+        ]);
+        own.cells.iter_mut().for_each(|c| c.cell.model_domain = "lht 10hz".into());
+        let v = verdicts(&own, 200, 0);
+        let subjects: Vec<String> = v.iter().map(|v| v.subject()).collect();
+        assert_eq!(subjects, ["lht to rht transfer", "10hz to 5hz"], "{v:?}");
+        assert!(v[0].line().contains("fails: rht is worse"), "{}", v[0].line());
         // Runs that start far apart are different runs: nothing to pair.
         let apart = results(vec![cell("rht", "10hz", "all", 3.0, base), cell("rht", "5hz", "all", 9.0, base)]);
         assert!(verdicts(&apart, 100, 0).is_empty());

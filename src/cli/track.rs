@@ -7,7 +7,8 @@ use clap::Args;
 
 use anyhow::Context;
 use infer_eval::tracking::AssociationConfig;
-use infer_experiment::tracking::{Detections, TrackingData};
+use infer_experiment::ModelSpec;
+use infer_experiment::tracking::{Detections, FoldChoice, TrackingData};
 
 use super::eval::{EvalArgs, FilterArg, PredictorName, ProtocolArg, build_predictor, filter_of};
 use super::{DataArgs, write_atomic};
@@ -64,6 +65,17 @@ pub struct TrackArgs {
     /// The VoI's own detection must lie within this distance of its label, metres.
     #[arg(long, value_name = "METRES", default_value_t = 1.0, alias = "truth-match")]
     truth_match_m: f64,
+    /// Track only this fold of the trajectory split. A checkpoint defaults to the fold it was
+    /// trained without (its config.json says which), so it is never tracked on its training
+    /// tracks; baselines default to every track.
+    #[arg(long, value_name = "FOLD")]
+    only_fold: Option<usize>,
+    /// Folds of the trajectory split (as `infer eval --folds`).
+    #[arg(long, default_value_t = 5)]
+    folds: usize,
+    /// Seed of the fold assignment (as `infer eval --fold-seed`, the same as training's).
+    #[arg(long, default_value_t = 0)]
+    fold_seed: u64,
     /// Also write both reports as JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -115,7 +127,20 @@ pub fn run(mut args: TrackArgs) -> anyhow::Result<i32> {
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     let refs: Vec<&dyn infer_eval::Predictor> = predictors.iter().map(|p| p.as_ref()).collect();
-    let reports = data.associate(&refs, &filter_of(args.filter), &cfg)?;
+    let only = match (args.only_fold, &args.checkpoint) {
+        (Some(f), _) => Some(f),
+        (None, Some(dir)) => {
+            let held_out = ModelSpec::Checkpoint(dir.clone()).held_out_fold(args.folds)?;
+            if let Some(f) = held_out {
+                println!("tracking fold {f} only: the fold {} was trained without", dir.display());
+            }
+            held_out
+        }
+        (None, None) => None,
+    };
+    let fold = only.map(|only| FoldChoice { only, folds: args.folds, fold_seed: args.fold_seed });
+    let episodes = data.episodes(&filter_of(args.filter), fold)?;
+    let reports = data.associate(&refs, &episodes, &cfg)?;
     print!("{}", data.table(&reports, &cfg));
     if let Some(p) = &args.json {
         write_atomic(p, &serde_json::to_string_pretty(&reports)?)?;
