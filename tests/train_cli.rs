@@ -107,6 +107,7 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
         ("--epochs", "0", "--epochs must be at least 1"),
         ("--mirror-prob", "1.5", "--mirror-prob must be a probability in [0, 1], got 1.5"),
         ("--channel-dropout", "2", "--channel-dropout must be a probability in [0, 1], got 2"),
+        ("--data-weight", "0", "--data-weight must be a positive number of uses per epoch, got 0"),
     ] {
         let bad = dir.path().join("bad");
         let o = infer(&["train", "--kitti-root", root, "--out", bad.to_str().unwrap(), flag, value]);
@@ -175,4 +176,64 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     };
     let best_s = best.to_str().unwrap();
     assert_eq!(table(&["--model", best_s]), table(&["--predictor", "infer-skip", "--checkpoint", best_s]));
+}
+
+#[test]
+fn a_mixed_dataset_trains_beside_kitti_with_its_weight_and_resumes_from_the_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = write_fixture(&dir.path().join("kitti"), 70);
+    let root = root.to_str().unwrap();
+    // A user's right-hand recordings, imported as a dataset folder.
+    let synth = dir.path().join("recorded");
+    let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/import");
+    let o = infer(&[
+        "data",
+        "import",
+        "--format",
+        "tracks-csv",
+        &format!("{fixtures}/right-hand.csv"),
+        "--frame-rate",
+        "10",
+        "--handedness",
+        "right",
+        "--out",
+        synth.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = dir.path().join("run");
+    let mix = format!("{}:0.5", synth.display());
+    let base =
+        ["train", "--kitti-root", root, "--out", out.to_str().unwrap(), "--grid-size", "32", "--resolution", "4"];
+    let rest = ["--folds", "4", "--batch-size", "2", "--epochs", "1", "--val-fold", "1", "--test-fold", "0"];
+    let o = infer(&[&base[..], &rest[..], &["--mix", &mix]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains(", weight 0.5)") && stderr(&o).contains("  + "), "{}", stderr(&o));
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("last/config.json")).unwrap()).unwrap();
+    let m = &cfg["data"]["mix"][0];
+    assert_eq!((m["path"].as_str(), m["weight"].as_f64()), (synth.to_str(), Some(0.5)), "{cfg}");
+    let mixed = m["train_tracks"].as_u64().unwrap();
+    assert!(mixed > 0, "{cfg}");
+    assert!(cfg["data"]["train_tracks"].as_u64().unwrap() > mixed, "the KITTI windows and the mixed ones");
+    // A resumed run reloads its mix from the config; naming one again is refused.
+    let resume = ["train", "--kitti-root", root, "--out", out.to_str().unwrap(), "--resume", "--epochs", "2"];
+    let o = infer(&resume);
+    assert!(o.status.success() && stdout(&o).contains("done: 2 epochs"), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&format!("  + {mixed} of ")), "{}", stderr(&o));
+    let o = infer(&[&resume[..], &["--mix", &mix]].concat());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--resume takes its mix from the run's config.json"), "{}", stderr(&o));
+    // A weight that is no number of uses is refused before anything is written.
+    let bad = dir.path().join("bad");
+    let o = infer(&[
+        "train",
+        "--kitti-root",
+        root,
+        "--out",
+        bad.to_str().unwrap(),
+        "--mix",
+        &format!("{}:-1", synth.display()),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("the weight must be a positive number"), "{}", stderr(&o));
 }

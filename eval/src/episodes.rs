@@ -134,6 +134,21 @@ pub fn select_windows(
     out
 }
 
+/// Vehicle-frames that training windows of `filter` can be cut from in `scenes`: every frame of
+/// a vehicle covered by some window of a run passing `filter` whose positions all lie in the
+/// `visible` grid (the windows [`select_windows`] gives at any stride). The measure of how much
+/// training a dataset holds, comparable between synthetic sets and KITTI (counted per vehicle,
+/// not per scene frame).
+pub fn window_frames(scenes: &[Scene], filter: &EpisodeFilter, visible: &GridSpec) -> usize {
+    let mut covered = std::collections::HashSet::new();
+    for e in select_windows(scenes, filter, visible, Some(0.0)) {
+        for f in e.first_frame..e.first_frame + e.observed + e.future {
+            covered.insert((e.scene, e.voi, f));
+        }
+    }
+    covered.len()
+}
+
 /// How episodes are split into folds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -283,6 +298,19 @@ mod tests {
         let s = scene(10.0, 100, |_| true, AgentClass::Car);
         let w = select_windows(&[s], &EpisodeFilter::LOOSE, &GridSpec::PAPER, Some(6.0));
         assert_eq!(w.iter().map(|e| e.first_frame).collect::<Vec<_>>(), [0, 60]);
+    }
+
+    #[test]
+    fn training_frames_count_each_vehicle_frame_a_window_can_cover_once() {
+        // Runs of 25 and 60 frames (a gap of 5): the loose filter (3 s) covers all 60 of the
+        // second run, once however many windows overlap it, and none of the first.
+        let s = scene(10.0, 90, |f| !(25..30).contains(&f), AgentClass::Car);
+        assert_eq!(window_frames(std::slice::from_ref(&s), &EpisodeFilter::LOOSE, &GridSpec::PAPER), 60);
+        // A car outside the grid covers nothing; pedestrians never count.
+        let far = GridSpec::square(4, 1.0);
+        assert_eq!(window_frames(std::slice::from_ref(&s), &EpisodeFilter::LOOSE, &far), 0);
+        let p = scene(10.0, 90, |_| true, AgentClass::Pedestrian);
+        assert_eq!(window_frames(&[p], &EpisodeFilter::LOOSE, &GridSpec::PAPER), 0);
     }
 
     #[test]

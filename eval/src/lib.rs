@@ -20,7 +20,9 @@ pub mod suite;
 pub mod tracking;
 pub mod transfer;
 
-pub use episodes::{Episode, EpisodeFilter, SplitKind, assign_folds, carry_folds, select_episodes, select_windows};
+pub use episodes::{
+    Episode, EpisodeFilter, SplitKind, assign_folds, carry_folds, select_episodes, select_windows, window_frames,
+};
 pub use error::{EvalError, Result};
 pub use heatmap::Heatmap;
 pub use paired::{PairedComparison, PairedRow, compare};

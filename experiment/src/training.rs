@@ -323,6 +323,68 @@ pub fn training_split(scenes: &[Scene], rec: &DataRecord) -> anyhow::Result<(Vec
     Ok((train, val))
 }
 
+/// A training set of several datasets: the primary's scenes first (its training windows and
+/// validation episodes index them unchanged), then each mixed dataset's.
+pub struct MixedTraining {
+    /// Every scene, the primary's first.
+    pub scenes: Vec<Scene>,
+    /// The training windows after weighting, indexing `scenes`.
+    pub train: Vec<Episode>,
+    /// Windows contributed by the primary and by each mixed dataset, after weighting.
+    pub contributed: Vec<usize>,
+}
+
+/// Mixes the primary dataset's training windows (from [`training_split`]) with every window of
+/// each `mixes` dataset (runs passing `rec`'s training filter, stride as `rec`'s, no folds:
+/// none of it validates or is scored), each set used its weight's times per epoch
+/// ([`weighted`]; the primary's is `rec.weight`, each mix's its record's).
+pub fn mix_training(
+    primary: Vec<Scene>,
+    train: Vec<Episode>,
+    rec: &DataRecord,
+    mixes: Vec<(Vec<Scene>, f64)>,
+) -> anyhow::Result<MixedTraining> {
+    let salt = |i: usize| rec.fold_seed ^ 0x6d69_785f_7765_6967 ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let train = weighted(train, rec.weight, salt(0))?;
+    let mut contributed = vec![train.len()];
+    let (mut scenes, mut all) = (primary, train);
+    let filter = rec.train_filter.unwrap_or(rec.filter);
+    for (i, (mix, weight)) in mixes.into_iter().enumerate() {
+        let offset = scenes.len();
+        let windows: Vec<Episode> = select_windows(&mix, &filter, &GridSpec::PAPER, rec.window_stride_s)
+            .into_iter()
+            .map(|e| Episode { scene: e.scene + offset, ..e })
+            .collect();
+        let windows = weighted(windows, weight, salt(i + 1))?;
+        contributed.push(windows.len());
+        all.extend(windows);
+        scenes.extend(mix);
+    }
+    Ok(MixedTraining { scenes, train: all, contributed })
+}
+
+/// `windows` used `weight` times per epoch: each repeated for the whole part, plus a subset of
+/// the fractional share drawn with `seed` (the same subset every epoch).
+pub fn weighted(windows: Vec<Episode>, weight: f64, seed: u64) -> anyhow::Result<Vec<Episode>> {
+    anyhow::ensure!(weight.is_finite() && weight > 0.0, "a dataset weight must be a positive number, not {weight}");
+    let whole = weight.floor() as usize;
+    let extra = ((weight - whole as f64) * windows.len() as f64).round() as usize;
+    let mut out = Vec::with_capacity(windows.len() * whole + extra);
+    for _ in 0..whole {
+        out.extend(windows.iter().cloned());
+    }
+    if extra > 0 {
+        use rand::SeedableRng;
+        use rand::seq::SliceRandom;
+        let mut order: Vec<usize> = (0..windows.len()).collect();
+        order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+        let mut pick = order[..extra].to_vec();
+        pick.sort_unstable();
+        out.extend(pick.into_iter().map(|i| windows[i].clone()));
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -344,6 +406,8 @@ mod tests {
             window_stride_s,
             train_tracks: 0,
             val_tracks: 0,
+            weight: 1.0,
+            mix: Vec::new(),
         }
     }
 
@@ -365,6 +429,27 @@ mod tests {
         let kept: HashSet<AgentId> = half.iter().map(|e| e.voi).collect();
         assert!(kept.len() < vehicles.len());
         assert_eq!(half.len(), train.iter().filter(|e| kept.contains(&e.voi)).count());
+    }
+
+    #[test]
+    fn a_mix_appends_every_window_of_its_datasets_by_weight_after_the_primary_scenes() {
+        let primary = vec![convoy("a", 10.0, 14.0, 10, 3.0)];
+        let rec = record(Some(4.0), 1.0);
+        let (train, val) = training_split(&primary, &rec).unwrap();
+        let synth = vec![convoy("s1", 10.0, 14.0, 4, 3.0), convoy("s2", 10.0, 14.0, 4, 3.0)];
+        let per_synth = select_windows(&synth, &EpisodeFilter::LOOSE, &GridSpec::PAPER, Some(4.0)).len();
+        let m = mix_training(primary.clone(), train.clone(), &rec, vec![(synth.clone(), 0.5)]).unwrap();
+        assert_eq!(m.scenes.len(), 3);
+        assert_eq!(m.contributed, [train.len(), (per_synth as f64 * 0.5).round() as usize]);
+        assert_eq!(&m.train[..train.len()], &train[..], "the primary's windows come first, unchanged");
+        assert!(m.train[train.len()..].iter().all(|e| e.scene >= 1), "mixed windows index the mixed scenes");
+        assert!(val.iter().all(|e| e.scene == 0), "validation stays on the primary");
+        // Weight 2 uses every window twice; the same seed draws the same half.
+        let twice = mix_training(primary.clone(), train.clone(), &rec, vec![(synth.clone(), 2.0)]).unwrap();
+        assert_eq!(twice.contributed[1], 2 * per_synth);
+        let again = mix_training(primary, train, &rec, vec![(synth, 0.5)]).unwrap();
+        assert_eq!(again.train, m.train);
+        assert!(weighted(vec![], 0.0, 0).unwrap_err().to_string().contains("positive number"));
     }
 
     #[test]

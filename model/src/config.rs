@@ -188,6 +188,29 @@ pub struct DataRecord {
     pub train_tracks: usize,
     /// Validation tracks.
     pub val_tracks: usize,
+    /// How many times per epoch each of this dataset's training windows is used beside the
+    /// mix (see [`MixRecord::weight`]).
+    #[serde(default = "full_share")]
+    pub weight: f64,
+    /// Further datasets whose windows train beside this one's: never validated or scored, and
+    /// not split into folds (every run of their vehicles passing `train_filter` trains).
+    #[serde(default)]
+    pub mix: Vec<MixRecord>,
+}
+
+/// A dataset mixed into the training windows.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MixRecord {
+    /// Its folder (a dataset made by `infer generate` or `infer data import`).
+    pub path: String,
+    /// Its one-line name, as reports give it (checked again on resume).
+    pub dataset: String,
+    /// How many times per epoch each of its windows is used: whole parts repeat every window,
+    /// a fraction adds a seeded subset of them (the same subset every epoch), so `0.5` trains
+    /// on half its windows and `2` on each twice.
+    pub weight: f64,
+    /// Training windows it contributes after weighting.
+    pub train_tracks: usize,
 }
 
 fn full_share() -> f64 {

@@ -30,7 +30,7 @@ use infer_eval::{DataDescription, Episode, EpisodeFilter, Query, SplitKind, Suit
 use infer_sim::{Pose2, Scene};
 
 use crate::checkpoint::{self, EpochRecord, Progress};
-pub use crate::config::{AugmentConfig, DataRecord, Loss, TrainingConfig};
+pub use crate::config::{AugmentConfig, DataRecord, Loss, MixRecord, TrainingConfig};
 use crate::config::{Feedback, MapKind};
 use crate::data::{EpisodeInputs, EpisodeTargets, InputBuilder};
 use crate::error::{ModelError, Result};
@@ -688,6 +688,8 @@ mod tests {
             window_stride_s: None,
             train_tracks: 0,
             val_tracks: 0,
+            weight: 1.0,
+            mix: Vec::new(),
         }
     }
 

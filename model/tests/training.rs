@@ -350,6 +350,8 @@ fn validation_is_described_with_the_runs_own_filter() {
         window_stride_s: None,
         train_tracks: 0,
         val_tracks: 0,
+        weight: 1.0,
+        mix: Vec::new(),
     };
     let short = EpisodeFilter { observed_s: 0.4, future_s: 1.0, min_total_s: 1.4 };
     for filter in [short, EpisodeFilter::LOOSE] {

@@ -6,7 +6,7 @@ use anyhow::{Context, bail};
 use clap::Subcommand;
 
 use infer_eval::kitti::KittiDataset;
-use infer_eval::{EpisodeFilter, select_episodes};
+use infer_eval::{EpisodeFilter, select_episodes, window_frames};
 use infer_sim::import::TracksCsvOptions;
 use infer_sim::{AgentId, GridSpec, Handedness, Rasterizer, Scene, StaticChannel};
 
@@ -206,8 +206,17 @@ pub fn summary_table(data: &KittiDataset) -> String {
     let loose = select_episodes(&data.scenes, &EpisodeFilter::LOOSE, &GridSpec::PAPER);
     let count = |eps: &[infer_eval::Episode], i: usize| eps.iter().filter(|e| e.scene == i).count();
     let mut out = format!(
-        "{:<28} {:>6} {:>8} {:>6} {:>6}  {:<30} {:>17} {:>17} {:>6}\n",
-        "sequence", "frames", "vehicles", ">=6s", ">=3s", "map", "global med/p90 m", "window med/p90 m", "dets"
+        "{:<28} {:>6} {:>8} {:>6} {:>6} {:>10}  {:<30} {:>17} {:>17} {:>6}\n",
+        "sequence",
+        "frames",
+        "vehicles",
+        ">=6s",
+        ">=3s",
+        "train-frms",
+        "map",
+        "global med/p90 m",
+        "window med/p90 m",
+        "dets"
     );
     for (i, info) in data.info.iter().enumerate() {
         let (g, w) = match &info.registration {
@@ -218,12 +227,13 @@ pub fn summary_table(data: &KittiDataset) -> String {
             None => ("-".into(), "-".into()),
         };
         out += &format!(
-            "{:<28} {:>6} {:>8} {:>6} {:>6}  {:<30} {:>17} {:>17} {:>6}\n",
+            "{:<28} {:>6} {:>8} {:>6} {:>6} {:>10}  {:<30} {:>17} {:>17} {:>6}\n",
             info.name,
             info.frames,
             info.vehicle_tracks,
             count(&paper, i),
             count(&loose, i),
+            window_frames(std::slice::from_ref(&data.scenes[i]), &EpisodeFilter::LOOSE, &GridSpec::PAPER),
             info.map.clone().unwrap_or_else(|| "none".into()),
             g,
             w,
@@ -232,11 +242,12 @@ pub fn summary_table(data: &KittiDataset) -> String {
     }
     let with_map = data.scenes.iter().filter(|s| s.has_channel(StaticChannel::Road)).count();
     out += &format!(
-        "\n{} scenes ({} with a road/obstacle map); trajectories kept: {} by the paper filter (>= 6 s), {} by the loose filter (>= 3 s).\n",
+        "\n{} scenes ({} with a road/obstacle map); trajectories kept: {} by the paper filter (>= 6 s), {} by the loose filter (>= 3 s); {}.\n",
         data.scenes.len(),
         with_map,
         paper.len(),
-        loose.len()
+        loose.len(),
+        training_frames_text(&data.scenes)
     );
     out += "Lane channel: empty on all real KITTI grids (the data has no lane markings).\n";
     out += "Residuals: distance between matched positions after mapping the tracking pose frame onto the raw drive (global similarity vs per-frame windowed fit).\n";
@@ -253,13 +264,17 @@ fn scene_row(s: &Scene) -> serde_json::Value {
         "handedness": s.handedness,
         "vehicle_tracks": s.tracks().iter().filter(|t| t.class.is_vehicle()).count(),
         "trajectories_paper_filter": paper,
+        "trajectories_loose_filter": select_episodes(std::slice::from_ref(s), &EpisodeFilter::LOOSE, &GridSpec::PAPER).len(),
+        "training_vehicle_frames": window_frames(std::slice::from_ref(s), &EpisodeFilter::LOOSE, &GridSpec::PAPER),
     })
 }
 
 /// The summary table of a synthetic dataset.
 pub fn synthetic_table(name: &str, scenes: &[Scene]) -> String {
-    let mut out =
-        format!("{name}\n{:<40} {:>6} {:>5} {:>8} {:>6} {:>6}\n", "scene", "frames", "Hz", "vehicles", ">=6s", ">=3s");
+    let mut out = format!(
+        "{name}\n{:<40} {:>6} {:>5} {:>8} {:>6} {:>6} {:>10}\n",
+        "scene", "frames", "Hz", "vehicles", ">=6s", ">=3s", "train-frms"
+    );
     let (mut paper_all, mut loose_all) = (0, 0);
     for s in scenes {
         let one = std::slice::from_ref(s);
@@ -267,20 +282,31 @@ pub fn synthetic_table(name: &str, scenes: &[Scene]) -> String {
         let loose = select_episodes(one, &EpisodeFilter::LOOSE, &GridSpec::PAPER).len();
         (paper_all, loose_all) = (paper_all + paper, loose_all + loose);
         out += &format!(
-            "{:<40} {:>6} {:>5} {:>8} {:>6} {:>6}\n",
+            "{:<40} {:>6} {:>5} {:>8} {:>6} {:>6} {:>10}\n",
             s.provenance.sequence,
             s.frames.len(),
             infer_sim::synth::scenes::fmt_rate(s.frame_rate),
             s.tracks().iter().filter(|t| t.class.is_vehicle()).count(),
             paper,
-            loose
+            loose,
+            window_frames(one, &EpisodeFilter::LOOSE, &GridSpec::PAPER)
         );
     }
     out += &format!(
-        "\n{} scenes; trajectories kept: {paper_all} by the paper filter (>= 6 s), {loose_all} by the loose filter (>= 3 s).\n",
-        scenes.len()
+        "\n{} scenes, {} frames; trajectories kept: {paper_all} by the paper filter (>= 6 s), {loose_all} by the loose filter (>= 3 s); {}.\n",
+        scenes.len(),
+        scenes.iter().map(|s| s.frames.len()).sum::<usize>(),
+        training_frames_text(scenes)
     );
     out
+}
+
+/// The footer's measure of training material (see [`window_frames`]).
+fn training_frames_text(scenes: &[Scene]) -> String {
+    format!(
+        "{} vehicle-frames in windows of >= 3 s inside the grid (train-frms: what training windows are cut from)",
+        window_frames(scenes, &EpisodeFilter::LOOSE, &GridSpec::PAPER)
+    )
 }
 
 fn render(

@@ -158,6 +158,11 @@ pub struct DataArgs {
 }
 
 impl DataArgs {
+    /// `data` read with `like`'s KITTI options (another dataset named beside --data).
+    pub fn named(data: &str, like: &DataArgs) -> DataArgs {
+        DataArgs { data: data.to_string(), ..like.clone() }
+    }
+
     /// Whether the KITTI folder is meant.
     pub fn is_kitti(&self) -> bool {
         self.data == "kitti"

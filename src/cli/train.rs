@@ -7,11 +7,12 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_experiment::training::{
-    ModelFlag, Recipe as LibRecipe, RecipeDefaults, fine_tune_model, loss_for, start_fresh, training_split,
+    ModelFlag, Recipe as LibRecipe, RecipeDefaults, fine_tune_model, loss_for, mix_training, start_fresh,
+    training_split,
 };
 use infer_model::checkpoint;
 use infer_model::config::ChannelSet;
-use infer_model::training::{DataRecord, Event};
+use infer_model::training::{DataRecord, Event, MixRecord};
 use infer_model::{
     AugmentConfig, Feedback, InferNetConfig, MapKind, ModelConfig, PriorConfig, Trainer, TrainingConfig, TrainingData,
     Upsampling,
@@ -178,6 +179,18 @@ pub struct TrainArgs {
     out: PathBuf,
     #[command(flatten)]
     data: DataArgs,
+    /// Mix another dataset into the training windows (repeatable): `DIR` or `DIR:WEIGHT`, a
+    /// folder made by `infer generate` or `infer data import`. Every run of its vehicles passing
+    /// --train-filter trains, windowed as --window-stride-s; none of it validates or is scored
+    /// (validation and the held-out fold stay on --data). WEIGHT (default 1) is how many times
+    /// per epoch each of its windows is used: `2` twice, `0.5` a seeded half. Example:
+    /// `--mix data/pretraining/grid-rht-10hz-rays:0.5`.
+    #[arg(long, value_name = "DIR[:WEIGHT]")]
+    mix: Vec<String>,
+    /// How many times per epoch each of --data's own training windows is used beside a --mix
+    /// (as a mix's WEIGHT).
+    #[arg(long, value_name = "WEIGHT", default_value_t = 1.0)]
+    data_weight: f64,
     /// The set of defaults for the options marked "recipe".
     #[arg(long, value_enum, default_value_t = Recipe::MeanPosition)]
     recipe: Recipe,
@@ -345,6 +358,16 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
+    anyhow::ensure!(
+        !args.resume || args.mix.is_empty(),
+        "--resume takes its mix from the run's config.json; leave out --mix"
+    );
+    anyhow::ensure!(
+        args.data_weight.is_finite() && args.data_weight > 0.0,
+        "--data-weight must be a positive number of uses per epoch, got {}",
+        args.data_weight
+    );
+    let flagged_mix: Vec<(String, f64)> = args.mix.iter().map(|m| parse_mix(m)).collect::<anyhow::Result<_>>()?;
     let mut devices = args.device.devices(args.devices)?;
     let device = devices.remove(0);
     let (scenes, dataset) = args.data.load()?;
@@ -377,11 +400,47 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     );
     let (train, val) = training_split(&scenes, &rec)?;
     let (val_fold, test_fold) = (rec.val_fold, rec.test_fold);
+    // The mixed datasets: from the flags on a fresh run, from the config on a resumed one.
+    let planned: Vec<(String, f64)> =
+        if args.resume { rec.mix.iter().map(|m| (m.path.clone(), m.weight)).collect() } else { flagged_mix };
+    let mut mixes = Vec::new();
+    let mut labels = Vec::new();
+    for (path, weight) in &planned {
+        let (mix_scenes, label) = DataArgs::named(path, &args.data).load().with_context(|| format!("--mix {path}"))?;
+        if let Some(m) = rec.mix.iter().find(|m| &m.path == path).filter(|_| args.resume) {
+            anyhow::ensure!(
+                m.dataset == label,
+                "--mix {path}: the run was trained on {}, the folder now holds {label}",
+                m.dataset
+            );
+        }
+        mixes.push((mix_scenes, *weight));
+        labels.push(label);
+    }
+    let mixed = mix_training(scenes, train, &rec, mixes)?;
     if !args.resume {
         let d = trainer.config.data.as_mut().expect("set by config()");
-        (d.train_tracks, d.val_tracks) = (train.len(), val.len());
+        (d.train_tracks, d.val_tracks) = (mixed.train.len(), val.len());
+        d.mix = planned
+            .iter()
+            .zip(&labels)
+            .zip(&mixed.contributed[1..])
+            .map(|(((path, weight), dataset), n)| MixRecord {
+                path: path.clone(),
+                dataset: dataset.clone(),
+                weight: *weight,
+                train_tracks: *n,
+            })
+            .collect();
     }
     let cfg = &trainer.config;
+    if !planned.is_empty() {
+        eprintln!("training windows: {} of {dataset} (weight {})", mixed.contributed[0], rec.weight);
+        for (((path, weight), label), n) in planned.iter().zip(&labels).zip(&mixed.contributed[1..]) {
+            eprintln!("  + {n} of {label} ({path}, weight {weight})");
+        }
+    }
+    let (scenes, train) = (mixed.scenes, mixed.train);
     eprintln!(
         "training {} on {} windows of {} vehicles (validation: {} tracks of {}; {} held out), grid {}x{} @ {} m, batch {}{}, {}",
         cfg.model.net.architecture.name(),
@@ -448,6 +507,20 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
 }
 
 /// `1 epoch`, `2 epochs`.
+/// `DIR` or `DIR:WEIGHT` of `--mix` (a trailing `:number` is the weight).
+fn parse_mix(value: &str) -> anyhow::Result<(String, f64)> {
+    let (path, weight) = match value.rsplit_once(':') {
+        Some((p, w)) if w.parse::<f64>().is_ok() => (p, w.parse::<f64>().unwrap_or(1.0)),
+        _ => (value, 1.0),
+    };
+    anyhow::ensure!(
+        weight.is_finite() && weight > 0.0,
+        "--mix {value}: the weight must be a positive number of uses per epoch"
+    );
+    anyhow::ensure!(!path.is_empty() && path != "kitti", "--mix {value}: name a dataset folder (KITTI is --data)");
+    Ok((path.to_string(), weight))
+}
+
 pub fn plural(n: usize, noun: &str) -> String {
     if n == 1 { format!("1 {noun}") } else { format!("{n} {noun}s") }
 }
@@ -573,5 +646,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
             window_stride_s: (stride > 0.0).then_some(stride),
             train_tracks: 0,
             val_tracks: 0,
+            weight: args.data_weight,
+            mix: Vec::new(),
         })))
 }
