@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The 5-fold result of the best recipe (`infer train`'s defaults): one network per held-out
+# The 5-fold result of the mean-position recipe at 64 x 64 cells of 2 m (`--recipe
+# mean-position-64`; the default recipe is the same at 128 x 1 m): one network per held-out
 # fold k (validated on fold k+1 mod 5, trained on the other three), each scored on its own
 # held-out fold, the predictions pooled over the five folds, and the pool compared track by
 # track with constant velocity and the copy solution (100 tracks instead of fold 0's 20), under
@@ -18,7 +19,7 @@ for k in 0 1 2 3 4; do
   else
     run="$OUT/fold-$k"
     if [ -e "$run/last" ]; then "$INFER" train --out "$run" --resume
-    else "$INFER" train --out "$run" --test-fold "$k" --val-fold $(((k + 1) % 5)); fi
+    else "$INFER" train --out "$run" --recipe mean-position-64 --test-fold "$k" --val-fold $(((k + 1) % 5)); fi
     ckpt="$run/best"
   fi
   for protocol in paper strict; do

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The committed KITTI checkpoints and every table of their model cards: the best network
-# (the mean-position recipe, `infer train`'s default), the cv-prior network, the paper's network
+# (the mean-position recipe, `infer train`'s default, 128 x 128 cells of 1 m), the same at
+# 64 x 64 x 2 m (`--recipe mean-position-64`), the cv-prior network, the paper's network
 # trained the way that works here (`--recipe paper-network`) and the official training
-# (`--recipe paper`), all 64 x 64 cells of 2 m, validation fold 1,
+# (`--recipe paper`), the last three at 64 x 64 cells of 2 m, validation fold 1,
 # fold 0 held out; then each scored on fold 0 under both protocols, compared track by track
 # with constant velocity and the copy solution, and diagnosed (per-step curves, rollout strips).
 # Training is long on 2 cores (see the model cards for the measured times); a run that is
@@ -18,10 +19,11 @@ train() { # name, flags...
   if [ -e "$OUT/$name/last" ]; then "$INFER" train --out "$OUT/$name" --resume; else "$INFER" train --out "$OUT/$name" "$@"; fi
 }
 train mean-position
+train mean-position-64 --recipe mean-position-64
 train cv-prior --recipe cv-prior
 train paper-network --recipe paper-network
 train paper --recipe paper --epochs 8 --curriculum-epochs 3
-for name in mean-position cv-prior paper-network paper; do
+for name in mean-position mean-position-64 cv-prior paper-network paper; do
   ckpt="$OUT/$name/best"
   for protocol in paper strict; do
     "$INFER" eval --model "$ckpt" --only-fold 0 --protocol "$protocol" \

@@ -16,10 +16,13 @@ use infer_sim::{AgentId, GridSpec, Scene};
 /// A named set of training defaults: the recipes whose checkpoints are committed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Recipe {
-    /// The best network here (`models/infer-skip-mean-position-kitti-64`): prior channels
+    /// The best network here (`models/infer-skip-mean-position-kitti-128`): prior channels
     /// without a log-prior, the aligned decoder, the soft-argmax position, every run of at
-    /// least 3 s.
+    /// least 3 s, on 128 x 128 cells of 1 m.
     MeanPosition,
+    /// The same at 64 x 64 cells of 2 m, four times faster (`models/infer-skip-mean-position-kitti-64`,
+    /// the network CI gates and the demo shows).
+    MeanPosition64,
     /// The paper's network (its five channels, transposed-convolution decoder) trained the way
     /// that works here (`models/infer-skip-paper-network-kitti-64`).
     PaperNetwork,
@@ -78,6 +81,12 @@ impl Recipe {
     pub fn defaults(self) -> RecipeDefaults {
         match self {
             Recipe::MeanPosition => RecipeDefaults {
+                grid_size: 128,
+                resolution: 1.0,
+                target_sigma: 1.0,
+                ..Recipe::MeanPosition64.defaults()
+            },
+            Recipe::MeanPosition64 => RecipeDefaults {
                 prior_gain: 0.0,
                 mean_position: true,
                 upsampling: Upsampling::NearestConv,
@@ -91,7 +100,7 @@ impl Recipe {
                 turn_channel: false,
                 upsampling: Upsampling::Transposed,
                 epochs: 9,
-                ..Recipe::MeanPosition.defaults()
+                ..Recipe::MeanPosition64.defaults()
             },
             Recipe::CvPrior => RecipeDefaults {
                 grid_size: 64,
@@ -493,6 +502,10 @@ mod tests {
     fn the_default_recipe_is_the_best_networks() {
         let d = Recipe::MeanPosition.defaults();
         assert!(d.mean_position && d.prior && d.prior_gain == 0.0 && d.upsampling == Upsampling::NearestConv);
+        assert_eq!((d.grid_size, d.resolution, d.target_sigma), (128, 1.0, 1.0), "1 m cells, the same 128 m view");
+        let fast = Recipe::MeanPosition64.defaults();
+        assert_eq!(RecipeDefaults { grid_size: 128, resolution: 1.0, target_sigma: 1.0, ..fast }, d);
+        assert_eq!(Recipe::PaperNetwork.defaults().grid_size, 64);
         let m = ModelConfig::new(InferNetConfig::new(infer_model::Architecture::InferSkip))
             .with_map(Some(MapKind::Logits))
             .with_soft_argmax(Some(true));

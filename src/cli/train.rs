@@ -48,16 +48,20 @@ impl From<ArchArg> for infer_model::Architecture {
 /// unless given.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Recipe {
-    /// The best network here (`models/infer-skip-mean-position-kitti-64`): INFER-Skip reading
+    /// The best network here (`models/infer-skip-mean-position-kitti-128`): INFER-Skip reading
     /// the constant-velocity and constant-turn-rate positions and the observed track as three
     /// extra channels drawn in each output's own view (no log-prior on the output), a decoder
     /// that upsamples by nearest-neighbour doubling then a 3x3 convolution (aligned with the
     /// input grid), the spatial softmax's expected position as the prediction, trained by its
     /// distance to the truth plus 0.1 times the cross-entropy, a clean Gaussian at it fed back,
     /// rollout from the first epoch, every run of at least 3 s of the training folds (windows
-    /// every 4 s), mirror augmentation; batch 4, lr 1e-3, 3 epochs (about 10 minutes each on 2
-    /// cores), the first 15 observed steps warm-up only.
+    /// every 4 s), mirror augmentation; 128 x 128 cells of 1 m (Gaussians of 1 m), batch 4,
+    /// lr 1e-3, 3 epochs (about 25-30 minutes each on 2 cores), the first 15 observed steps
+    /// warm-up only.
     MeanPosition,
+    /// mean-position at 64 x 64 cells of 2 m (Gaussians of 2 m), about 10 minutes an epoch
+    /// (`models/infer-skip-mean-position-kitti-64`, the network CI gates and the demo shows).
+    MeanPosition64,
     /// INFER-Skip reading the constant-velocity and constant-turn-rate
     /// positions and the observed track as three extra channels (drawn in each output's own
     /// view), the constant-velocity log-prior added to its output (zero-initialised
@@ -87,6 +91,7 @@ impl Recipe {
     fn defaults(self) -> RecipeDefaults {
         match self {
             Recipe::MeanPosition => LibRecipe::MeanPosition,
+            Recipe::MeanPosition64 => LibRecipe::MeanPosition64,
             Recipe::PaperNetwork => LibRecipe::PaperNetwork,
             Recipe::CvPrior => LibRecipe::CvPrior,
             Recipe::Paper => LibRecipe::Paper,
@@ -197,8 +202,8 @@ pub struct TrainArgs {
     /// Network [default: infer-skip].
     #[arg(long, value_enum)]
     architecture: Option<ArchArg>,
-    /// Recipe: input grid cells per side (multiple of 8). 256 is the paper's; both recipes use
-    /// 64 (x 2 m: the paper's 128 m x 128 m), what a 2-core CPU trains in under an hour.
+    /// Recipe: input grid cells per side (multiple of 8). 256 is the paper's (x 0.5 m);
+    /// mean-position uses 128 x 1 m, the others 64 x 2 m: the same 128 m x 128 m view.
     #[arg(long)]
     grid_size: Option<usize>,
     /// Recipe: metres per cell.
