@@ -171,8 +171,19 @@ fn forward_interrupts() {
         for pgid in WORKER_GROUPS.lock().map(|g| g.clone()).unwrap_or_default() {
             kill_group(pgid);
         }
-        std::process::exit(130);
+        exit_now(130);
     });
+}
+
+/// Ends the process with `code` at once. `std::process::exit` runs the C exit handlers and
+/// destructors (the allocator's among them) while the main thread and the workers' reader
+/// threads still run, which can crash the process, so that it reports a signal instead of 130
+/// (seen in CI, after the main thread had been made to wait); `_exit` skips them. Stderr is
+/// unbuffered, so no message is lost.
+#[allow(unsafe_code)]
+fn exit_now(code: i32) -> ! {
+    // SAFETY: `_exit` takes no pointers, touches no Rust state and never returns.
+    unsafe { libc::_exit(code) }
 }
 
 fn track_group(pgid: u32, running: bool) {
@@ -185,7 +196,7 @@ fn track_group(pgid: u32, running: bool) {
 }
 
 /// Sends SIGKILL to the process group `pgid` (a worker and the tools it started), through
-/// kill(1) since the crate has no unsafe code; a group that is gone is no error.
+/// kill(1) (no unsafe code beyond [`exit_now`]); a group that is gone is no error.
 fn kill_group(pgid: u32) {
     let _ = Command::new("kill")
         .args(["-KILL", "--", &format!("-{pgid}")])
