@@ -256,7 +256,10 @@ fn run_local(jobs: usize, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> any
             let Some(i) = queue.next() else { break };
             let t = &tasks[i];
             // Each worker leads its own process group, so stopping it stops the tools it
-            // started too.
+            // started too. The group list stays locked from before the spawn until the new
+            // group is in it, so an interrupt cannot fall between the two: the handler waits
+            // for the lock and then stops this worker as well.
+            let mut groups = WORKER_GROUPS.lock().unwrap_or_else(|e| e.into_inner());
             let spawned = Command::new(&t.program)
                 .args(&t.args)
                 .current_dir(&t.cwd)
@@ -266,6 +269,10 @@ fn run_local(jobs: usize, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> any
                 .process_group(0)
                 .spawn()
                 .with_context(|| format!("starting {}", t.program.display()));
+            if let Ok(c) = &spawned {
+                groups.push(c.id());
+            }
+            drop(groups);
             let mut child = match spawned {
                 Ok(c) => c,
                 Err(e) => {
@@ -273,7 +280,6 @@ fn run_local(jobs: usize, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> any
                     return Err(e);
                 }
             };
-            track_group(child.id(), true);
             let out = child.stdout.take().expect("piped");
             let stderr = drain(child.stderr.take().expect("piped"));
             let tx = tx.clone();
