@@ -185,10 +185,8 @@ fn a_killed_worker_stops_its_sumo_tools_cleans_up_and_says_so_in_one_line() {
     assert!(std::process::Command::new("kill").args(["-INT", &run.id().to_string()]).status().unwrap().success());
     let o = run.wait_with_output().unwrap();
     // Exit status 130, or ended by the SIGINT itself: a shell reports both as 130. A crash or
-    // any other signal fails, and so does a worker left running. (Known, not yet fixed: in
-    // fresh-clone runs of the whole suite the run has been ended by the SIGINT itself, as if its
-    // handler were not installed, and its worker and SUMO tools were left running; the
-    // status and stderr are printed to find out why.)
+    // any other signal fails, and so does a worker left running (seen in fresh-clone runs
+    // before the executor kept its group list locked across each spawn).
     use std::os::unix::process::ExitStatusExt;
     assert!(o.status.code() == Some(130) || o.status.signal() == Some(2), "{:?}: {}", o.status, stderr(&o));
     std::thread::sleep(std::time::Duration::from_millis(200));
