@@ -186,12 +186,10 @@ fn exit_now(code: i32) -> ! {
     unsafe { libc::_exit(code) }
 }
 
-fn track_group(pgid: u32, running: bool) {
+/// Drops a finished worker's group from the list (groups are added where they are spawned).
+fn untrack_group(pgid: u32) {
     if let Ok(mut g) = WORKER_GROUPS.lock() {
         g.retain(|p| *p != pgid);
-        if running {
-            g.push(pgid);
-        }
     }
 }
 
@@ -248,7 +246,7 @@ fn run_local(jobs: usize, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> any
             // The worker itself directly too, so the wait cannot hang without kill(1).
             let _ = r.child.kill();
             let _ = r.child.wait();
-            track_group(r.child.id(), false);
+            untrack_group(r.child.id());
         }
     };
     loop {
@@ -301,7 +299,7 @@ fn run_local(jobs: usize, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> any
                 let slot = running.iter().position(|r| r.task == i).expect("a running task");
                 let mut r = running.remove(slot);
                 let status = r.child.wait().context("waiting for a worker")?;
-                track_group(r.child.id(), false);
+                untrack_group(r.child.id());
                 let stderr = r.stderr.join().unwrap_or_default();
                 if status.success() {
                     on_event(Event::Done(i))

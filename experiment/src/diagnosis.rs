@@ -9,10 +9,15 @@ use infer_sim::Scene;
 
 /// Mean top-1 error per future step over the tracks that reach it.
 pub fn per_step(errors: &[TrackErrors]) -> Vec<f64> {
-    let n = errors.iter().map(|e| e.top1.len()).max().unwrap_or(0);
+    mean_per_step(errors.iter().map(|e| e.top1.as_slice()))
+}
+
+/// Mean at every step index over the series that reach it (series of per-step errors).
+pub fn mean_per_step<'a>(series: impl Iterator<Item = &'a [f64]> + Clone) -> Vec<f64> {
+    let n = series.clone().map(<[f64]>::len).max().unwrap_or(0);
     (0..n)
         .map(|k| {
-            let v: Vec<f64> = errors.iter().filter_map(|e| e.top1.get(k).copied()).collect();
+            let v: Vec<f64> = series.clone().filter_map(|e| e.get(k).copied()).collect();
             v.iter().sum::<f64>() / v.len() as f64
         })
         .collect()

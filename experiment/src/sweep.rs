@@ -219,13 +219,7 @@ pub struct StepCurve {
 impl StepCurve {
     /// The curve of a cell's per-track results.
     pub fn of(tracks: &[infer_eval::TrackResult]) -> Self {
-        let n = tracks.iter().map(|t| t.step_errors_m.len()).max().unwrap_or(0);
-        let mean_error_m = (0..n)
-            .map(|k| {
-                let v: Vec<f64> = tracks.iter().filter_map(|t| t.step_errors_m.get(k).copied()).collect();
-                v.iter().sum::<f64>() / v.len() as f64
-            })
-            .collect();
+        let mean_error_m = crate::diagnosis::mean_per_step(tracks.iter().map(|t| t.step_errors_m.as_slice()));
         StepCurve { frame_rate: tracks.first().map_or(0.0, |t| t.frame_rate), mean_error_m }
     }
 }
