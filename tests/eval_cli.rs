@@ -74,6 +74,9 @@ fn sequence_folds_and_bad_requests() {
         assert_eq!(o.status.code(), Some(2), "{args:?}");
         assert!(stderr(&o).contains("must be at least 1"), "{}", stderr(&o));
     }
+    // An output option of one model's eval must not be accepted and then silently not written.
+    let o = infer(&["compare", "cv", "frozen", "--kitti-root", KITTI, "--per-track", "x.csv"]);
+    assert!(!o.status.success() && stderr(&o).contains("does not take --per-track"), "{}", stderr(&o));
     let o = infer(&["generate", "scenarios/none.toml", "--out", "x", "--jobs", "0"]);
     assert!(o.status.code() == Some(2) && stderr(&o).contains("--jobs <JOBS>"), "{}", stderr(&o));
     let o = infer(&["eval", "--data", "shards/", "--kitti-root", KITTI]);

@@ -158,6 +158,47 @@ fn a_bad_sweep_file_names_the_file_and_the_problem() {
     assert!(stderr(&o).contains("`bootstrap`: must be at least 1"), "{}", stderr(&o));
 }
 
+#[test]
+fn a_model_of_several_seeds_is_one_row_of_their_average_and_compare_pairs_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = write_fixture(&dir.path().join("kitti"), 80);
+    let models = concat!(env!("CARGO_MANIFEST_DIR"), "/models");
+    // Two networks of one architecture stand in for two training seeds.
+    let seeds = format!("[\"{models}/infer-skip-mean-position-kitti-64\", \"{models}/infer-skip-cv-prior-kitti-64\"]");
+    let body = |seeds: &str| {
+        format!(
+            "name = \"s\"\nbootstrap = 20\nfilter = \"loose\"\nfolds = 2\nkitti_root = \"{}\"\n\
+             [[model]]\nname = \"cv\"\nbaseline = \"cv\"\n[[model]]\nname = \"net\"\ncheckpoints = {seeds}\n\
+             [[test_set]]\nname = \"kitti\"\ndata = \"kitti\"\n[[compare]]\nmodel = \"net\"\nagainst = \"cv\"\n",
+            root.display()
+        )
+    };
+    let file = dir.path().join("s.toml");
+    std::fs::write(&file, body(&seeds)).unwrap();
+    let out = dir.path().join("out");
+    let o = infer(&["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("2 rows from 3 cells (3 computed, 0 cached)"), "{}", stdout(&o));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let net = &r["cells"][1];
+    assert_eq!(net["cell"]["model"], "net");
+    let h = &net["horizons"][0];
+    let seeds_ade: Vec<f64> = h["seeds"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(seeds_ade.len(), 2, "{h}");
+    let mean = (seeds_ade[0] + seeds_ade[1]) / 2.0;
+    assert!((h["ade"].as_f64().unwrap() - mean).abs() < 1e-9, "the row is the seeds' average: {h}");
+    let compared: Vec<&serde_json::Value> =
+        r["verdicts"].as_array().unwrap().iter().filter(|v| v["question"] == "models").collect();
+    assert_eq!(compared.len(), 4, "net against cv at each horizon: {}", r["verdicts"]);
+    assert!(std::fs::read_to_string(out.join("results.md")).unwrap().contains("2 seeds"));
+    // One network listed twice is not two seeds.
+    let twice = format!("[\"{models}/infer-skip-cv-prior-kitti-64\", \"{models}/infer-skip-cv-prior-kitti-64\"]");
+    std::fs::write(&file, body(&twice)).unwrap();
+    let o = infer(&["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(stderr(&o).contains("model net: `checkpoints` 1 and 2 are the same network"), "{}", stderr(&o));
+}
+
 /// Chromium's flags for a headless run on a closed network (no background connections).
 const CHROMIUM_FLAGS: [&str; 8] = [
     "--headless",

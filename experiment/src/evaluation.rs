@@ -196,6 +196,7 @@ impl TestData {
             observed = observed.map(|o| d.apply(&o)).transpose()?;
             name += &format!(" as {}", d.name());
         }
+        let mapped = scenes.iter().map(|s| s.has_channel(StaticChannel::Road)).collect();
         if !self.drop.is_empty() {
             let strip = |s: &mut Scene| strip_layers(s, &self.drop);
             scenes.iter_mut().for_each(strip);
@@ -205,7 +206,7 @@ impl TestData {
             let names: Vec<&str> = self.drop.iter().map(|c| layer_name(*c)).collect();
             name += &format!(" without {}", names.join(", "));
         }
-        Ok(LoadedScenes { scenes, name, fold_reference, observed })
+        Ok(LoadedScenes { scenes, name, fold_reference, observed, mapped })
     }
 }
 
@@ -256,6 +257,16 @@ pub struct LoadedScenes {
     pub fold_reference: Option<Vec<Scene>>,
     /// What the predictor observes instead of `scenes` (detections, noise), transformed like them.
     pub observed: Option<Vec<Scene>>,
+    /// Whether each scene had a road map before any layer was dropped (empty: read the scenes),
+    /// for [`Scoring::mapped_only`].
+    pub mapped: Vec<bool>,
+}
+
+impl LoadedScenes {
+    /// Whether scene `i` has a road map as recorded (a test-time `drop` does not change it).
+    pub fn is_mapped(&self, i: usize) -> bool {
+        self.mapped.get(i).copied().unwrap_or_else(|| self.scenes[i].has_channel(StaticChannel::Road))
+    }
 }
 
 /// Keeps the scenes at `rate` (and their observed copies), or refuses a dataset whose scenes
@@ -304,6 +315,10 @@ pub struct Scoring {
     pub fold_seed: u64,
     /// Score only this fold (a checkpoint's held-out fold).
     pub only_fold: Option<usize>,
+    /// Score only the tracks of scenes with a road map (KITTI's sequences with a map; every
+    /// synthetic scene has one): where a static layer can matter at all. Folds are assigned
+    /// before this selection, so they stay the same vehicles.
+    pub mapped_only: bool,
     /// Protocol, K, bootstrap.
     pub suite: SuiteConfig,
 }
@@ -329,6 +344,13 @@ impl Scoring {
             episodes = episodes.into_iter().zip(&keep).filter(|(_, k)| **k).map(|(e, _)| e).collect();
             folds.retain(|f| *f == only);
         }
+        if self.mapped_only {
+            let keep: Vec<bool> = episodes.iter().map(|e| loaded.is_mapped(e.scene)).collect();
+            let mut k = keep.iter();
+            episodes.retain(|_| *k.next().unwrap());
+            let mut k = keep.iter();
+            folds.retain(|_| *k.next().unwrap());
+        }
         Ok((episodes, folds))
     }
 
@@ -337,6 +359,9 @@ impl Scoring {
         let mut dataset = dataset.to_string();
         if let Some(f) = self.only_fold {
             dataset += &format!(", fold {f} only");
+        }
+        if self.mapped_only {
+            dataset += ", mapped scenes only";
         }
         DataDescription {
             dataset,
@@ -559,7 +584,15 @@ mod tests {
     fn scoring(folds: usize, only_fold: Option<usize>) -> Scoring {
         let mut suite = SuiteConfig::new(Protocol::Strict);
         suite.bootstrap = 20;
-        Scoring { filter: EpisodeFilter::PAPER, split: SplitKind::Trajectories, folds, fold_seed: 0, only_fold, suite }
+        Scoring {
+            filter: EpisodeFilter::PAPER,
+            split: SplitKind::Trajectories,
+            folds,
+            fold_seed: 0,
+            only_fold,
+            mapped_only: false,
+            suite,
+        }
     }
 
     fn test_data() -> TestData {
@@ -613,6 +646,25 @@ mod tests {
         }
         let e = scoring(3, Some(3)).episodes(&plain).unwrap_err().to_string();
         assert!(e.contains("--only-fold 3 must be below --folds 3"), "{e}");
+    }
+
+    #[test]
+    fn mapped_only_keeps_the_mapped_scenes_tracks_in_their_folds_whatever_is_dropped() {
+        let mut s: Vec<Scene> = (0..4).map(|i| scene(&format!("s{i}"), 10.0, 3)).collect();
+        s[1].map.clear();
+        s[3].map.clear();
+        let all = scoring(3, None).episodes(&test_data().apply(s.clone(), "d".into(), None).unwrap()).unwrap();
+        let mapped = Scoring { mapped_only: true, ..scoring(3, None) };
+        let expected: Vec<(usize, usize)> =
+            all.0.iter().zip(&all.1).filter(|(e, _)| e.scene % 2 == 0).map(|(e, f)| (e.scene, *f)).collect();
+        assert!(!expected.is_empty() && expected.len() < all.0.len());
+        for drop in [vec![], vec![StaticChannel::Road]] {
+            let l = TestData { drop, ..test_data() }.apply(s.clone(), "d".into(), None).unwrap();
+            let (episodes, folds) = mapped.episodes(&l).unwrap();
+            let got: Vec<(usize, usize)> = episodes.iter().map(|e| e.scene).zip(folds).collect();
+            assert_eq!(got, expected, "the mapped scenes' tracks, each in the fold it has without the selection");
+        }
+        assert_eq!(mapped.description("d").dataset, "d, mapped scenes only");
     }
 
     #[test]

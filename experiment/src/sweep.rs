@@ -25,9 +25,14 @@ pub struct SweepFile {
     /// `paper` or `loose`.
     #[serde(default = "paper")]
     pub filter: String,
-    /// Folds of the trajectory split.
+    /// Folds.
     #[serde(default = "five")]
     pub folds: usize,
+    /// `trajectories` (the paper's split) or `sequences` (each sequence in one fold: the
+    /// held-out fold is unseen streets); a checkpoint must be scored with the split it was
+    /// trained with.
+    #[serde(default = "trajectories")]
+    pub split: String,
     /// Score only this fold (a checkpoint's held-out fold).
     pub only_fold: Option<usize>,
     /// Seed of the fold assignment of every cell.
@@ -51,10 +56,16 @@ pub struct SweepFile {
     /// Perturbation axes.
     #[serde(default)]
     pub axes: Axes,
+    /// Models compared with each other, paired on every setting both were scored on.
+    #[serde(default, rename = "compare")]
+    pub comparisons: Vec<crate::verdicts::Comparison>,
 }
 
 fn paper() -> String {
     "paper".into()
+}
+fn trajectories() -> String {
+    "trajectories".into()
 }
 fn five() -> usize {
     5
@@ -76,6 +87,11 @@ pub struct ModelEntry {
     pub baseline: Option<String>,
     /// Checkpoint folder (config.json + model.bpk).
     pub checkpoint: Option<PathBuf>,
+    /// One checkpoint per training seed of the same recipe, instead of `checkpoint`: each is
+    /// scored on every cell, and the model's row is their average per track, with each seed's
+    /// ADE beside it (the spread over seeds next to the bootstrap interval over tracks).
+    #[serde(default)]
+    pub checkpoints: Vec<PathBuf>,
     /// The domain it was trained on (`rht`, `lht`, `10hz`, or several words: `rht 10hz`): the
     /// transfer matrix's row label and the test setting its ratios are taken against.
     #[serde(default = "any_domain")]
@@ -94,6 +110,9 @@ pub struct TestSet {
     pub name: String,
     /// `kitti` or a synthetic dataset folder.
     pub data: String,
+    /// Score only the tracks of scenes with a road map (`infer eval --mapped-only`).
+    #[serde(default)]
+    pub mapped_only: bool,
 }
 
 /// Perturbation axes; every combination is a cell.
@@ -151,7 +170,11 @@ pub struct Cell {
     /// What the predictor observed (`labels`, `detections`, `noise-0.3`).
     #[serde(default = "labelled")]
     pub inputs: String,
-    /// The `infer eval` arguments.
+    /// Which of the model's `checkpoints` (seeds) this cell scores; `None` for a model of one
+    /// network, and for the seed average the results report.
+    #[serde(default)]
+    pub seed: Option<usize>,
+    /// The `infer eval` arguments (of the first seed, for a seed average).
     pub args: Vec<String>,
     /// Hash of everything the result depends on.
     pub key: String,
@@ -185,6 +208,29 @@ pub struct CellHorizon {
     pub ade: f64,
     /// 95% interval.
     pub ci: (f64, f64),
+    /// Each training seed's own ADE, for a model of several seeds (empty for one network).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub seeds: Vec<f64>,
+}
+
+impl CellHorizon {
+    /// The lowest and highest ADE over the training seeds, when there are several.
+    pub fn seed_range(&self) -> Option<(f64, f64)> {
+        let lo = self.seeds.iter().copied().reduce(f64::min)?;
+        Some((lo, self.seeds.iter().copied().fold(lo, f64::max)))
+    }
+
+    /// `0.94 [0.54, 1.51] (20)`, with `, 3 seeds 0.92-0.96` for a seed average: the table text.
+    pub fn text(&self) -> String {
+        if self.n == 0 {
+            return "-".into();
+        }
+        let seeds = match self.seed_range() {
+            Some((lo, hi)) => format!(", {} seeds {lo:.2}-{hi:.2}", self.seeds.len()),
+            None => String::new(),
+        };
+        format!("{:.2} [{:.2}, {:.2}] ({}{seeds})", self.ade, self.ci.0, self.ci.1, self.n)
+    }
 }
 
 /// A cell with its result.
@@ -265,8 +311,12 @@ pub struct SweepResults {
 pub struct SweepMeta {
     /// Track filter: `paper` (at least 2 s observed and 4 s future) or `loose` (3 s in all).
     pub filter: String,
-    /// Folds of the trajectory split.
+    /// Folds.
     pub folds: usize,
+    /// What the folds split: `trajectories` or `sequences` (results written before it was
+    /// recorded were all by trajectories).
+    #[serde(default = "trajectories")]
+    pub split: String,
     /// The one fold scored, if not all.
     pub only_fold: Option<usize>,
     /// Bootstrap resamples of every interval, and their seed.
@@ -288,6 +338,7 @@ impl SweepMeta {
         SweepMeta {
             filter: sweep.filter.clone(),
             folds: sweep.folds,
+            split: sweep.split.clone(),
             only_fold: sweep.only_fold,
             bootstrap: sweep.bootstrap,
             bootstrap_seed: sweep.bootstrap_seed,
@@ -305,8 +356,8 @@ impl SweepMeta {
     pub fn line(&self) -> String {
         let data: Vec<String> = self.data.iter().map(|(n, d)| format!("{n} = {d}")).collect();
         let folds = match self.only_fold {
-            Some(f) => format!("fold {f} of {}", self.folds),
-            None => format!("all {} folds", self.folds),
+            Some(f) => format!("fold {f} of {} by {}", self.folds, self.split),
+            None => format!("all {} folds by {}", self.folds, self.split),
         };
         format!(
             "Data: {}; filter {}; {folds}; {} bootstrap resamples (seed {}); commit {}; made {} UTC.",
@@ -435,6 +486,11 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
         "`filter` = {:?}: paper or loose",
         sweep.filter
     );
+    anyhow::ensure!(
+        ["trajectories", "sequences"].contains(&sweep.split.as_str()),
+        "`split` = {:?}: trajectories or sequences",
+        sweep.split
+    );
     let opt = |v: &[String]| if v.is_empty() { vec![None] } else { v.iter().cloned().map(Some).collect() };
     let rates: Vec<Option<String>> = if sweep.axes.frame_rate_hz.is_empty() {
         vec![None]
@@ -459,37 +515,62 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
     let models = sweep
         .models
         .iter()
-        .map(|m| -> anyhow::Result<(&ModelEntry, Vec<String>, String)> {
-            let (args, hash) = match (&m.baseline, &m.checkpoint) {
-                (Some(b), None) => {
+        .map(|m| -> anyhow::Result<(&ModelEntry, Vec<Member>)> {
+            let checkpoint = |c: &PathBuf| -> anyhow::Result<(Vec<String>, String)> {
+                let dir = if c.is_absolute() { c.clone() } else { base.join(c) };
+                let cfg = std::fs::read(dir.join("config.json"))
+                    .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
+                let weights = std::fs::read(dir.join("model.bpk"))
+                    .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
+                // The architecture the checkpoint's typed config names (an unreadable or
+                // unknown one is an error naming the model, never a default).
+                let arch = infer_model::checkpoint::load_config(&dir)
+                    .with_context(|| format!("model {}", m.name))?
+                    .model
+                    .net
+                    .architecture
+                    .name()
+                    .to_string();
+                let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
+                Ok((args, sha256_hex(&[cfg, weights].concat())))
+            };
+            let members = match (&m.baseline, &m.checkpoint, m.checkpoints.as_slice()) {
+                (Some(b), None, []) => {
                     anyhow::ensure!(
                         ["cv", "ctrv", "markov", "frozen"].contains(&b.as_str()),
                         "model {}: baseline {b:?} is not cv, ctrv, markov or frozen",
                         m.name
                     );
-                    (vec!["--predictor".to_string(), b.clone()], b.clone())
+                    vec![(vec!["--predictor".to_string(), b.clone()], b.clone(), None)]
                 }
-                (None, Some(c)) => {
-                    let dir = if c.is_absolute() { c.clone() } else { base.join(c) };
-                    let cfg = std::fs::read(dir.join("config.json"))
-                        .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
-                    let weights = std::fs::read(dir.join("model.bpk"))
-                        .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
-                    // The architecture the checkpoint's typed config names (an unreadable or
-                    // unknown one is an error naming the model, never a default).
-                    let arch = infer_model::checkpoint::load_config(&dir)
-                        .with_context(|| format!("model {}", m.name))?
-                        .model
-                        .net
-                        .architecture
-                        .name()
-                        .to_string();
-                    let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
-                    (args, sha256_hex(&[cfg, weights].concat()))
+                (None, Some(c), []) => {
+                    let (args, hash) = checkpoint(c)?;
+                    vec![(args, hash, None)]
                 }
-                _ => bail!("model {}: give exactly one of `baseline` or `checkpoint`", m.name),
+                (None, None, seeds) if !seeds.is_empty() => {
+                    let members: Vec<_> = seeds
+                        .iter()
+                        .enumerate()
+                        .map(|(i, c)| checkpoint(c).map(|(args, hash)| (args, hash, Some(i))))
+                        .collect::<anyhow::Result<_>>()?;
+                    // The same weights twice would count one network as two seeds.
+                    for (i, (_, hash, _)) in members.iter().enumerate() {
+                        if let Some(j) = members[..i].iter().position(|(_, h, _)| h == hash) {
+                            bail!(
+                                "model {}: `checkpoints` {} and {} are the same network ({} and {})",
+                                m.name,
+                                j + 1,
+                                i + 1,
+                                seeds[j].display(),
+                                seeds[i].display()
+                            );
+                        }
+                    }
+                    members
+                }
+                _ => bail!("model {}: give exactly one of `baseline`, `checkpoint` or `checkpoints`", m.name),
             };
-            Ok((m, args, hash))
+            Ok((m, members))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     // Each test set's data arguments and content hash, once (the KITTI folder is read whole).
@@ -509,11 +590,17 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
                     .with_context(|| format!("test set {}: {} is not a dataset folder", t.name, dir.display()))?;
                 (vec!["--data".into(), dir.display().to_string()], sha256_hex(&manifest))
             };
+            let mut args = args;
+            if t.mapped_only {
+                args.push("--mapped-only".into());
+            }
             Ok((t, args, hash))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     let mut cells = Vec::new();
-    for (m, model_args, model_hash) in &models {
+    for (m, model_args, model_hash, seed) in
+        models.iter().flat_map(|(m, members)| members.iter().map(move |(a, h, s)| (m, a, h, *s)))
+    {
         for (t, data_args, data_hash) in &test_sets {
             for h in opt(&sweep.axes.handedness) {
                 for r in &rates {
@@ -524,6 +611,7 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
                             ("--protocol", sweep.protocol.clone()),
                             ("--filter", sweep.filter.clone()),
                             ("--folds", sweep.folds.to_string()),
+                            ("--split", sweep.split.clone()),
                             ("--fold-seed", sweep.fold_seed.to_string()),
                             ("--bootstrap-seed", sweep.bootstrap_seed.to_string()),
                             ("--bootstrap", sweep.bootstrap.to_string()),
@@ -554,6 +642,7 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
                             frame_rate: r.clone().unwrap_or_else(|| "as is".into()),
                             channels: c.clone(),
                             inputs: input.clone(),
+                            seed,
                             args,
                             key,
                         });
@@ -564,6 +653,10 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
     }
     Ok(cells)
 }
+
+/// One network (or baseline) of a model: its `infer eval` arguments, the hash of what it is,
+/// and which of the model's seeds it is.
+type Member = (Vec<String>, String, Option<usize>);
 
 /// What a sweep run reports as it goes.
 #[derive(Debug)]
@@ -590,6 +683,8 @@ pub struct SweepOutcome {
     pub results: SweepResults,
     /// `results.md`'s content.
     pub markdown: String,
+    /// Cells planned (one per seed of a model of several: more than the results' rows then).
+    pub cells: usize,
     /// Cells scored in this run.
     pub computed: usize,
 }
@@ -701,6 +796,7 @@ impl Sweep {
             result.tracks = tracks.tracks.into_iter().map(CellTrack::from).collect();
             results.push(result);
         }
+        let results = average_seeds(results, self.file.bootstrap, self.file.bootstrap_seed)?;
         let matrix = transfer_matrix(&results);
         let mut results = SweepResults {
             name: self.file.name.clone(),
@@ -711,11 +807,17 @@ impl Sweep {
             meta: Some(SweepMeta::of(&self.file, &self.base)),
         };
         results.verdicts = crate::verdicts::verdicts(&results, self.file.bootstrap, self.file.bootstrap_seed);
+        results.verdicts.extend(crate::verdicts::comparisons(
+            &results,
+            &self.file.comparisons,
+            self.file.bootstrap,
+            self.file.bootstrap_seed,
+        )?);
         let json = serde_json::to_string_pretty(&results).context("serialising the results")?;
         write_atomic(&out.join("results.json"), json.as_bytes())?;
         let markdown = to_markdown(&results);
         write_atomic(&out.join("results.md"), markdown.as_bytes())?;
-        Ok(SweepOutcome { results, markdown, computed: todo.len() })
+        Ok(SweepOutcome { results, markdown, cells: cells.len(), computed: todo.len() })
     }
 }
 
@@ -747,6 +849,7 @@ impl CellResult {
                 n: h.n_tracks as u64,
                 ade: h.ade.mean,
                 ci: (h.ade.ci_low, h.ade.ci_high),
+                seeds: Vec::new(),
             })
             .collect();
         CellResult {
@@ -758,6 +861,101 @@ impl CellResult {
             step_curve: StepCurve::default(),
         }
     }
+}
+
+/// One result per model and setting, in the planned order: the cells of a model's seeds
+/// (`checkpoints`) become their average.
+fn average_seeds(results: Vec<CellResult>, bootstrap: usize, seed: u64) -> anyhow::Result<Vec<CellResult>> {
+    let mut groups: Vec<Vec<CellResult>> = Vec::new();
+    for r in results {
+        let same = |g: &Vec<CellResult>| {
+            g[0].cell.seed.is_some() && g[0].cell.model == r.cell.model && g[0].cell.labels() == r.cell.labels()
+        };
+        match groups.iter_mut().find(|g| r.cell.seed.is_some() && same(g)) {
+            Some(g) => g.push(r),
+            None => groups.push(vec![r]),
+        }
+    }
+    groups
+        .into_iter()
+        .map(|g| {
+            if g[0].cell.seed.is_none() { Ok(g.into_iter().next().unwrap()) } else { seed_average(g, bootstrap, seed) }
+        })
+        .collect()
+}
+
+/// The seeds of one model on one setting as one result: each track's ADE is its mean over the
+/// seeds, so the interval is over tracks of the seed-averaged errors and the paired verdicts
+/// compare seed averages; each seed's own ADE stays beside it.
+fn seed_average(members: Vec<CellResult>, bootstrap: usize, seed: u64) -> anyhow::Result<CellResult> {
+    use rand::SeedableRng;
+    let first = &members[0];
+    let track_key = |t: &CellTrack| (t.sequence.clone(), t.vehicle, (t.start_s * 1e6).round() as i64);
+    for m in &members[1..] {
+        anyhow::ensure!(
+            m.tracks.len() == first.tracks.len()
+                && m.tracks.iter().map(track_key).eq(first.tracks.iter().map(track_key)),
+            "model {}: seed {} scored other tracks than seed 0 on {} ({}, {}, {}): the seeds' checkpoints must share their folds",
+            first.cell.model,
+            m.cell.seed.unwrap_or(0),
+            first.cell.test_set,
+            first.cell.handedness,
+            first.cell.frame_rate,
+            first.cell.channels
+        );
+    }
+    let n = members.len() as f64;
+    let tracks: Vec<CellTrack> = first
+        .tracks
+        .iter()
+        .enumerate()
+        .map(|(i, t)| CellTrack {
+            ade_m: (0..t.ade_m.len())
+                .map(|h| members.iter().map(|m| m.tracks[i].ade_m[h]).sum::<Option<f64>>().map(|s| s / n))
+                .collect(),
+            ..t.clone()
+        })
+        .collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let horizons = first
+        .horizons
+        .iter()
+        .enumerate()
+        .map(|(h, fh)| {
+            let values: Vec<f64> = tracks.iter().filter_map(|t| t.ade_m.get(h).copied().flatten()).collect();
+            let e = infer_eval::metrics::bootstrap_mean(&values, bootstrap, &mut rng);
+            CellHorizon {
+                horizon_s: fh.horizon_s,
+                n: values.len() as u64,
+                ade: e.mean,
+                ci: (e.ci_low, e.ci_high),
+                seeds: members.iter().map(|m| m.horizons[h].ade).collect(),
+            }
+        })
+        .collect();
+    let mut counts = first.step_errors.1.clone();
+    for m in &members[1..] {
+        for (c, x) in counts.iter_mut().zip(&m.step_errors.1) {
+            *c += x;
+        }
+    }
+    let steps = members.iter().map(|m| m.step_curve.mean_error_m.len()).min().unwrap_or(0);
+    let step_curve = StepCurve {
+        frame_rate: first.step_curve.frame_rate,
+        mean_error_m: (0..steps)
+            .map(|k| members.iter().map(|m| m.step_curve.mean_error_m[k]).sum::<f64>() / n)
+            .collect(),
+    };
+    let key = sha256_hex(members.iter().map(|m| m.cell.key.as_str()).collect::<Vec<_>>().join("|").as_bytes())[..24]
+        .to_string();
+    Ok(CellResult {
+        cell: Cell { seed: None, key, ..first.cell.clone() },
+        cached: members.iter().all(|m| m.cached),
+        horizons,
+        step_errors: (first.step_errors.0, counts),
+        tracks,
+        step_curve,
+    })
 }
 
 /// SHA-256 over every file under `root` (relative paths and contents, in sorted order): the
@@ -852,7 +1050,8 @@ fn transfer_matrix(cells: &[CellResult]) -> TransferMatrix {
 /// The results as Markdown tables.
 pub fn to_markdown(r: &SweepResults) -> String {
     let mut md = format!(
-        "# Sweep {} (protocol {})\n\nTop-1 ADE in metres [95% bootstrap interval] (N tracks).\n\n",
+        "# Sweep {} (protocol {})\n\nTop-1 ADE in metres [95% bootstrap interval over tracks] (N tracks; for a model of several \
+         training seeds, the range of the seeds' own ADE: the row is their per-track average).\n\n",
         r.name, r.protocol
     );
     if let Some(meta) = &r.meta {
@@ -883,11 +1082,7 @@ pub fn to_markdown(r: &SweepResults) -> String {
     for c in &r.cells {
         md += &format!("| {} |", c.cell.labels().join(" | "));
         for h in &c.horizons {
-            md += &if h.n > 0 {
-                format!(" {:.2} [{:.2}, {:.2}] ({}) |", h.ade, h.ci.0, h.ci.1, h.n)
-            } else {
-                " - |".into()
-            };
+            md += &format!(" {} |", h.text());
         }
         md.push('\n');
     }
@@ -988,6 +1183,7 @@ mod tests {
             ("[axes]\ninputs = [\"radar\"]\n", "`axes.inputs`: \"radar\""),
             ("protocol = \"loose\"\n", "`protocol` = \"loose\""),
             ("bootstrap = 0\n", "`bootstrap`: must be at least 1"),
+            ("split = \"cities\"\n", "`split` = \"cities\": trajectories or sequences"),
         ] {
             let err = plan(&sweep(dir.path(), extra), dir.path(), &w).unwrap_err().to_string();
             assert!(err.contains(message), "{extra}: {err}");
@@ -995,6 +1191,14 @@ mod tests {
         let mut s = sweep(dir.path(), "");
         s.models[0].baseline = Some("oracle".into());
         assert!(plan(&s, dir.path(), &w).unwrap_err().to_string().contains("baseline \"oracle\" is not"));
+        let mut s = sweep(dir.path(), "");
+        s.models[0].checkpoints = vec!["seed-0".into()];
+        assert!(
+            plan(&s, dir.path(), &w)
+                .unwrap_err()
+                .to_string()
+                .contains("exactly one of `baseline`, `checkpoint` or `checkpoints`")
+        );
     }
 
     fn result(
@@ -1014,15 +1218,58 @@ mod tests {
                 frame_rate: "as is".into(),
                 channels: channels.into(),
                 inputs: "labels".into(),
+                seed: None,
                 args: vec![],
                 key: format!("{model}{test_set}{handedness}{channels}"),
             },
             cached: false,
-            horizons: [1.0, 2.0].map(|h| CellHorizon { horizon_s: h, n: 10, ade: ade * h, ci: (0.0, 9.0) }).to_vec(),
+            horizons: [1.0, 2.0]
+                .map(|h| CellHorizon { horizon_s: h, n: 10, ade: ade * h, ci: (0.0, 9.0), seeds: vec![] })
+                .to_vec(),
             step_errors: (0.1, vec![]),
             tracks: vec![],
             step_curve: StepCurve::default(),
         }
+    }
+
+    #[test]
+    fn a_models_seeds_become_one_row_of_their_per_track_average_with_each_seeds_ade() {
+        let member = |seed: usize, ades: &[f64]| {
+            let mut r = result("net", "rht", "kitti", "as is", "all", 0.0);
+            r.cell.seed = Some(seed);
+            r.cell.key = format!("k{seed}");
+            r.tracks = ades
+                .iter()
+                .enumerate()
+                .map(|(i, a)| CellTrack {
+                    sequence: "0001".into(),
+                    vehicle: i as u32,
+                    start_s: 0.0,
+                    ade_m: vec![Some(a / 2.0), Some(*a)],
+                })
+                .collect();
+            let mean = ades.iter().sum::<f64>() / ades.len() as f64;
+            for h in &mut r.horizons {
+                h.ade = mean * h.horizon_s / 2.0;
+            }
+            r
+        };
+        let cv = result("cv", "rht", "kitti", "as is", "all", 1.0);
+        let out =
+            average_seeds(vec![member(0, &[1.0, 2.0, 3.0]), cv.clone(), member(1, &[3.0, 4.0, 5.0])], 200, 0).unwrap();
+        assert_eq!(out.len(), 2, "one row for the model's two seeds, one for cv");
+        let (net, rest) = (&out[0], &out[1]);
+        assert_eq!((net.cell.model.as_str(), net.cell.seed), ("net", None), "in the planned place, as one model");
+        assert_eq!(rest, &cv, "a model of one network is left as it is");
+        let at_2s: Vec<f64> = net.tracks.iter().map(|t| t.ade_m[1].unwrap()).collect();
+        assert_eq!(at_2s, [2.0, 3.0, 4.0], "each track's error is its mean over the seeds");
+        let h = &net.horizons[1];
+        assert_eq!((h.n, h.ade, h.seeds.clone()), (3, 3.0, vec![2.0, 4.0]));
+        assert!(h.ci.0 >= 2.0 && h.ci.1 <= 4.0 && h.ci.0 < h.ci.1, "over tracks of the averages: {:?}", h.ci);
+        assert_eq!(h.seed_range(), Some((2.0, 4.0)));
+        assert_eq!(h.text(), format!("3.00 [{:.2}, {:.2}] (3, 2 seeds 2.00-4.00)", h.ci.0, h.ci.1));
+        let err = average_seeds(vec![member(0, &[1.0, 2.0, 3.0]), member(1, &[3.0, 4.0])], 200, 0).unwrap_err();
+        assert!(err.to_string().contains("seed 1 scored other tracks than seed 0"), "{err}");
     }
 
     #[test]

@@ -29,6 +29,19 @@ pub enum Question {
     FrameRate,
     /// A channel removed against all channels.
     Channel,
+    /// One model against another on the same cells (a sweep's `[[compare]]`): a network
+    /// against constant velocity, one trained without a channel against one with all, ...
+    Models,
+}
+
+/// A sweep's `[[compare]]`: `model` against `against` on every setting both were scored on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Comparison {
+    /// The compared model's name (a `[[model]]` name).
+    pub model: String,
+    /// The reference model's name.
+    pub against: String,
 }
 
 /// One paired comparison of two cells of the same model and test set.
@@ -82,6 +95,7 @@ impl Verdict {
             Question::Handedness => format!("{} to {} transfer", self.reference, self.compared),
             Question::FrameRate => format!("{} to {}", self.reference, self.compared),
             Question::Channel => format!("{} against {}", self.compared, self.reference),
+            Question::Models => format!("against {}", self.reference),
         }
     }
 
@@ -101,6 +115,9 @@ impl Verdict {
             (Question::Channel, None) => "the channel's worth is not distinguishable from zero".to_string(),
             (Question::Channel, Some(true)) => format!("the channel is worth {d:.2} m"),
             (Question::Channel, Some(false)) => format!("removing it helps by {:.2} m", -d),
+            (Question::Models, None) => "no clear difference".to_string(),
+            (Question::Models, Some(true)) => format!("worse by {d:.2} m"),
+            (Question::Models, Some(false)) => format!("better by {:.2} m", -d),
         }
     }
 
@@ -144,6 +161,8 @@ pub fn verdicts(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Verd
                 Question::Handedness => [&x.model, &x.test_set, &x.frame_rate, &x.channels, &x.inputs],
                 Question::FrameRate => [&x.model, &x.test_set, &x.handedness, &x.channels, &x.inputs],
                 Question::Channel => [&x.model, &x.test_set, &x.handedness, &x.frame_rate, &x.inputs],
+                // Across models: only where the sweep asks, in `comparisons`.
+                Question::Models => continue,
             }
             .map(String::clone);
             let n = first_seen.len();
@@ -155,6 +174,7 @@ pub fn verdicts(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Verd
                 Question::Handedness => c.cell.handedness.clone(),
                 Question::FrameRate => c.cell.frame_rate.clone(),
                 Question::Channel => c.cell.channels.clone(),
+                Question::Models => c.cell.model.clone(),
             };
             // The model's own domain is the reference: its handedness (right-hand unless the
             // domain says `lht`) and its rate (the first listed unless the domain names one).
@@ -164,6 +184,7 @@ pub fn verdicts(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Verd
                 Question::Handedness => cells.iter().find(|c| c.cell.handedness == home),
                 Question::FrameRate => cells.iter().find(|c| names(c, &c.cell.frame_rate)).or_else(|| cells.first()),
                 Question::Channel => cells.iter().find(|c| c.cell.channels == "all"),
+                Question::Models => None,
             };
             let Some(reference) = reference else { continue };
             for other in cells.iter().filter(|c| setting(c) != setting(reference)) {
@@ -175,27 +196,81 @@ pub fn verdicts(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Verd
                     Question::Channel => format!("{} ({}, {}, {})", key[1], key[2], key[3], key[4]),
                     _ => format!("{} ({}, {} channels, {})", key[1], key[2], key[3], key[4]),
                 };
-                if let Some(v) = paired(
-                    question,
-                    &key[0],
-                    context,
-                    reference,
-                    other,
-                    setting(reference),
-                    setting(other),
-                    bootstrap,
-                    &mut rng,
-                ) {
-                    out.push(v);
-                }
+                // The longest horizon both reach.
+                let Some(&h) = shared_horizons(reference, other).last() else { continue };
+                let (a, b) = (setting(reference), setting(other));
+                out.extend(paired(question, &key[0], context, reference, other, a, b, h, bootstrap, &mut rng));
             }
         }
     }
     out
 }
 
-/// The paired comparison of `b` against `a` at the longest horizon both reach, over the
-/// vehicles both scored (matched by sequence and track id, starting within a frame).
+/// One verdict per `[[compare]]` entry, setting both of its models were scored on (the same
+/// test set, handedness, rate, channels and inputs) and horizon, in cell order; a name that is no
+/// model of the sweep is an error naming the entry.
+pub fn comparisons(
+    results: &SweepResults,
+    entries: &[Comparison],
+    bootstrap: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<Verdict>> {
+    // Seeded apart from `verdicts`, so adding a comparison leaves the other intervals alone.
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x636f_6d70);
+    let mut out = Vec::new();
+    for (i, e) in entries.iter().enumerate() {
+        for name in [&e.model, &e.against] {
+            anyhow::ensure!(
+                results.cells.iter().any(|c| &c.cell.model == name),
+                "`compare` {}: {name:?} is not a model of the sweep",
+                i + 1
+            );
+        }
+        for b in results.cells.iter().filter(|c| c.cell.model == e.model) {
+            let settings = |c: &CellResult| {
+                let x = &c.cell;
+                [x.test_set.clone(), x.handedness.clone(), x.frame_rate.clone(), x.channels.clone(), x.inputs.clone()]
+            };
+            let Some(a) = results.cells.iter().find(|c| c.cell.model == e.against && settings(c) == settings(b)) else {
+                continue;
+            };
+            let [t, h, r, c, inputs] = settings(b);
+            let context = format!("{t} ({h}, {r}, {c} channels, {inputs})");
+            // Every horizon: a network and a baseline differ most by horizon.
+            for h in shared_horizons(a, b) {
+                let (reference, compared) = (e.against.clone(), e.model.clone());
+                let v = paired(
+                    Question::Models,
+                    &e.model,
+                    context.clone(),
+                    a,
+                    b,
+                    reference,
+                    compared,
+                    h,
+                    bootstrap,
+                    &mut rng,
+                );
+                out.extend(v);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The indices of the horizons both cells scored tracks at.
+fn shared_horizons(a: &CellResult, b: &CellResult) -> Vec<usize> {
+    a.horizons
+        .iter()
+        .zip(&b.horizons)
+        .enumerate()
+        .filter(|(_, (x, y))| x.n > 0 && y.n > 0 && x.horizon_s == y.horizon_s)
+        .map(|(i, _)| i)
+        .collect()
+}
+
+/// The paired comparison of `b` against `a` at horizon index `h`, over the vehicles both
+/// scored (matched by sequence and track id, starting within a frame).
 #[allow(clippy::too_many_arguments)]
 fn paired(
     question: Question,
@@ -205,17 +280,10 @@ fn paired(
     b: &CellResult,
     reference: String,
     compared: String,
+    h: usize,
     bootstrap: usize,
     rng: &mut ChaCha8Rng,
 ) -> Option<Verdict> {
-    let h = a
-        .horizons
-        .iter()
-        .zip(&b.horizons)
-        .enumerate()
-        .filter(|(_, (x, y))| x.n > 0 && y.n > 0 && x.horizon_s == y.horizon_s)
-        .map(|(i, _)| i)
-        .next_back()?;
     let mut by_vehicle: BTreeMap<(&str, u32), Vec<&CellTrack>> = BTreeMap::new();
     for t in &b.tracks {
         by_vehicle.entry((t.sequence.as_str(), t.vehicle)).or_default().push(t);
@@ -276,12 +344,13 @@ mod tests {
                 frame_rate: rate.into(),
                 channels: channels.into(),
                 inputs: "labels".into(),
+                seed: None,
                 args: vec![],
                 key: format!("{handedness}{rate}{channels}"),
             },
             cached: false,
             horizons: [1.0, 2.0]
-                .map(|h| CellHorizon { horizon_s: h, n: 20, ade: mean * h / 2.0, ci: (0.0, 9.0) })
+                .map(|h| CellHorizon { horizon_s: h, n: 20, ade: mean * h / 2.0, ci: (0.0, 9.0), seeds: vec![] })
                 .to_vec(),
             step_errors: (0.1, vec![]),
             tracks,
@@ -322,6 +391,35 @@ mod tests {
         );
         assert_eq!(v[0].worse(), None);
         assert!(v[0].line().contains("holds (no clear difference)"), "{}", v[0].line());
+    }
+
+    #[test]
+    fn compare_entries_pair_two_models_on_each_shared_setting_and_horizon() {
+        let named = |model: &str, handedness: &str, ade: fn(u32) -> f64| {
+            let mut c = cell(handedness, "10hz", "all", 3.0, ade);
+            c.cell.model = model.into();
+            c
+        };
+        let r = results(vec![
+            named("cv", "rht", |i| 2.0 + 0.1 * i as f64),
+            named("net", "rht", |i| 1.5 + 0.1 * i as f64),
+            named("net", "lht", |i| 1.5 + 0.1 * i as f64),
+        ]);
+        let entry = Comparison { model: "net".into(), against: "cv".into() };
+        let v = comparisons(&r, std::slice::from_ref(&entry), 200, 0).unwrap();
+        assert_eq!(v.len(), 2, "both horizons of the one setting cv was scored on");
+        assert_eq!(v.iter().map(|v| v.horizon_s).collect::<Vec<_>>(), [1.0, 2.0]);
+        assert!(v.iter().all(|v| v.question == Question::Models && v.worse() == Some(false) && v.n_tracks == 20));
+        assert!((v[1].difference.0 + 0.5).abs() < 1e-9, "{:?}", v[1]);
+        assert!(
+            v[1].line().starts_with("net, against cv on kitti (rht, 10hz, all channels, labels): better by 0.50 m"),
+            "{}",
+            v[1].line()
+        );
+        assert!(verdicts(&r, 200, 0).iter().all(|v| v.question != Question::Models), "only where asked");
+        let typo = Comparison { model: "nett".into(), against: "cv".into() };
+        let e = comparisons(&r, &[entry, typo], 200, 0).unwrap_err().to_string();
+        assert!(e.contains("`compare` 2: \"nett\" is not a model of the sweep"), "{e}");
     }
 
     #[test]

@@ -109,13 +109,13 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
         scenes: reference,
         name: format!("{name} as {ref_name}"),
         fold_reference: Some(scenes),
-        observed: None,
+        ..Default::default()
     };
     let shifted = LoadedScenes {
         scenes: shifted,
         name: format!("{test_name} as {shift_name}"),
         fold_reference: Some(test_scenes),
-        observed: None,
+        ..Default::default()
     };
     let a = score(&eval, &reference, predictor.as_ref())?.0;
     let b = score(&eval, &shifted, predictor.as_ref())?.0;

@@ -23,6 +23,20 @@ pub fn run(args: CompareArgs) -> anyhow::Result<i32> {
         args.eval.checkpoint.is_none(),
         "infer compare takes its two models as arguments (a baseline name or a checkpoint folder), not --checkpoint"
     );
+    // Options of `infer eval` that describe one model's output have no meaning for a pair;
+    // refusing them beats ignoring them (a user asking for a file must not get none).
+    for (given, option) in [
+        (args.eval.model.is_some(), "--model"),
+        (args.eval.predictions.is_some(), "--predictions"),
+        (args.eval.per_track.is_some(), "--per-track"),
+        (args.eval.save_predictions.is_some(), "--save-predictions"),
+    ] {
+        anyhow::ensure!(
+            !given,
+            "infer compare does not take {option}: name the two models as arguments (a predictions file is one) \
+             and run `infer eval {option} ...` for one model's per-track results or predictions"
+        );
+    }
     let loaded = load_scenes(&args.eval)?;
     let (mut ea, mut eb) = (args.eval.clone(), args.eval.clone());
     let a = predictor_from_spec(&args.a, &mut ea).with_context(|| format!("model A ({})", args.a))?;

@@ -76,6 +76,11 @@ pub struct EvalArgs {
     /// Score only the tracks of this fold (the test fold a checkpoint was trained without).
     #[arg(long, value_name = "FOLD")]
     pub only_fold: Option<usize>,
+    /// Score only the tracks of scenes with a road map (on KITTI the sequences that have a
+    /// map, about half; synthetic scenes all have one): where a map layer can matter. Folds are
+    /// assigned first, so `--only-fold` is still the same vehicles.
+    #[arg(long)]
+    pub mapped_only: bool,
     /// Networks: refine each argmax below the cell size (parabola through its neighbours).
     #[arg(long)]
     pub refine: bool,
@@ -309,6 +314,7 @@ impl EvalArgs {
             folds: self.folds,
             fold_seed: self.fold_seed,
             only_fold: self.only_fold,
+            mapped_only: self.mapped_only,
             suite,
         }
     }

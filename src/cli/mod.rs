@@ -239,4 +239,15 @@ mod tests {
     fn every_subcommand_has_a_consistent_argument_set() {
         super::Cli::command().debug_assert();
     }
+
+    /// The recipe names the README, the model cards and `experiments/` spell out: clap's
+    /// derived names split words, not digits, so `MeanPosition64` needs its name stated.
+    #[test]
+    fn the_documented_recipe_names_parse() {
+        use clap::Parser;
+        for recipe in ["mean-position", "mean-position-64", "cv-prior", "paper-network", "paper"] {
+            let parsed = super::Cli::try_parse_from(["infer", "train", "--out", "x", "--recipe", recipe]);
+            assert!(parsed.is_ok(), "--recipe {recipe}: {}", parsed.err().unwrap());
+        }
+    }
 }

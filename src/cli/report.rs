@@ -578,11 +578,7 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
             html += &format!("<td>{}</td>", escape(label));
         }
         for h in &c.horizons {
-            html += &if h.n > 0 {
-                format!("<td>{:.2} [{:.2}, {:.2}] N={}</td>", h.ade, h.ci.0, h.ci.1, h.n)
-            } else {
-                "<td>-</td>".into()
-            };
+            html += &format!("<td>{}</td>", escape(&h.text()));
         }
         html += "</tr>\n";
     }

@@ -55,9 +55,11 @@ pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
         .with_context(|| args.sweep.display().to_string())?;
     bar.finish_and_clear();
     print!("{}", outcome.markdown);
-    let cells = outcome.results.cells.len();
+    let (rows, cells) = (outcome.results.cells.len(), outcome.cells);
+    // Seeds of one model are cells of their own, averaged into one row.
+    let rows = if rows == cells { String::new() } else { format!("{rows} rows from ") };
     println!(
-        "\n{cells} cells ({} computed, {} cached); results: {}",
+        "\n{rows}{cells} cells ({} computed, {} cached); results: {}",
         outcome.computed,
         cells - outcome.computed,
         args.out.join("results.json").display()

@@ -61,6 +61,7 @@ pub enum Recipe {
     MeanPosition,
     /// mean-position at 64 x 64 cells of 2 m (Gaussians of 2 m), about 10 minutes an epoch
     /// (`models/infer-skip-mean-position-kitti-64`, the network CI gates and the demo shows).
+    #[value(name = "mean-position-64")]
     MeanPosition64,
     /// INFER-Skip reading the constant-velocity and constant-turn-rate
     /// positions and the observed track as three extra channels (drawn in each output's own

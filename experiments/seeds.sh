@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# The trained networks behind the multi-seed experiments (README, "The paper's experiments"):
+# the mean-position recipe at 64 x 64 cells of 2 m (`--recipe mean-position-64`, two epochs:
+# the epoch-1 model was the best on validation in every run of it so far), three training
+# seeds per variant, fold 0 held out and fold 1 validating as for every committed network.
+# Seed 0 of the recipe itself is the committed models/infer-skip-mean-position-kitti-64.
+#   recipe-s{1,2}           the recipe, seeds 1 and 2
+#   no-mirror-s{0,1,2}      without mirror augmentation (right-hand traffic only)
+#   sequences-s{0,1,2}      --split sequences: folds by sequence, so fold 0 is unseen streets
+#   no-{road,obstacles}-s{0,1,2}  one network per input set (the paper's Table IV; KITTI's lane
+#                           layer is empty, so "no lane" is "all"; no-vehicles-s* can be named too)
+#   synthetic-rht-s{0,1,2}  synthetic right-hand traffic only (the mix's arterial-rht-10hz-oracle,
+#                           24,658 training vehicle-frames, KITTI has 22,797), no mirroring: made
+#                           by `bash experiments/pretraining-mix.sh` first
+# About 10 minutes per network alone on the 2-core machine; JOBS=2 runs two at once. A killed
+# run resumes where its last checkpoint left it.
+# The sweeps under sweeps/ read the networks from out/seeds (OUT=... only for your own sweeps).
+# Usage: bash experiments/seeds.sh [NAME ...]   (default: every network above)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-out/seeds}
+JOBS=${JOBS:-2}
+INFER=${INFER:-./target/release/infer}  # INFER_BUILT=1: do not build it first
+[ -n "${INFER_BUILT:-${INFER_SKIP_BUILD:-}}" ] || cargo build --release --quiet
+mkdir -p "$OUT"
+RECIPE=(--recipe mean-position-64 --epochs 2 --checkpoint-every 50)
+
+flags() {
+  local name=$1 seed=${1##*-s}
+  echo "--seed $seed"
+  case "$name" in
+    recipe-s*) ;;
+    no-mirror-s*) echo "--mirror-prob 0" ;;
+    sequences-s*) echo "--split sequences" ;;
+    no-road-s*) echo "--drop road" ;;
+    no-obstacles-s*) echo "--drop obstacles" ;;
+    no-vehicles-s*) echo "--drop vehicles" ;;
+    synthetic-rht-s*) echo "--data data/pretraining/arterial-rht-10hz-oracle --mirror-prob 0" ;;
+    *) echo "unknown network $name" >&2; return 1 ;;
+  esac
+}
+
+train() {
+  local name=$1 extra
+  [ -e "$OUT/$name.done" ] && return 0
+  extra=$(flags "$name")
+  local resume=()
+  [ -e "$OUT/$name/last" ] && resume=(--resume)
+  # shellcheck disable=SC2086
+  if "$INFER" train --out "$OUT/$name" "${RECIPE[@]}" $extra "${resume[@]}" >"$OUT/$name.log" 2>&1; then
+    touch "$OUT/$name.done"
+  else
+    echo "$name failed: $OUT/$name.log" >&2
+    return 1
+  fi
+}
+
+if [ $# -gt 0 ]; then names=("$@"); else
+  names=(recipe-s1 recipe-s2 no-mirror-s0 no-mirror-s1 no-mirror-s2
+         sequences-s0 sequences-s1 sequences-s2
+         synthetic-rht-s0 synthetic-rht-s1 synthetic-rht-s2
+         no-road-s0 no-road-s1 no-road-s2 no-obstacles-s0 no-obstacles-s1 no-obstacles-s2)
+fi
+for name in "${names[@]}"; do flags "$name" >/dev/null; done
+# One failed network does not stop the others; the exit status says whether any failed.
+running=0 failed=0
+for name in "${names[@]}"; do
+  if [ "$running" -ge "$JOBS" ]; then wait -n || failed=1; running=$((running - 1)); fi
+  train "$name" &
+  running=$((running + 1))
+done
+while [ "$running" -gt 0 ]; do wait -n || failed=1; running=$((running - 1)); done
+exit "$failed"
