@@ -533,7 +533,7 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
         html += &format!("<p id=\"meta\">{}</p>\n", escape(&meta.line()));
     }
     if !r.verdicts.is_empty() {
-        html += "<h2>Verdicts</h2>\n<p>Each row a paired comparison of one model over the same vehicles: both ADEs at the longest horizon both cells reach, their ratio, and the mean per-track difference (compared minus reference) with its 95% bootstrap interval; the verdict is what the interval says.</p>\n<table id=\"verdicts\">\n<tr><th>model</th><th>compared</th><th>on</th><th>verdict</th><th>horizon</th><th>ADE (m)</th><th>ratio</th><th>difference (m) [95% CI]</th><th>tracks</th></tr>\n";
+        html += "<h2>Verdicts</h2>\n<p>Each row a paired comparison over the same vehicles, of one model in two settings (handedness, rate, channels: at the longest horizon both cells reach) or of two models in one (the sweep's <code>[[compare]]</code> entries: at every horizon): both ADEs, their ratio, and the mean per-track difference (compared minus reference) with its 95% bootstrap interval; the verdict is what the interval says. A model of several training seeds enters as their per-track average.</p>\n<table id=\"verdicts\">\n<tr><th>model</th><th>compared</th><th>on</th><th>verdict</th><th>horizon</th><th>ADE (m)</th><th>ratio</th><th>difference (m) [95% CI]</th><th>tracks</th></tr>\n";
         let (shown, few): (Vec<_>, Vec<_>) =
             r.verdicts.iter().partition(|v| v.n_tracks >= infer_experiment::verdicts::MIN_TRACKS);
         for v in shown {
