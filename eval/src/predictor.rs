@@ -125,6 +125,19 @@ impl<'a> Query<'a> {
         }
     }
 
+    /// The view of the frame that step `s` of a recurrent predictor predicts, steps counted from
+    /// the first observed frame (step `s` reads frame `s` and predicts frame `s + 1`): the next
+    /// observed frame's ego pose under `paper` (the last observed pose under `strict`) while
+    /// observing, then [`Query::scoring_pose`] of future step `s + 1 - observed`.
+    pub fn prediction_view(&self, s: usize) -> Pose2 {
+        let last = self.episode.observed - 1;
+        match (s < last, self.protocol) {
+            (true, Protocol::Paper) => self.observed_frame(s + 1).ego,
+            (true, Protocol::Strict) => self.last_pose(),
+            (false, _) => self.scoring_pose(s - last),
+        }
+    }
+
     /// A world point in the scoring frame of step `k` (local `(forward, left)` metres).
     pub fn to_scoring(&self, k: usize, world: Point2<f64>) -> Point2<f64> {
         self.scoring_pose(k).to_local(world)

@@ -50,6 +50,33 @@ pub fn mean_offsets(
     Ok(sums.iter().map(|s| [s[0] / s[2], s[1] / s[2]]).collect())
 }
 
+/// Mean error of a network's one-step predictions from the true observed input, per observed
+/// step (step `s` predicts frame `s + 1`; the last is the rollout's first future step): the
+/// network's precision where nothing of its own is fed back. The decoding is the network's.
+pub fn one_step_errors(
+    net: &infer_model::InferPredictor,
+    scenes: &[Scene],
+    episodes: &[Episode],
+    protocol: Protocol,
+) -> anyhow::Result<Vec<f64>> {
+    let mut series = Vec::new();
+    for ep in episodes {
+        let scene = &scenes[ep.scene];
+        let q = Query::new(scene, ep, protocol);
+        let errors = net
+            .one_step_maps(&q)
+            .iter()
+            .enumerate()
+            .map(|(s, map)| {
+                let truth = scene.frames[ep.first_frame + s + 1].agent(ep.voi).context("the VoI is in its frames")?;
+                Ok((net.decoding.position(map) - truth.position).norm())
+            })
+            .collect::<anyhow::Result<Vec<f64>>>()?;
+        series.push(errors);
+    }
+    Ok(mean_per_step(series.iter().map(Vec::as_slice)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -62,6 +89,25 @@ mod tests {
         let e = |v: Vec<f64>| TrackErrors { top1: v.clone(), topk: v, trajectories: vec![] };
         assert_eq!(per_step(&[e(vec![1.0, 2.0, 4.0]), e(vec![3.0])]), [2.0, 2.0, 4.0]);
         assert!(per_step(&[]).is_empty());
+    }
+
+    #[test]
+    fn one_step_errors_cover_every_observed_step_and_end_at_the_rollouts_first() {
+        let scenes = [convoy("a", 10.0, 7.0, 1, 0.0)];
+        let eps = select_episodes(&scenes, &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/infer-skip-mean-position-kitti-64");
+        let device = burn::tensor::Device::default();
+        let (cfg, net) = infer_model::checkpoint::load_net(std::path::Path::new(dir), &device).unwrap();
+        let decoding = infer_model::Decoding { rollouts: 1, ..infer_model::Decoding::for_model(&cfg.model) };
+        let net = infer_model::InferPredictor::new(net, cfg.model, decoding, device);
+        let one = one_step_errors(&net, &scenes, &eps[..1], Protocol::Paper).unwrap();
+        assert_eq!(one.len(), eps[0].observed, "one per observed frame");
+        assert!(one.iter().all(|e| e.is_finite() && *e < 10.0), "{one:?}");
+        // The last observed step's map is the first future step's: the same error.
+        let q = Query::new(&scenes[0], &eps[0], Protocol::Paper);
+        let first = net.predict(&q).unwrap().trajectories[0][0];
+        let truth = q.to_scoring(0, scenes[0].frames[eps[0].future_frame(0)].agent(eps[0].voi).unwrap().position);
+        assert!(((first - truth).norm() - one[one.len() - 1]).abs() < 1e-6, "{first} vs {truth}: {one:?}");
     }
 
     #[test]

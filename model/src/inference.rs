@@ -125,15 +125,9 @@ impl InferPredictor {
     pub fn rollout(&self, inputs: &EpisodeInputs, future: usize) -> Vec<Vec<Heatmap>> {
         let n = self.config.grid_size;
         let channels = self.config.input_channels();
-        let mut state = self.net.zero_state(1, n, n, &self.device);
         let residual = |s: usize, k: usize| inputs.residual.get(s).map(|r| self.tensor(r.repeat(k), 1, k));
-        let mut out = None;
-        for (i, x) in inputs.observed.iter().enumerate() {
-            let (o, next) = prior::forward(&self.net, self.tensor(x.clone(), channels, 1), residual(i, 1), &state);
-            state = next;
-            out = Some(o);
-        }
-        let out = out.expect("episodes observe at least one frame");
+        let (mut outs, state) = self.observe(inputs);
+        let out = outs.pop().expect("episodes observe at least one frame");
         let first = self.maps(out.clone()).remove(0);
         let first_map = self.heatmap(first.clone(), inputs.output_views[0]);
         // Peaks of a likelihood map are its positive cells; logits are made positive first.
@@ -164,6 +158,31 @@ impl InferPredictor {
             }
         }
         maps
+    }
+
+    /// Runs the observed frames from a zero state: every step's output and the state after the
+    /// last (the first future step's output is the last output).
+    fn observe(&self, inputs: &EpisodeInputs) -> (Vec<Tensor<4>>, NetState) {
+        let n = self.config.grid_size;
+        let channels = self.config.input_channels();
+        let mut state = self.net.zero_state(1, n, n, &self.device);
+        let mut outs = Vec::with_capacity(inputs.observed.len());
+        for (i, x) in inputs.observed.iter().enumerate() {
+            let residual = inputs.residual.get(i).map(|r| self.tensor(r.clone(), 1, 1));
+            let (o, next) = prior::forward(&self.net, self.tensor(x.clone(), channels, 1), residual, &state);
+            state = next;
+            outs.push(o);
+        }
+        (outs, state)
+    }
+
+    /// The map of every observed step of `q`, each predicting the next frame from the true
+    /// observed input (in [`Query::prediction_view`]); the last is the first future step's. Set
+    /// beside the rollout's errors they tell a network that cannot predict one frame ahead
+    /// from one that drifts on its own feedback.
+    pub fn one_step_maps(&self, q: &Query) -> Vec<Heatmap> {
+        let (outs, _) = self.observe(&self.builder.inputs(q));
+        outs.into_iter().enumerate().map(|(s, o)| self.heatmap(self.maps(o).remove(0), q.prediction_view(s))).collect()
     }
 
     /// The inputs of `q` as this network reads them (for diagnostics that roll out by hand).

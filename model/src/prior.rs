@@ -28,8 +28,8 @@ use burn::config::Config;
 use burn::tensor::Tensor;
 use nalgebra::Point2;
 
+use infer_eval::Query;
 use infer_eval::baselines::{ConstantTurnRate, observed_velocity};
-use infer_eval::{Protocol, Query};
 use infer_sim::{Pose2, Rasterizer};
 
 use crate::network::{InferNet, NetState};
@@ -91,16 +91,8 @@ impl PriorConfig {
         let extra = (0..observed + future - 1)
             .map(|s| {
                 // The latest state the step may use, how far ahead it predicts, and its view.
-                let (m, ahead, view) = if s < last {
-                    let view = match q.protocol() {
-                        Protocol::Paper => q.observed_frame(s + 1).ego,
-                        Protocol::Strict => q.last_pose(),
-                    };
-                    (s, 1, view)
-                } else {
-                    let k = s - last;
-                    (last, k + 1, q.scoring_pose(k))
-                };
+                let (m, ahead) = if s < last { (s, 1) } else { (last, s - last + 1) };
+                let view = q.prediction_view(s);
                 let mut out = vec![0.0f32; self.extra_channels() * cells];
                 let v = observed_velocity(&states[..=m], fps, self.window_s);
                 let at = states[m].position + v * (ahead as f64 / fps);
@@ -185,8 +177,8 @@ pub fn gaussian_at_cell(rasterizer: &Rasterizer, col: f64, row: f64) -> Vec<f32>
 mod tests {
     use super::*;
     use infer_eval::Episode;
-    use infer_eval::Predictor;
     use infer_eval::baselines::ConstantVelocity;
+    use infer_eval::{Predictor, Protocol};
     use infer_sim::{AgentClass, AgentId, AgentState, Frame, GridSpec, Handedness, Provenance, Scene};
 
     /// Car 1 accelerates along +x while the ego drives along +x at 5 m/s.

@@ -5,6 +5,9 @@
 //! * per-step offsets in `per-step.json`: the mean of (top-1 position - truth) at every step, in
 //!   the scoring view's metres (x forward, y to the ego's left): a misaligned decoder or a
 //!   biased prior shows up here as a steady offset while the errors only say "worse";
+//! * the network's one-step errors from the true observed input at every observed frame
+//!   (`network_one_step_error_per_observed_step_m`; the last is future step 1): its precision
+//!   where nothing of its own is fed back, beside the rollout's per-step errors;
 //! * `rollout-N.png`: the rolled-out maps of a few tracks at 0.1, 1, 2, 3 and 4 s, each panel a
 //!   crop around the ground truth (green) with constant velocity (red) and the network's
 //!   decoded position (cyan).
@@ -20,7 +23,7 @@ use infer_eval::baselines::{ConstantVelocity, Frozen};
 use infer_eval::{Predictor, Query, track_errors};
 use infer_model::{Decoding, InferPredictor, MapKind};
 
-use infer_experiment::diagnosis::{mean_offsets, per_step};
+use infer_experiment::diagnosis::{mean_offsets, one_step_errors, per_step};
 
 use super::eval::{EvalArgs, load_scenes};
 use super::write_atomic;
@@ -66,6 +69,13 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     for (name, p) in [("network", &net as &dyn Predictor), ("cv", &cv)] {
         offsets.push((name.to_string(), mean_offsets(p, scenes, &episodes, suite.protocol)?));
     }
+    let one_step = one_step_errors(&net, scenes, &episodes, suite.protocol)?;
+    let last: Vec<String> = one_step.iter().rev().take(5).rev().map(|e| format!("{e:.2}")).collect();
+    println!(
+        " network: one-step error from the true input at the last {} observed frames {} m (the last is future step 1)",
+        last.len(),
+        last.join(", ")
+    );
     let fps = scenes[episodes[0].scene].frame_rate;
     for (name, o) in &offsets {
         let at = |t: f64| o.get(((t * fps).round() as usize).max(1) - 1).copied().unwrap_or([f64::NAN; 2]);
@@ -81,6 +91,7 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
         "protocol": suite.protocol.name(),
         "frame_rate": fps,
         "mean_top1_error_per_step_m": curves.iter().map(|(n, c)| (n.clone(), serde_json::json!(c))).collect::<serde_json::Map<_, _>>(),
+        "network_one_step_error_per_observed_step_m": one_step,
         "mean_top1_offset_per_step_m": offsets.iter().map(|(n, c)| (n.clone(), serde_json::json!(c))).collect::<serde_json::Map<_, _>>(),
     });
     write_atomic(&args.out.join("per-step.json"), &serde_json::to_string_pretty(&json)?)?;
