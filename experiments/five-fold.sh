@@ -19,7 +19,7 @@ for k in 0 1 2 3 4; do
   else
     run="$OUT/fold-$k"
     if [ -e "$run/last" ]; then "$INFER" train --out "$run" --resume
-    else "$INFER" train --out "$run" --recipe mean-position-64 --test-fold "$k" --val-fold $(((k + 1) % 5)); fi
+    else "$INFER" train --out "$run" --recipe mean-position-64 --warmup-steps 15 --test-fold "$k" --val-fold $(((k + 1) % 5)); fi
     ckpt="$run/best"
   fi
   for protocol in paper strict; do

@@ -19,7 +19,8 @@ train() { # name, flags...
   if [ -e "$OUT/$name/last" ]; then "$INFER" train --out "$OUT/$name" --resume; else "$INFER" train --out "$OUT/$name" "$@"; fi
 }
 train mean-position
-train mean-position-64 --recipe mean-position-64
+# The committed 64 x 64 checkpoint was trained before the recipe trained every observed step.
+train mean-position-64 --recipe mean-position-64 --warmup-steps 15
 train cv-prior --recipe cv-prior
 train paper-network --recipe paper-network
 train paper --recipe paper --epochs 8 --curriculum-epochs 3

@@ -23,7 +23,9 @@ JOBS=${JOBS:-2}
 INFER=${INFER:-./target/release/infer}  # INFER_BUILT=1: do not build it first
 [ -n "${INFER_BUILT:-${INFER_SKIP_BUILD:-}}" ] || cargo build --release --quiet
 mkdir -p "$OUT"
-RECIPE=(--recipe mean-position-64 --epochs 2 --checkpoint-every 50)
+# --warmup-steps 15: the recipe as it was when these networks were trained (it now trains every
+# observed step), so the tables in the README are what this reproduces.
+RECIPE=(--recipe mean-position-64 --warmup-steps 15 --epochs 2 --checkpoint-every 50)
 
 flags() {
   local name=$1 seed=${1##*-s}

@@ -93,6 +93,10 @@ impl Recipe {
                 lr: 1e-3,
                 train_filter: EpisodeFilter::LOOSE,
                 window_stride_s: 4.0,
+                // Every observed step trains: with the first 15 as warm-up only, the network's
+                // one-step predictions from the true input were 0.5 m off (its first future
+                // step worse than its second); with none, 0.25 m (README, "Its first step").
+                warmup_steps: 0,
                 ..Recipe::CvPrior.defaults()
             },
             Recipe::PaperNetwork => RecipeDefaults {
@@ -100,6 +104,8 @@ impl Recipe {
                 turn_channel: false,
                 upsampling: Upsampling::Transposed,
                 epochs: 9,
+                // As its committed checkpoint was trained (before the warm-up change).
+                warmup_steps: 15,
                 ..Recipe::MeanPosition64.defaults()
             },
             Recipe::CvPrior => RecipeDefaults {
@@ -506,6 +512,11 @@ mod tests {
         let fast = Recipe::MeanPosition64.defaults();
         assert_eq!(RecipeDefaults { grid_size: 128, resolution: 1.0, target_sigma: 1.0, ..fast }, d);
         assert_eq!(Recipe::PaperNetwork.defaults().grid_size, 64);
+        assert_eq!(
+            (d.warmup_steps, Recipe::PaperNetwork.defaults().warmup_steps),
+            (0, 15),
+            "every observed step trains"
+        );
         let m = ModelConfig::new(InferNetConfig::new(infer_model::Architecture::InferSkip))
             .with_map(Some(MapKind::Logits))
             .with_soft_argmax(Some(true));

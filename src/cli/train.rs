@@ -56,11 +56,12 @@ pub enum Recipe {
     /// distance to the truth plus 0.1 times the cross-entropy, a clean Gaussian at it fed back,
     /// rollout from the first epoch, every run of at least 3 s of the training folds (windows
     /// every 4 s), mirror augmentation; 128 x 128 cells of 1 m (Gaussians of 1 m), batch 4,
-    /// lr 1e-3, 3 epochs (about 25-30 minutes each on 2 cores), the first 15 observed steps
-    /// warm-up only.
+    /// lr 1e-3, 3 epochs (about 25-30 minutes each on 2 cores), every observed step trained
+    /// (the committed checkpoints were trained with `--warmup-steps 15`; none is better).
     MeanPosition,
     /// mean-position at 64 x 64 cells of 2 m (Gaussians of 2 m), about 10 minutes an epoch
-    /// (`models/infer-skip-mean-position-kitti-64`, the network CI gates and the demo shows).
+    /// (`models/infer-skip-mean-position-kitti-64`, the network CI gates and the demo shows,
+    /// was trained with `--warmup-steps 15`).
     #[value(name = "mean-position-64")]
     MeanPosition64,
     /// INFER-Skip reading the constant-velocity and constant-turn-rate
