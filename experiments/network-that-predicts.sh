@@ -18,8 +18,9 @@ train() { # name, flags...
   local name=$1; shift
   if [ -e "$OUT/$name/last" ]; then "$INFER" train --out "$OUT/$name" --resume; else "$INFER" train --out "$OUT/$name" "$@"; fi
 }
-train mean-position
-# The committed 64 x 64 checkpoint was trained before the recipe trained every observed step.
+# The committed mean-position checkpoints of this script were trained before the recipe
+# trained every observed step (the -w0- checkpoints' model cards give their commands).
+train mean-position --warmup-steps 15
 train mean-position-64 --recipe mean-position-64 --warmup-steps 15
 train cv-prior --recipe cv-prior
 train paper-network --recipe paper-network
