@@ -4,7 +4,7 @@
 # each (experiments/seeds.sh; seed 0 of "all" is the committed checkpoint), scored with the
 # baselines on held-out KITTI fold 0, on the sequences with a map and on every track
 # (sweeps/channel-ablation.toml -> $OUT/results.md). About an hour of training on the 2-core
-# machine. Usage: bash experiments/channel-ablation.sh
+# machine (estimated from the other networks of experiments/seeds.sh: not run to the end yet). Usage: bash experiments/channel-ablation.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-out/channel-ablation}

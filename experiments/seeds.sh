@@ -21,7 +21,7 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-out/seeds}
 JOBS=${JOBS:-2}
 INFER=${INFER:-./target/release/infer}  # INFER_BUILT=1: do not build it first
-[ -n "${INFER_BUILT:-${INFER_SKIP_BUILD:-}}" ] || cargo build --release --quiet
+[ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
 mkdir -p "$OUT"
 # --warmup-steps 15: the recipe as it was when these networks were trained (it now trains every
 # observed step), so the tables in the README are what this reproduces.

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Unseen sequences: the mean-position network trained with folds by sequence (three training
 # seeds, experiments/seeds.sh) against the baselines on held-out fold 0 of that split
-# (sweeps/unseen-sequences.toml -> $OUT/results.md). About 30 minutes on the 2-core machine.
+# (sweeps/unseen-sequences.toml -> $OUT/results.md). About 35 minutes on the 2-core machine.
 # Usage: bash experiments/unseen-sequences.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -328,9 +328,9 @@ impl Scoring {
     /// the scenes were shifted to another domain), restricted to the one fold if asked.
     pub fn episodes(&self, loaded: &LoadedScenes) -> anyhow::Result<(Vec<Episode>, Vec<usize>)> {
         let (scenes, fold_reference) = (&loaded.scenes, loaded.fold_reference.as_deref());
-        let mut episodes = select_episodes(scenes, &self.filter, &GridSpec::PAPER);
+        let episodes = select_episodes(scenes, &self.filter, &GridSpec::PAPER);
         // Sequence-wise folds depend only on the sequences, which no domain shift changes.
-        let mut folds = match fold_reference.filter(|_| self.split == SplitKind::Trajectories) {
+        let folds = match fold_reference.filter(|_| self.split == SplitKind::Trajectories) {
             Some(reference) => {
                 let ref_episodes = select_episodes(reference, &self.filter, &GridSpec::PAPER);
                 let ref_folds = assign_folds(&ref_episodes, self.folds, self.split, self.fold_seed)?;
@@ -340,18 +340,12 @@ impl Scoring {
         };
         if let Some(only) = self.only_fold {
             anyhow::ensure!(only < self.folds, "--only-fold {only} must be below --folds {}", self.folds);
-            let keep: Vec<bool> = folds.iter().map(|f| *f == only).collect();
-            episodes = episodes.into_iter().zip(&keep).filter(|(_, k)| **k).map(|(e, _)| e).collect();
-            folds.retain(|f| *f == only);
         }
-        if self.mapped_only {
-            let keep: Vec<bool> = episodes.iter().map(|e| loaded.is_mapped(e.scene)).collect();
-            let mut k = keep.iter();
-            episodes.retain(|_| *k.next().unwrap());
-            let mut k = keep.iter();
-            folds.retain(|_| *k.next().unwrap());
-        }
-        Ok((episodes, folds))
+        // Both selections after the folds are assigned, so they stay the same vehicles.
+        let keep = |e: &Episode, f: usize| {
+            self.only_fold.is_none_or(|only| f == only) && (!self.mapped_only || loaded.is_mapped(e.scene))
+        };
+        Ok(episodes.into_iter().zip(folds).filter(|(e, f)| keep(e, *f)).unzip())
     }
 
     /// What the report says about the data: its name (with the fold), filter and folds.

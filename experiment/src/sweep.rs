@@ -470,6 +470,10 @@ fn data_folder(t: &TestSet, sweep: &SweepFile, base: &Path) -> PathBuf {
     if Path::new(path).is_absolute() { PathBuf::from(path) } else { base.join(path) }
 }
 
+/// One network (or baseline) of a model: its `infer eval` arguments, the hash of what it is,
+/// and which of the model's seeds it is.
+type Member = (Vec<String>, String, Option<usize>);
+
 /// Every cell of the sweep with its `infer eval` arguments and cache key; relative paths are
 /// read from `base`, and `worker` (the binary that scores the cells) is part of every key.
 pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec<Cell>> {
@@ -653,10 +657,6 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
     }
     Ok(cells)
 }
-
-/// One network (or baseline) of a model: its `infer eval` arguments, the hash of what it is,
-/// and which of the model's seeds it is.
-type Member = (Vec<String>, String, Option<usize>);
 
 /// What a sweep run reports as it goes.
 #[derive(Debug)]

@@ -126,14 +126,6 @@ pub struct EpisodeTargets {
     pub future_targets: Vec<Vec<f32>>,
 }
 
-/// The view frame `frame` of `ep` is drawn in under `protocol`.
-fn view_of(scene: &Scene, ep: &Episode, protocol: Protocol, frame: usize) -> Pose2 {
-    match protocol {
-        Protocol::Paper => scene.frames[frame].ego,
-        Protocol::Strict => scene.frames[ep.last_observed()].ego,
-    }
-}
-
 impl EpisodeTargets {
     /// Builds the targets of `ep` (ground truth: training only).
     pub fn build(scene: &Scene, ep: &Episode, protocol: Protocol, rasterizer: &Rasterizer) -> Self {
@@ -141,9 +133,11 @@ impl EpisodeTargets {
         let mut labels = Vec::with_capacity(steps);
         let mut obstacles = Vec::with_capacity(steps);
         let mut g = Grid::zeros(rasterizer.spec);
+        // Each label is drawn in the view its step predicts in, the one place that says which.
+        let q = Query::new(scene, ep, protocol);
         for s in 0..steps {
             let frame = ep.first_frame + s + 1;
-            let view = view_of(scene, ep, protocol, frame);
+            let view = q.prediction_view(s);
             labels.push(
                 rasterizer.label(scene, frame, ep.voi, &view).expect("episodes cover runs where the VoI is present"),
             );
@@ -152,11 +146,12 @@ impl EpisodeTargets {
             rasterizer.draw_static(&mut g, scene, static_frame, &view);
             obstacles.push(g.channel(Channel::Obstacles).to_vec());
         }
-        // Future input k - 1 is drawn in the view of future frame k - 1, i.e. episode frame observed + k - 1.
+        // Future input k - 1 is drawn in the view of future frame k - 1, i.e. episode frame
+        // observed + k - 1: the view the step before it predicted in.
         let future_targets = (0..ep.future.saturating_sub(1))
             .map(|k| {
                 let frame = ep.first_frame + ep.observed + k;
-                let view = view_of(scene, ep, protocol, frame);
+                let view = q.prediction_view(ep.observed - 1 + k);
                 rasterizer.label(scene, frame, ep.voi, &view).expect("episodes cover runs where the VoI is present")
             })
             .collect();
