@@ -19,8 +19,9 @@ train() { # name, flags...
   if [ -e "$OUT/$name/last" ]; then "$INFER" train --out "$OUT/$name" --resume; else "$INFER" train --out "$OUT/$name" "$@"; fi
 }
 # The committed mean-position checkpoints of this script were trained before the recipe
-# trained every observed step (the -w0- checkpoints' model cards give their commands).
-train mean-position --warmup-steps 15
+# trained every observed step (the -w0- checkpoints' model cards give their commands) and
+# before the default recipe became three networks of two epochs.
+train mean-position --warmup-steps 15 --seeds 1 --epochs 3
 train mean-position-64 --recipe mean-position-64 --warmup-steps 15
 train cv-prior --recipe cv-prior
 train paper-network --recipe paper-network

@@ -143,6 +143,8 @@ fn imported_recordings_are_a_dataset_that_every_command_reads() {
         "1",
         "--test-fold",
         "0",
+        "--seeds",
+        "1",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("training infer-skip on"), "{}", stderr(&o));

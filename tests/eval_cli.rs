@@ -246,3 +246,134 @@ fn the_kitti_folder_can_come_from_the_environment_and_any_working_directory() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("shared/data/kitti"), "{}", stderr(&o));
 }
+
+#[test]
+fn an_ensemble_predicts_the_average_of_its_members_and_their_mirror_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = write_fixture(&dir.path().join("kitti"), 80);
+    let models = concat!(env!("CARGO_MANIFEST_DIR"), "/models");
+    let members =
+        [format!("{models}/infer-skip-mean-position-kitti-64"), format!("{models}/infer-skip-cv-prior-kitti-64")];
+    let ens = dir.path().join("ens");
+    let o = infer(&["ensemble", "--out", ens.to_str().unwrap(), "--mirror-average", &members[0], &members[1]]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("2 members") && stdout(&o).contains("mirror image"), "{}", stdout(&o));
+    // Every track's top-1 positions (world metres, as --save-predictions writes them).
+    let top1 = |model: &str, mirror: bool| -> Vec<Vec<[f64; 2]>> {
+        let file = dir.path().join("p.json");
+        let mut args = vec![
+            "eval",
+            "--kitti-root",
+            root.to_str().unwrap(),
+            "--filter",
+            "loose",
+            "--folds",
+            "2",
+            "--rollouts",
+            "1",
+        ];
+        args.extend(["--model", model, "--save-predictions", file.to_str().unwrap()]);
+        if mirror {
+            args.push("--mirror");
+        }
+        let o = infer(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        j["tracks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| {
+                t["trajectories"][0]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+                    .collect()
+            })
+            .collect()
+    };
+    let got = top1(ens.to_str().unwrap(), false);
+    assert!(!got.is_empty());
+    // The mirror image is the world reflected across its x axis: y changes sign.
+    let parts = [top1(&members[0], false), top1(&members[0], true), top1(&members[1], false), top1(&members[1], true)];
+    for (t, track) in got.iter().enumerate() {
+        for (k, p) in track.iter().enumerate() {
+            let (x, y) = parts.iter().enumerate().fold((0.0, 0.0), |(x, y), (i, m)| {
+                let q = m[t][k];
+                let qy = if i % 2 == 1 { -q[1] } else { q[1] };
+                (x + q[0] / 4.0, y + qy / 4.0)
+            });
+            assert!((p[0] - x).abs() < 1e-6 && (p[1] - y).abs() < 1e-6, "track {t} step {k}: {p:?} vs ({x}, {y})");
+        }
+    }
+    // Commands that need one network say so.
+    let o = infer(&["diagnose", ens.to_str().unwrap(), "--out", dir.path().join("d").to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("is an ensemble"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_blend_with_constant_velocity_is_fitted_on_validation_and_scored_as_fitted() {
+    let dir = tempfile::tempdir().unwrap();
+    // Cars at constant speed: constant velocity is exact, so the fit must lean on it wherever
+    // the network is off, and the blend must score at most what either scores alone.
+    let root = write_fixture(&dir.path().join("kitti"), 80);
+    // The committed network, recorded as trained on 2 folds (the fixture has 4 vehicles, too
+    // few for its 5); the checkpoint's seal covers the network and weights, not the split.
+    let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/infer-skip-mean-position-kitti-64");
+    let copy = dir.path().join("net");
+    std::fs::create_dir(&copy).unwrap();
+    std::fs::copy(src.join("model.bpk"), copy.join("model.bpk")).unwrap();
+    let mut cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(src.join("config.json")).unwrap()).unwrap();
+    cfg["data"]["folds"] = 2.into();
+    std::fs::write(copy.join("config.json"), cfg.to_string()).unwrap();
+    let member = copy.to_str().unwrap();
+    let ens = dir.path().join("ens");
+    let o = infer(&[
+        "ensemble",
+        "--kitti-root",
+        root.to_str().unwrap(),
+        "--out",
+        ens.to_str().unwrap(),
+        "--blend",
+        "cv",
+        member,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ens.join("ensemble.json")).unwrap()).unwrap();
+    let blend = &text["blend"];
+    assert_eq!(blend["baseline"], "cv");
+    assert!(blend["fitted_on"].as_str().unwrap().starts_with("validation fold 1 of kitti"), "{blend}");
+    let weights: Vec<f64> = blend["weights_per_s"].as_array().unwrap().iter().map(|w| w.as_f64().unwrap()).collect();
+    assert_eq!(weights.len(), 4, "one per second of the 4 s future");
+    assert!(weights.iter().all(|w| (0.5..=1.0).contains(w)), "cv is exact here: {weights:?}");
+    // The printed fit: the blend is no worse than either part at any second.
+    let out = stdout(&o);
+    for line in out.lines().filter(|l| l.trim_start().chars().next().is_some_and(|c| c.is_ascii_digit())) {
+        let v: Vec<f64> = line.split_whitespace().filter_map(|x| x.parse().ok()).collect();
+        let (net, cv, blended) = (v[2], v[3], v[4]);
+        assert!(blended <= net.min(cv) + 1e-9, "{line}");
+    }
+    // Scored under its own name; an unknown baseline in the file is an error naming the key.
+    let (root_s, ens_s) = (root.to_str().unwrap(), ens.to_str().unwrap());
+    let o = infer(&["eval", "--kitti-root", root_s, "--folds", "2", "--rollouts", "1", "--model", ens_s]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("+cv"), "{}", stdout(&o));
+    let broken = text.to_string().replace(r#""baseline":"cv""#, r#""baseline":"cvv""#);
+    std::fs::write(ens.join("ensemble.json"), broken).unwrap();
+    let o = infer(&["eval", "--kitti-root", root_s, "--folds", "2", "--model", ens_s]);
+    assert!(!o.status.success() && stderr(&o).contains("blend.baseline"), "{}", stderr(&o));
+    let o = infer(&[
+        "ensemble",
+        "--kitti-root",
+        root.to_str().unwrap(),
+        "--out",
+        dir.path().join("e2").to_str().unwrap(),
+        "--blend",
+        "cvv",
+        member,
+    ]);
+    assert!(!o.status.success() && stderr(&o).contains("--blend \"cvv\""), "{}", stderr(&o));
+}

@@ -324,6 +324,8 @@ fn infer_train_reads_a_synthetic_dataset_and_resume_refuses_other_data() {
         "1",
         "--test-fold",
         "0",
+        "--seeds",
+        "1",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("done: 1 epoch,"), "{}", stdout(&o));

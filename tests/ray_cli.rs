@@ -15,6 +15,10 @@ struct RayHead {
     _temp: tempfile::TempDir,
     address: String,
     ray: PathBuf,
+    /// Its authentication token's file: Ray 2.61 starts clusters with token authentication,
+    /// and every client (the `infer` processes here) must present the token, which Ray reads
+    /// from `RAY_AUTH_TOKEN_PATH`.
+    token: PathBuf,
 }
 
 impl RayHead {
@@ -23,7 +27,14 @@ impl RayHead {
         // Short: Ray's socket paths must fit in 107 bytes.
         let temp = tempfile::Builder::new().prefix("ray").tempdir_in("/tmp").unwrap();
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        // A fresh token for this cluster alone (32 random bytes in hex, Ray's own format).
+        let mut bytes = [0u8; 32];
+        std::io::Read::read_exact(&mut std::fs::File::open("/dev/urandom").unwrap(), &mut bytes).unwrap();
+        let token = temp.path().join("auth_token");
+        std::fs::write(&token, bytes.iter().map(|b| format!("{b:02x}")).collect::<String>()).unwrap();
         let o = Command::new(&ray)
+            .env("RAY_AUTH_MODE", "token")
+            .env("RAY_AUTH_TOKEN_PATH", &token)
             .args(["start", "--head", "--num-cpus", "2", "--port", &port.to_string(), "--node-ip-address", "127.0.0.1"])
             .args(["--include-dashboard", "false", "--disable-usage-stats", "--object-store-memory", "100000000"])
             .arg("--temp-dir")
@@ -31,13 +42,37 @@ impl RayHead {
             .output()
             .unwrap();
         assert!(o.status.success(), "ray start: {}{}", stdout(&o), stderr(&o));
-        RayHead { _temp: temp, address: format!("127.0.0.1:{port}"), ray }
+        RayHead { _temp: temp, address: format!("127.0.0.1:{port}"), ray, token }
+    }
+
+    /// `infer` with `args`, as a client of this cluster.
+    fn infer(&self, args: &[String]) -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_infer"));
+        c.args(args).env("RAY_AUTH_MODE", "token").env("RAY_AUTH_TOKEN_PATH", &self.token);
+        c
+    }
+
+    /// Runs `infer` with `args` to success; its stderr and stdout.
+    fn run(&self, args: &[String]) -> String {
+        let o = self.infer(args).output().unwrap();
+        assert!(o.status.success(), "infer {}: {}", args.join(" "), stderr(&o));
+        stderr(&o) + &stdout(&o)
+    }
+
+    /// Starts `infer` with `args`, its output piped.
+    fn spawn(&self, args: &[String]) -> std::process::Child {
+        let piped = std::process::Stdio::piped;
+        self.infer(args).stdout(piped()).stderr(piped()).spawn().expect("the infer binary starts")
     }
 }
 
 impl Drop for RayHead {
     fn drop(&mut self) {
-        let _ = Command::new(&self.ray).args(["stop", "--force"]).output();
+        let _ = Command::new(&self.ray)
+            .env("RAY_AUTH_MODE", "token")
+            .env("RAY_AUTH_TOKEN_PATH", &self.token)
+            .args(["stop", "--force"])
+            .output();
     }
 }
 
@@ -50,12 +85,6 @@ fn generate_args<'a>(out: &'a Path, executor: &'a [&'a str]) -> Vec<String> {
     a.extend(["--shards", "3"].map(String::from));
     a.extend(executor.iter().map(|s| s.to_string()));
     a
-}
-
-fn run(args: &[String]) -> String {
-    let o = Command::new(env!("CARGO_BIN_EXE_infer")).args(args).output().unwrap();
-    assert!(o.status.success(), "infer {}: {}", args.join(" "), stderr(&o));
-    stderr(&o) + &stdout(&o)
 }
 
 /// Every file of a folder (names and bytes), sorted.
@@ -107,11 +136,11 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
 
     let local = dir.path().join("local");
     let t = Instant::now();
-    run(&generate_args(&local, &["--jobs", "2"]));
+    head.run(&generate_args(&local, &["--jobs", "2"]));
     let local_s = t.elapsed().as_secs_f64();
     let through_ray = dir.path().join("ray");
     let t = Instant::now();
-    let log = run(&generate_args(&through_ray, &ray));
+    let log = head.run(&generate_args(&through_ray, &ray));
     let ray_s = t.elapsed().as_secs_f64();
     eprintln!("3 shards: --jobs 2 {local_s:.1} s, Ray (2 CPUs) {ray_s:.1} s");
     assert!(log.contains("running 3 shards on the Ray cluster at "), "{log}");
@@ -120,7 +149,7 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
 
     // A worker killed as the out-of-memory killer would: Ray runs its shard again.
     let killed = dir.path().join("killed");
-    let child = spawn_infer(&generate_args(&killed, &ray));
+    let child = head.spawn(&generate_args(&killed, &ray));
     let pid = wait_for_process(&format!("generate-shard --shard 1 --out {}", killed.display()));
     assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
@@ -129,14 +158,14 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
 
     // A run stopped as a whole (SIGTERM) stops its tasks; the rerun makes what is missing.
     let stopped = dir.path().join("stopped");
-    let child = spawn_infer(&generate_args(&stopped, &ray));
+    let child = head.spawn(&generate_args(&stopped, &ray));
     wait_for_process(&format!("generate-shard --shard 0 --out {}", stopped.display()));
     assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130));
     wait_until_gone(&format!("--out {}", stopped.display()));
     assert!(std::fs::read_dir(&stopped).unwrap().count() > 0, "the stopped run had started");
-    let log = run(&generate_args(&stopped, &ray));
+    let log = head.run(&generate_args(&stopped, &ray));
     assert!(log.contains("3 shards ("), "{log}");
     assert_same_tree(&local, &stopped, "a resumed run");
 
@@ -157,7 +186,7 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
     let sweep_into = |out: &Path, executor: &[&str]| {
         let mut a = vec!["sweep".to_string(), sweep.display().to_string(), "--out".into(), out.display().to_string()];
         a.extend(executor.iter().map(|s| s.to_string()));
-        run(&a)
+        head.run(&a)
     };
     let (a, b) = (dir.path().join("sweep-local"), dir.path().join("sweep-ray"));
     sweep_into(&a, &["--jobs", "2"]);
@@ -187,8 +216,8 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
         a
     };
     let (c, d) = (dir.path().join("slow-local"), dir.path().join("slow-ray"));
-    run(&sweep_args(&c, &["--jobs", "2"]));
-    let child = spawn_infer(&sweep_args(&d, &ray));
+    head.run(&sweep_args(&c, &["--jobs", "2"]));
+    let child = head.spawn(&sweep_args(&d, &ray));
     let pid = wait_for_process(&format!("{}/", d.join("cache").display()));
     assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();

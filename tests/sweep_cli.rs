@@ -197,6 +197,28 @@ fn a_model_of_several_seeds_is_one_row_of_their_average_and_compare_pairs_it() {
     std::fs::write(&file, body(&twice)).unwrap();
     let o = infer(&["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(stderr(&o).contains("model net: `checkpoints` 1 and 2 are the same network"), "{}", stderr(&o));
+    // An ensemble folder is a checkpoint like any other: one cell, one row.
+    let ens = dir.path().join("ens");
+    let o = infer(&[
+        "ensemble",
+        "--out",
+        ens.to_str().unwrap(),
+        &format!("{models}/infer-skip-mean-position-kitti-64"),
+        &format!("{models}/infer-skip-cv-prior-kitti-64"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = body(&seeds).replace(&format!("checkpoints = {seeds}"), &format!("checkpoint = \"{}\"", ens.display()));
+    std::fs::write(&file, text).unwrap();
+    let o = infer(&["sweep", file.to_str().unwrap(), "--out", dir.path().join("out2").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("2 cells (2 computed, 0 cached)"), "{}", stdout(&o));
+    // Its report shows the rolled-out maps of its first network, and says whose they are.
+    let report = dir.path().join("report");
+    let results = dir.path().join("out2/results.json");
+    let o = infer(&["report", results.to_str().unwrap(), "--out", report.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    assert!(html.contains("Rolled-out maps: net, its network member-0"), "{html}");
 }
 
 /// Chromium's flags for a headless run on a closed network (no background connections).

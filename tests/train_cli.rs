@@ -11,7 +11,8 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     let root = root.to_str().unwrap();
     let out = dir.path().join("run");
     let out_s = out.to_str().unwrap();
-    let small = ["--grid-size", "32", "--resolution", "4", "--folds", "4"];
+    // One network (the default recipe trains three and ensembles them).
+    let small = ["--grid-size", "32", "--resolution", "4", "--folds", "4", "--seeds", "1"];
     let mut args = vec![
         "train",
         "--kitti-root",
@@ -204,7 +205,8 @@ fn a_mixed_dataset_trains_beside_kitti_with_its_weight_and_resumes_from_the_conf
     let mix = format!("{}:0.5", synth.display());
     let base =
         ["train", "--kitti-root", root, "--out", out.to_str().unwrap(), "--grid-size", "32", "--resolution", "4"];
-    let rest = ["--folds", "4", "--batch-size", "2", "--epochs", "1", "--val-fold", "1", "--test-fold", "0"];
+    let rest =
+        ["--folds", "4", "--batch-size", "2", "--epochs", "1", "--val-fold", "1", "--test-fold", "0", "--seeds", "1"];
     let o = infer(&[&base[..], &rest[..], &["--mix", &mix]].concat());
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains(", weight 0.5)") && stderr(&o).contains("  + "), "{}", stderr(&o));
@@ -236,4 +238,89 @@ fn a_mixed_dataset_trains_beside_kitti_with_its_weight_and_resumes_from_the_conf
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("the weight must be a positive number"), "{}", stderr(&o));
+}
+
+#[test]
+fn several_seeds_train_into_one_ensemble_that_scores_as_one_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = write_fixture(&dir.path().join("kitti"), 70);
+    let root = root.to_str().unwrap();
+    let out = dir.path().join("ens");
+    let out_s = out.to_str().unwrap();
+    let args = [
+        "train",
+        "--kitti-root",
+        root,
+        "--out",
+        out_s,
+        "--grid-size",
+        "32",
+        "--resolution",
+        "4",
+        "--folds",
+        "4",
+        "--batch-size",
+        "2",
+        "--epochs",
+        "1",
+        "--val-fold",
+        "1",
+        "--test-fold",
+        "0",
+        "--seed",
+        "5",
+        "--seeds",
+        "2",
+        "--mirror-average",
+        "true",
+        "--jobs",
+        "2",
+    ];
+    let o = infer(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("ensemble of 2 networks") && stdout(&o).contains("mirror image"), "{}", stdout(&o));
+    let e: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("ensemble.json")).unwrap()).unwrap();
+    assert_eq!(
+        (&e["members"], &e["mirror_average"]),
+        (&serde_json::json!(["seed-5/best", "seed-6/best"]), &true.into())
+    );
+    // The recipe blends the ensemble with constant velocity, fitted on the validation fold.
+    assert_eq!(e["blend"]["baseline"], "cv");
+    assert!(e["blend"]["fitted_on"].as_str().unwrap().starts_with("validation fold 1"), "{e}");
+    assert!(stdout(&o).contains("blend fitted on") && stdout(&o).contains("blended with cv"), "{}", stdout(&o));
+    let seed = |s: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(s).join("best/config.json")).unwrap()).unwrap()
+    };
+    assert_eq!((seed("seed-5")["seed"].as_u64(), seed("seed-6")["seed"].as_u64()), (Some(5), Some(6)));
+    // Each network is the run `--seed S` alone would have trained, byte for byte (two trained
+    // at once included).
+    let single = dir.path().join("single");
+    let mut one = args[..args.len() - 8].to_vec();
+    one[4] = single.to_str().unwrap();
+    one.extend(["--seed", "6", "--seeds", "1"]);
+    let o = infer(&one);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(single.join("best/model.bpk")).unwrap(),
+        std::fs::read(out.join("seed-6/best/model.bpk")).unwrap()
+    );
+    // The ensemble is scored on the fold its networks were trained without, like one of them.
+    let o = infer(&["eval", "--kitti-root", root, "--folds", "4", "--only-fold", "0", "--model", out_s]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("infer-skipx2+mirror"), "{}", stdout(&o));
+    // Resuming the finished ensemble trains nothing; training into it again is refused.
+    let o = infer(&[&args[..], &["--resume"]].concat());
+    assert!(o.status.success() && stdout(&o).contains("ensemble of 2 networks"), "{}", stderr(&o));
+    assert_eq!(stdout(&o).matches("done: 1 epoch").count(), 2, "{}", stdout(&o));
+    assert!(stdout(&o).contains("seed-5: done"), "each line names its network: {}", stdout(&o));
+    let o = infer(&args);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("already holds an ensemble"), "{}", stderr(&o));
+    // A misspelt blend is refused before anything trains; one network has no ensemble to blend.
+    let o = infer(&[&args[..], &["--force", "--blend", "cvv"]].concat());
+    assert!(o.status.code() == Some(2) && stderr(&o).contains("--blend \"cvv\""), "{}", stderr(&o));
+    assert!(out.join("seed-5/best/model.bpk").exists(), "nothing was deleted or trained");
+    let o = infer(&[&one[..], &["--blend", "cv", "--force"]].concat());
+    assert!(o.status.code() == Some(2) && stderr(&o).contains("infer ensemble --blend cv"), "{}", stderr(&o));
 }

@@ -5,6 +5,7 @@
 //! so real and synthetic data meet in the same types and code path.
 
 pub mod baselines;
+pub mod ensemble;
 pub mod episodes;
 pub mod error;
 pub mod external;
@@ -20,6 +21,7 @@ pub mod suite;
 pub mod tracking;
 pub mod transfer;
 
+pub use ensemble::{Averaged, BlendFit, Blended, fit_blend};
 pub use episodes::{
     Episode, EpisodeFilter, SplitKind, assign_folds, carry_folds, select_episodes, select_windows, window_frames,
 };

@@ -66,6 +66,22 @@ impl<'a> Query<'a> {
         Self { scene, observed, episode, protocol }
     }
 
+    /// The same query on other scenes (the same frames, transformed: see
+    /// [`Query::mirrored_scenes`]); `observed` is what the predictor sees of the observed frames.
+    pub fn with_scenes<'b>(&self, scene: &'b Scene, observed: &'b Scene) -> Query<'b>
+    where
+        'a: 'b,
+    {
+        Query { scene, observed, episode: self.episode, protocol: self.protocol }
+    }
+
+    /// The mirror images of the scene and, when the predictor observes other states than the
+    /// labels, of what it observes (`None`: the observed frames are the scene's).
+    pub fn mirrored_scenes(&self) -> (Scene, Option<Scene>) {
+        let observed = (!std::ptr::eq(self.scene, self.observed)).then(|| self.observed.mirrored());
+        (self.scene.mirrored(), observed)
+    }
+
     /// The protocol in force.
     pub fn protocol(&self) -> Protocol {
         self.protocol

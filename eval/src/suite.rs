@@ -210,7 +210,8 @@ fn decode(h: &Heatmap, scoring_res: f64) -> Heatmap {
     h.upsampled(factor)
 }
 
-fn score(query: &Query, scene: &Scene, ep: &Episode, pred: &Prediction, cfg: &SuiteConfig) -> TrackErrors {
+/// The errors of `pred` for `ep`, scored as the suite scores every predictor.
+pub(crate) fn score(query: &Query, scene: &Scene, ep: &Episode, pred: &Prediction, cfg: &SuiteConfig) -> TrackErrors {
     let paper = cfg.protocol == Protocol::Paper;
     let q = |p: Point2<f64>| if paper { snap(&cfg.scoring_grid, p) } else { p };
     let k = cfg.k;

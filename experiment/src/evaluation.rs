@@ -451,7 +451,9 @@ impl Baseline {
 pub enum ModelSpec {
     /// A baseline.
     Baseline(Baseline),
-    /// A checkpoint folder; the architecture is read from its `config.json`.
+    /// A checkpoint folder; the architecture is read from its `config.json`. A folder with
+    /// `ensemble.json` instead is an ensemble of checkpoints ([`infer_model::ensemble`]),
+    /// optionally blended with a baseline, named and scored as one network.
     Checkpoint(PathBuf),
     /// Predictions made elsewhere (`.json` / `.csv`, the formats of `infer_eval::external`).
     Predictions(PathBuf),
@@ -464,6 +466,7 @@ pub struct NetworkOptions {
     pub refine: bool,
     /// Trajectory hypotheses (at least one).
     pub rollouts: usize,
+
     /// Compute device.
     pub device: burn::tensor::Device,
 }
@@ -486,8 +489,8 @@ impl ModelSpec {
             return Ok(ModelSpec::Predictions(path));
         }
         anyhow::ensure!(
-            path.join("config.json").exists(),
-            "model {spec:?}: neither a baseline (cv, ctrv, markov, frozen), a checkpoint folder with config.json, nor a predictions file (.json or .csv)"
+            path.join("config.json").exists() || infer_model::ensemble::is_ensemble(&path),
+            "model {spec:?}: neither a baseline (cv, ctrv, markov, frozen), a checkpoint folder with config.json (or an ensemble's, with ensemble.json), nor a predictions file (.json or .csv)"
         );
         Ok(ModelSpec::Checkpoint(path))
     }
@@ -495,11 +498,7 @@ impl ModelSpec {
     /// The architecture a checkpoint holds (read from its config), `None` for the others.
     pub fn architecture(&self) -> anyhow::Result<Option<Architecture>> {
         match self {
-            ModelSpec::Checkpoint(dir) => {
-                let cfg =
-                    infer_model::checkpoint::load_config(dir).with_context(|| format!("reading {}", dir.display()))?;
-                Ok(Some(cfg.model.net.architecture))
-            }
+            ModelSpec::Checkpoint(dir) => Ok(Some(network_config(dir)?.model.net.architecture)),
             _ => Ok(None),
         }
     }
@@ -514,24 +513,25 @@ impl ModelSpec {
                 anyhow::ensure!(!p.is_empty(), "{}: no tracks", path.display());
                 Ok(Box::new(p))
             }
-            ModelSpec::Checkpoint(dir) => {
-                let (cfg, network) = infer_model::checkpoint::load_net(dir, &net.device)
-                    .with_context(|| format!("loading {}", dir.display()))?;
-                let arch = cfg.model.net.architecture;
-                if let Some(wanted) = expect {
-                    anyhow::ensure!(
-                        arch == wanted,
-                        "{}: the checkpoint holds {}, not {}",
-                        dir.display(),
-                        arch.name(),
-                        wanted.name()
-                    );
-                }
-                let base = infer_model::Decoding::for_model(&cfg.model);
-                let decoding =
-                    infer_model::Decoding { refine: base.refine || net.refine, rollouts: net.rollouts.max(1), ..base };
-                Ok(Box::new(infer_model::InferPredictor::new(network, cfg.model, decoding, net.device.clone())))
+            ModelSpec::Checkpoint(dir) if infer_model::ensemble::is_ensemble(dir) => {
+                let (cfg, members) =
+                    infer_model::ensemble::load(dir).with_context(|| format!("loading {}", dir.display()))?;
+                let members = members.iter().map(|m| load_network(m, expect, net)).collect::<anyhow::Result<_>>()?;
+                let averaged: Box<dyn Predictor> = Box::new(infer_eval::Averaged::new(members, cfg.mirror_average));
+                let Some(blend) = cfg.blend else { return Ok(averaged) };
+                let file = dir.join(infer_model::ensemble::FILE);
+                let baseline = Baseline::named(&blend.baseline).with_context(|| {
+                    format!(
+                        "{}: key \"blend.baseline\": {:?} is none of the baselines (cv, ctrv, markov, frozen)",
+                        file.display(),
+                        blend.baseline
+                    )
+                })?;
+                let blended = infer_eval::Blended::new(averaged, baseline.predictor(), blend.weights_per_s)
+                    .with_context(|| file.display().to_string())?;
+                Ok(Box::new(blended))
             }
+            ModelSpec::Checkpoint(dir) => load_network(dir, expect, net),
         }
     }
 
@@ -539,7 +539,7 @@ impl ModelSpec {
     /// tracks it may be scored on without seeing its training data); `None` otherwise.
     pub fn held_out_fold(&self, folds: usize) -> anyhow::Result<Option<usize>> {
         let ModelSpec::Checkpoint(dir) = self else { return Ok(None) };
-        let cfg = infer_model::checkpoint::load_config(dir).with_context(|| format!("reading {}", dir.display()))?;
+        let cfg = network_config(dir)?;
         Ok(cfg.data.and_then(|d| d.test_fold.filter(|_| d.folds == folds)))
     }
 
@@ -550,6 +550,37 @@ impl ModelSpec {
             ModelSpec::Checkpoint(p) | ModelSpec::Predictions(p) => p.display().to_string(),
         }
     }
+}
+
+/// The training config of a checkpoint folder, or of an ensemble's first member (whose data
+/// split every member shares, and whose architecture names the ensemble).
+pub fn network_config(dir: &Path) -> anyhow::Result<infer_model::TrainingConfig> {
+    let cfg = if infer_model::ensemble::is_ensemble(dir) {
+        infer_model::ensemble::first_member_config(dir)
+    } else {
+        infer_model::checkpoint::load_config(dir)
+    };
+    cfg.with_context(|| format!("reading {}", dir.display()))
+}
+
+/// One network checkpoint as a predictor, checked against `expect` (an architecture the caller
+/// named) and decoded the way its maps were trained for.
+fn load_network(dir: &Path, expect: Option<Architecture>, net: &NetworkOptions) -> anyhow::Result<Box<dyn Predictor>> {
+    let (cfg, network) =
+        infer_model::checkpoint::load_net(dir, &net.device).with_context(|| format!("loading {}", dir.display()))?;
+    let arch = cfg.model.net.architecture;
+    if let Some(wanted) = expect {
+        anyhow::ensure!(
+            arch == wanted,
+            "{}: the checkpoint holds {}, not {}",
+            dir.display(),
+            arch.name(),
+            wanted.name()
+        );
+    }
+    let base = infer_model::Decoding::for_model(&cfg.model);
+    let decoding = infer_model::Decoding { refine: base.refine || net.refine, rollouts: net.rollouts.max(1), ..base };
+    Ok(Box::new(infer_model::InferPredictor::new(network, cfg.model, decoding, net.device.clone())))
 }
 
 #[cfg(test)]

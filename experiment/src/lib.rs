@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod diagnosis;
+pub mod ensemble;
 pub mod evaluation;
 pub mod generation;
 pub mod sweep;

@@ -522,21 +522,22 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
         .map(|m| -> anyhow::Result<(&ModelEntry, Vec<Member>)> {
             let checkpoint = |c: &PathBuf| -> anyhow::Result<(Vec<String>, String)> {
                 let dir = if c.is_absolute() { c.clone() } else { base.join(c) };
-                let cfg = std::fs::read(dir.join("config.json"))
-                    .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
-                let weights = std::fs::read(dir.join("model.bpk"))
-                    .with_context(|| format!("model {}: {}", m.name, dir.display()))?;
-                // The architecture the checkpoint's typed config names (an unreadable or
-                // unknown one is an error naming the model, never a default).
-                let arch = infer_model::checkpoint::load_config(&dir)
+                // The architecture the checkpoint's (or an ensemble's members') typed config
+                // names (an unreadable or unknown one is an error naming the model, never a
+                // default).
+                let arch = crate::evaluation::network_config(&dir)
                     .with_context(|| format!("model {}", m.name))?
                     .model
                     .net
                     .architecture
                     .name()
                     .to_string();
+                let mut bytes = Vec::new();
+                for f in infer_model::ensemble::defining_files(&dir).with_context(|| format!("model {}", m.name))? {
+                    bytes.extend(std::fs::read(&f).with_context(|| format!("model {}: {}", m.name, f.display()))?);
+                }
                 let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
-                Ok((args, sha256_hex(&[cfg, weights].concat())))
+                Ok((args, sha256_hex(&bytes)))
             };
             let members = match (&m.baseline, &m.checkpoint, m.checkpoints.as_slice()) {
                 (Some(b), None, []) => {

@@ -74,6 +74,13 @@ pub struct RecipeDefaults {
     pub mirror_prob: f64,
     /// Observed steps that only warm the state up.
     pub warmup_steps: usize,
+    /// Networks trained (training seeds `--seed` onwards), made one ensemble when more than one.
+    pub seeds: usize,
+    /// The ensemble averages each network with its prediction on the mirrored scene.
+    pub mirror_average: bool,
+    /// The ensemble is blended with this baseline, by weights fitted on validation
+    /// ([`crate::ensemble::fit_blend`]).
+    pub blend: Option<crate::evaluation::Baseline>,
 }
 
 impl Recipe {
@@ -84,6 +91,16 @@ impl Recipe {
                 grid_size: 128,
                 resolution: 1.0,
                 target_sigma: 1.0,
+                // The epoch-1 model was the best on validation in every run of this recipe.
+                epochs: 2,
+                // Three seeds averaged, each with its mirror image: on held-out fold 0 and on
+                // validation a little better than any one of them, and than their mean (README,
+                // "Seeds and ensembles").
+                seeds: 3,
+                mirror_average: true,
+                // Then blended with constant velocity where the two err differently: better
+                // than the average alone on validation and on held-out fold 0 (README).
+                blend: Some(crate::evaluation::Baseline::Cv),
                 ..Recipe::MeanPosition64.defaults()
             },
             Recipe::MeanPosition64 => RecipeDefaults {
@@ -128,6 +145,9 @@ impl Recipe {
                 window_stride_s: 0.0,
                 mirror_prob: 0.5,
                 warmup_steps: 15,
+                seeds: 1,
+                mirror_average: false,
+                blend: None,
             },
             Recipe::Paper => RecipeDefaults {
                 grid_size: 64,
@@ -149,6 +169,9 @@ impl Recipe {
                 window_stride_s: 4.0,
                 mirror_prob: 0.0,
                 warmup_steps: 0,
+                seeds: 1,
+                mirror_average: false,
+                blend: None,
             },
         }
     }
@@ -510,7 +533,20 @@ mod tests {
         assert!(d.mean_position && d.prior && d.prior_gain == 0.0 && d.upsampling == Upsampling::NearestConv);
         assert_eq!((d.grid_size, d.resolution, d.target_sigma), (128, 1.0, 1.0), "1 m cells, the same 128 m view");
         let fast = Recipe::MeanPosition64.defaults();
-        assert_eq!(RecipeDefaults { grid_size: 128, resolution: 1.0, target_sigma: 1.0, ..fast }, d);
+        assert_eq!(
+            RecipeDefaults {
+                grid_size: 128,
+                resolution: 1.0,
+                target_sigma: 1.0,
+                epochs: 2,
+                seeds: 3,
+                mirror_average: true,
+                blend: Some(crate::evaluation::Baseline::Cv),
+                ..fast
+            },
+            d
+        );
+        assert_eq!((fast.seeds, Recipe::PaperNetwork.defaults().seeds), (1, 1), "one network unless asked");
         assert_eq!(Recipe::PaperNetwork.defaults().grid_size, 64);
         assert_eq!(
             (d.warmup_steps, Recipe::PaperNetwork.defaults().warmup_steps),

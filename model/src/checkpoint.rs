@@ -118,6 +118,13 @@ fn seal(config: &TrainingConfig, weights: &[u8]) -> String {
 /// Reads `config.json` of a checkpoint folder.
 pub fn load_config(dir: &Path) -> Result<TrainingConfig> {
     let path = dir.join("config.json");
+    if !path.exists() && crate::ensemble::is_ensemble(dir) {
+        return Err(ModelError::Request(format!(
+            "{} is an ensemble ({}), not one network: this needs one of its members (its sub-folders)",
+            dir.display(),
+            crate::ensemble::FILE
+        )));
+    }
     let text = std::fs::read_to_string(&path).map_err(io(&path))?;
     let config: TrainingConfig = serde_json::from_str(&text).map_err(|e| ModelError::Corrupt {
         path: path.clone(),

@@ -8,6 +8,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod data;
+pub mod ensemble;
 pub mod error;
 pub mod export;
 pub mod fused;

@@ -7,6 +7,7 @@ mod data;
 mod demo;
 mod device;
 mod diagnose;
+mod ensemble;
 mod eval;
 mod export;
 mod generate;
@@ -48,6 +49,9 @@ enum Command {
     Compare(compare::CompareArgs),
     /// Train an INFER network (the paper's curriculum, TBPTT, checkpoints, resume, fine-tune).
     Train(train::TrainArgs),
+    /// Make one model of several trained networks (e.g. training seeds): their positions
+    /// averaged at every step, optionally each with its mirror image. Read like a checkpoint.
+    Ensemble(ensemble::EnsembleArgs),
     /// Generate a synthetic dataset from a scenario file: SUMO traffic, rapier2d layouts,
     /// the sensor model, written as hash-checked shards with a manifest (resumable).
     Generate(generate::GenerateArgs),
@@ -193,6 +197,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Eval(a) => eval::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Train(a) => train::run(a),
+        Command::Ensemble(a) => ensemble::run(a),
         Command::Generate(a) => generate::run(a),
         Command::GenerateShard(a) => generate::run_shard(a),
         Command::Sweep(a) => sweep::run(a),

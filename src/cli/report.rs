@@ -497,7 +497,14 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
         }
         // A network's rolled-out maps on the same tracks.
         if let Some(dir) = &eval.checkpoint {
-            let net = super::diagnose::load_network(dir, &eval.device)?;
+            // An ensemble has no maps of its own: its first network's are shown, and say so.
+            let (dir, whose) = if infer_model::ensemble::is_ensemble(dir) {
+                let (cfg, members) = infer_model::ensemble::load(dir)?;
+                (members[0].clone(), format!(", its network {}", cfg.members[0]))
+            } else {
+                (dir.clone(), String::new())
+            };
+            let net = super::diagnose::load_network(&dir, &eval.device)?;
             let tracks: Vec<&infer_eval::Episode> = episodes.iter().take(2).collect();
             let m = seen.len() - 1;
             let files = super::diagnose::rollout_strips(&net, scenes, &tracks, protocol, |n| {
@@ -507,7 +514,7 @@ fn trajectory_figures(results: &SweepResults, out: &Path) -> anyhow::Result<Vec<
                 let file = f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
                 sections.push((
                     format!(
-                        "Rolled-out maps: {} (crops around the truth; green truth, red constant velocity, cyan the network's decoded position)",
+                        "Rolled-out maps: {}{whose} (crops around the truth; green truth, red constant velocity, cyan the network's decoded position)",
                         c.cell.model
                     ),
                     file,

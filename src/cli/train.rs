@@ -48,7 +48,10 @@ impl From<ArchArg> for infer_model::Architecture {
 /// unless given.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Recipe {
-    /// The best network here (`models/infer-skip-mean-position-kitti-128`): INFER-Skip reading
+    /// The best model here (`models/infer-skip-mean-position-w0-ensemble-kitti-128`): three
+    /// networks (seeds --seed to --seed + 2, each in OUT/seed-S) averaged, each with its
+    /// mirror image, blended with constant velocity by weights fitted on their validation fold
+    /// (`--blend cv`), OUT their ensemble; each network is INFER-Skip reading
     /// the constant-velocity and constant-turn-rate positions and the observed track as three
     /// extra channels drawn in each output's own view (no log-prior on the output), a decoder
     /// that upsamples by nearest-neighbour doubling then a 3x3 convolution (aligned with the
@@ -56,10 +59,12 @@ pub enum Recipe {
     /// distance to the truth plus 0.1 times the cross-entropy, a clean Gaussian at it fed back,
     /// rollout from the first epoch, every run of at least 3 s of the training folds (windows
     /// every 4 s), mirror augmentation; 128 x 128 cells of 1 m (Gaussians of 1 m), batch 4,
-    /// lr 1e-3, 3 epochs (about 25-30 minutes each on 2 cores), every observed step trained
-    /// (the committed checkpoints were trained with `--warmup-steps 15`; none is better).
+    /// lr 1e-3, 2 epochs (25-32 minutes each on one core: two networks train at once on 2
+    /// cores, the three in about two hours, estimated from those epochs), every observed step trained. `--seeds 1`: one
+    /// network (`models/infer-skip-mean-position-w0-kitti-128`).
     MeanPosition,
-    /// mean-position at 64 x 64 cells of 2 m (Gaussians of 2 m), about 10 minutes an epoch
+    /// One network of mean-position at 64 x 64 cells of 2 m (Gaussians of 2 m), 3 epochs of
+    /// about 10 minutes
     /// (`models/infer-skip-mean-position-kitti-64`, the network CI gates and the demo shows,
     /// was trained with `--warmup-steps 15`).
     #[value(name = "mean-position-64")]
@@ -179,7 +184,7 @@ pub enum FeedbackArg {
     Peak,
 }
 
-#[derive(Args, Debug)]
+#[derive(Args, Debug, Clone)]
 pub struct TrainArgs {
     /// Output folder: `last/` (resumable checkpoint) and `best/` (best validation ADE).
     #[arg(long, value_name = "DIR")]
@@ -287,9 +292,34 @@ pub struct TrainArgs {
     /// Weight of the safety loss on obstacle cells (the official runs left it out).
     #[arg(long, default_value_t = 0.0)]
     safety_weight: f64,
-    /// Seed of weights, shuffles and augmentation.
+    /// Seed of weights, shuffles and augmentation (of the first network with --seeds).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Recipe: train this many networks, seeds --seed, --seed + 1, ..., each a run of its own
+    /// in OUT/seed-S (--resume continues them), and make OUT an ensemble of their best
+    /// models (`ensemble.json`: their positions averaged, `infer ensemble`), which every
+    /// command reads as one model. 1: one network, its run in OUT itself.
+    #[arg(long, value_parser = super::at_least_one)]
+    seeds: Option<usize>,
+    /// Recipe: with several --seeds, average each network with its prediction on the mirrored
+    /// scene too (`true`/`false`; twice the inference time).
+    #[arg(long)]
+    mirror_average: Option<bool>,
+    /// Recipe: with several --seeds, blend the ensemble with this baseline (`cv`, `ctrv`,
+    /// `markov`, `frozen`; `none`: no blend), one weight per second ahead fitted on the
+    /// networks' validation fold once they are trained (`infer ensemble --blend`).
+    #[arg(long, value_name = "BASELINE|none")]
+    blend: Option<String>,
+    /// With several --seeds, train this many networks at once, a thread each (the flex backend
+    /// keeps about one core busy per network, so on 2 cores two at once halve the time; each
+    /// network is the same bytes either way; about 1.5 GB of memory each on KITTI). Their
+    /// progress bars give way to one line per epoch, named by the network's folder. Default:
+    /// the CPUs.
+    #[arg(long, short, default_value_t = super::generate::default_jobs(), value_parser = super::at_least_one)]
+    jobs: usize,
+    /// Set for a network trained beside others: no progress bar, epoch lines prefixed by it.
+    #[arg(skip)]
+    label: Option<String>,
     /// Recipe: probability of mirroring a track (left/right-hand traffic).
     #[arg(long)]
     mirror_prob: Option<f64>,
@@ -365,6 +395,99 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
+    let recipe = args.recipe.defaults();
+    // Fine-tuning continues one network: one, unless more are asked for.
+    let seeds = args.seeds.unwrap_or(if args.init.is_some() { 1 } else { recipe.seeds });
+    // A run of one network in OUT resumes as one, whatever the recipe's seed count.
+    if seeds == 1 || (args.resume && checkpoint::last(&args.out).exists()) {
+        anyhow::ensure!(
+            args.blend.as_deref().is_none_or(|b| b == "none"),
+            "--blend blends an ensemble of several --seeds; for one network, `infer ensemble --blend {} --out DIR CKPT`",
+            args.blend.as_deref().unwrap_or_default()
+        );
+        return run_one(args);
+    }
+    // Read before the networks train (hours), so a misspelt baseline is refused at once.
+    let blend = match (&args.blend, recipe.blend) {
+        (Some(name), _) if name == "none" => None,
+        (Some(name), _) => Some(super::ensemble::parse_baseline(name)?),
+        (None, recipe) => recipe,
+    };
+    anyhow::ensure!(
+        args.resume || args.force || !infer_model::ensemble::is_ensemble(&args.out),
+        "{} already holds an ensemble: --resume continues its networks, --force trains them again",
+        args.out.display()
+    );
+    if !args.resume {
+        start_fresh(&args.out, args.force)?;
+        let file = args.out.join(infer_model::ensemble::FILE);
+        if file.exists() {
+            std::fs::remove_file(&file).with_context(|| format!("--force: deleting {}", file.display()))?;
+        }
+    }
+    let names: Vec<String> = (0..seeds as u64).map(|i| format!("seed-{}", args.seed + i)).collect();
+    let member = |i: usize| -> anyhow::Result<i32> {
+        let seed = args.seed + i as u64;
+        let out = args.out.join(&names[i]);
+        // A network a resumed ensemble has not started yet starts now.
+        let resume = args.resume && checkpoint::last(&out).exists();
+        eprintln!("network {} of {seeds} (--seed {seed}) in {}", i + 1, out.display());
+        let label = (args.jobs > 1).then(|| names[i].clone());
+        run_one(TrainArgs { seed, seeds: Some(1), out, resume, label, ..args.clone() })
+            .with_context(|| format!("network {} (--seed {seed})", names[i]))
+    };
+    if args.jobs == 1 {
+        (0..seeds).try_for_each(|i| member(i).map(|_| ()))?;
+    } else {
+        // Threads take the next network until none is left; the first error is reported.
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let results: Vec<anyhow::Result<()>> = std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..args.jobs.min(seeds))
+                .map(|_| {
+                    scope.spawn(|| -> anyhow::Result<()> {
+                        loop {
+                            let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                            if i >= seeds {
+                                return Ok(());
+                            }
+                            member(i)?;
+                        }
+                    })
+                })
+                .collect();
+            workers.into_iter().map(|w| w.join().expect("a training thread panicked")).collect()
+        });
+        results.into_iter().collect::<anyhow::Result<Vec<()>>>()?;
+    }
+    let members: Vec<String> = names.iter().map(|n| format!("{n}/best")).collect();
+    let mirror_average = args.mirror_average.unwrap_or(recipe.mirror_average);
+    let blend = match blend {
+        None => None,
+        Some(baseline) => {
+            let dirs: Vec<PathBuf> = members.iter().map(|m| args.out.join(m)).collect();
+            Some(super::ensemble::fit(&dirs, mirror_average, baseline, &args.data)?)
+        }
+    };
+    let config = infer_model::ensemble::EnsembleConfig { members, mirror_average, blend };
+    infer_model::ensemble::write(&args.out, &config)
+        .with_context(|| format!("writing the ensemble of {}", args.out.display()))?;
+    println!(
+        "ensemble of {} in {}{}: score it with `infer eval --model {}`",
+        plural(seeds, "network"),
+        args.out.display(),
+        match (config.mirror_average, &config.blend) {
+            (true, Some(b)) => format!(", each averaged with its mirror image, blended with {}", b.baseline),
+            (false, Some(b)) => format!(", blended with {}", b.baseline),
+            (true, None) => ", each averaged with its mirror image".to_string(),
+            (false, None) => String::new(),
+        },
+        args.out.display()
+    );
+    Ok(0)
+}
+
+/// Trains one network in `args.out`.
+fn run_one(args: TrainArgs) -> anyhow::Result<i32> {
     anyhow::ensure!(
         !args.resume || args.mix.is_empty(),
         "--resume takes its mix from the run's config.json; leave out --mix"
@@ -466,7 +589,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         },
         plural(cfg.epochs, "epoch")
     );
-    let bar = ProgressBar::new(0);
+    let bar = if args.label.is_some() { ProgressBar::hidden() } else { ProgressBar::new(0) };
+    let prefix = args.label.as_ref().map_or(String::new(), |l| format!("{l}: "));
     bar.set_style(
         ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} batches  loss {msg}  eta {eta}")
             .expect("valid template")
@@ -483,7 +607,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         Event::Epoch(r) => {
             let ade: Vec<String> = r.val_ade.iter().map(|a| format!("{a:.2}")).collect();
             let line = format!(
-                "epoch {:>3}: loss {:.5}, validation ADE top-1 [{}] m, {:.0} s",
+                "{prefix}epoch {:>3}: loss {:.5}, validation ADE top-1 [{}] m, {:.0} s",
                 r.epoch,
                 r.train_loss,
                 ade.join(", "),
@@ -505,7 +629,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         _ => "no best epoch".to_string(),
     };
     println!(
-        "done: {}, {}; {best}; checkpoints in {}",
+        "{prefix}done: {}, {}; {best}; checkpoints in {}",
         plural(progress.history.len(), "epoch"),
         plural(progress.steps, "step"),
         args.out.display()
