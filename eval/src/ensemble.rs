@@ -23,7 +23,7 @@ use crate::suite::score;
 /// The average of several predictors' positions.
 ///
 /// The top-1 hypothesis is the per-step mean of every member's top-1 (of both the query and
-/// its mirror image with [`Averaged::mirrored`]); the further hypotheses are the members'
+/// its mirror image, when mirroring); the further hypotheses are the members'
 /// own further hypotheses, interleaved member by member, so top-K metrics keep as many as
 /// the members give. Likelihood maps are averaged too when every member returns them, so
 /// the paper protocol's map decoding still applies.

@@ -24,6 +24,9 @@ pub fn fit_blend(
     progress: &(dyn Fn() + Sync),
 ) -> anyhow::Result<(BlendConfig, BlendFit)> {
     anyhow::ensure!(!members.is_empty(), "a blend needs at least one member checkpoint");
+    if let Some(e) = members.iter().find(|m| infer_model::ensemble::is_ensemble(m)) {
+        anyhow::bail!("{}: an ensemble, not a network checkpoint; name its members", e.display());
+    }
     let first = &members[0];
     let cfg = network_config(first)?;
     let rec = cfg.data.clone().with_context(|| format!("{}: the checkpoint records no data split", first.display()))?;
