@@ -257,7 +257,8 @@ pub fn fit_blend(
                     .flat_map(|(e, ep)| e.iter().enumerate().filter(move |(k, _)| in_second(ep, *k, s)).map(|(_, x)| x))
                     .sum()
             };
-            let best = (0..grid.len()).fold(0, |b, g| if cost(g) < cost(b) { g } else { b });
+            let costs: Vec<f64> = (0..grid.len()).map(cost).collect();
+            let best = (0..grid.len()).fold(0, |b, g| if costs[g] < costs[b] { g } else { b });
             grid[best]
         })
         .collect::<Vec<f64>>();
