@@ -11,7 +11,7 @@ fn train_then_score_the_held_out_fold_with_the_checkpoint() {
     let root = root.to_str().unwrap();
     let out = dir.path().join("run");
     let out_s = out.to_str().unwrap();
-    // One network (the default recipe trains three and ensembles them).
+    // One network (the default recipe trains seven and ensembles them).
     let small = ["--grid-size", "32", "--resolution", "4", "--folds", "4", "--seeds", "1"];
     let mut args = vec![
         "train",

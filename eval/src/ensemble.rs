@@ -200,14 +200,19 @@ pub struct BlendFit {
     pub model_ade: Vec<f64>,
     /// The same of the baseline alone.
     pub baseline_ade: Vec<f64>,
-    /// The same of the blend.
+    /// The same of the blend (fitted on these tracks, so optimistic).
     pub blend_ade: Vec<f64>,
+    /// The same with each track scored by weights fitted on the other tracks (leave one
+    /// out): what the blend is worth on tracks it was not fitted on. `None` for one track.
+    pub left_out_ade: Option<Vec<f64>>,
 }
 
 /// Fits [`Blended`]'s weights for `model` and `baseline` on `episodes` (a model's validation
 /// tracks), one per second up to `seconds`: each the weight in 0, 0.05, ..., 1 that gives the
 /// smallest mean top-1 error over that second's steps of every track, scored as the suite
 /// scores (`cfg`'s protocol); a tie goes to the smaller weight (the model). Both predict once.
+/// The fit's own ADE is optimistic on the tracks it was fitted on; it also reports each
+/// track scored with weights fitted on the others ([`BlendFit::left_out_ade`]).
 pub fn fit_blend(
     model: &dyn Predictor,
     baseline: &dyn Predictor,
@@ -244,24 +249,24 @@ pub fn fit_blend(
             })
             .collect()
     };
-    // Each track's steps in second `s` (0-based; the last second takes every later step).
-    let in_second = |ep: &Episode, k: usize, s: usize| second_of(k, scenes[ep.scene].frame_rate, seconds) == s;
+    // Second (0-based; the last takes every later step) of track `t`'s step `k`.
+    let second = |t: usize, k: usize| second_of(k, scenes[episodes[t].scene].frame_rate, seconds);
     let grid: Vec<f64> = (0..=20).map(|i| i as f64 / 20.0).collect();
     let by_weight: Vec<Vec<Vec<f64>>> = grid.iter().map(|&w| errors(&[w])).collect();
-    let weights_per_s = (0..seconds)
-        .map(|s| {
-            let cost = |g: usize| -> f64 {
-                by_weight[g]
-                    .iter()
-                    .zip(episodes)
-                    .flat_map(|(e, ep)| e.iter().enumerate().filter(move |(k, _)| in_second(ep, *k, s)).map(|(_, x)| x))
-                    .sum()
-            };
-            let costs: Vec<f64> = (0..grid.len()).map(cost).collect();
-            let best = (0..grid.len()).fold(0, |b, g| if costs[g] < costs[b] { g } else { b });
-            grid[best]
-        })
-        .collect::<Vec<f64>>();
+    // The grid index of second `s`'s weight fitted on every track but `left_out`.
+    let fit_second = |s: usize, left_out: Option<usize>| -> usize {
+        let cost = |g: usize| -> f64 {
+            by_weight[g]
+                .iter()
+                .enumerate()
+                .filter(|(t, _)| Some(*t) != left_out)
+                .flat_map(|(t, e)| e.iter().enumerate().filter(move |(k, _)| second(t, *k) == s).map(|(_, x)| x))
+                .sum()
+        };
+        let costs: Vec<f64> = (0..grid.len()).map(cost).collect();
+        (0..grid.len()).fold(0, |b, g| if costs[g] < costs[b] { g } else { b })
+    };
+    let weights_per_s = (0..seconds).map(|s| grid[fit_second(s, None)]).collect::<Vec<f64>>();
     // Mean over tracks of each track's mean error up to each whole second.
     let ade = |errors: &[Vec<f64>]| -> Vec<f64> {
         (1..=seconds)
@@ -274,10 +279,22 @@ pub fn fit_blend(
             })
             .collect()
     };
+    // Each track scored with the weights fitted on the others (a blend's error at a step
+    // depends only on that second's weight, so the scores at every grid weight are reused).
+    let left_out_ade = (episodes.len() > 1).then(|| {
+        let errors: Vec<Vec<f64>> = (0..episodes.len())
+            .map(|t| {
+                let g: Vec<usize> = (0..seconds).map(|s| fit_second(s, Some(t))).collect();
+                (0..by_weight[0][t].len()).map(|k| by_weight[g[second(t, k)]][t][k]).collect()
+            })
+            .collect();
+        ade(&errors)
+    });
     Ok(BlendFit {
         model_ade: ade(&by_weight[0]),
         baseline_ade: ade(&by_weight[grid.len() - 1]),
         blend_ade: ade(&errors(&weights_per_s)),
+        left_out_ade,
         tracks: episodes.len(),
         weights_per_s,
     })
@@ -421,5 +438,50 @@ mod tests {
         assert_eq!(exact.unwrap().weights_per_s, vec![1.0, 1.0]);
         let worse = fit_blend(&Sideways(0.0), &Sideways(2.0), &scenes, std::slice::from_ref(&ep), &cfg, 2, &|| {});
         assert_eq!(worse.unwrap().weights_per_s, vec![0.0, 0.0]);
+        assert_eq!(fit.left_out_ade, None, "one track leaves nothing to fit on");
+    }
+
+    /// Constant velocity moved sideways by `above` metres for a target on the world's left
+    /// (`y > 0`), by `below` for one on its right.
+    struct BySide {
+        above: f64,
+        below: f64,
+    }
+    impl Predictor for BySide {
+        fn name(&self) -> String {
+            "by side".into()
+        }
+        fn predict(&self, q: &Query) -> Result<Prediction> {
+            let y = q.observed_states().last().expect("observed").position.y;
+            let mut p = ConstantVelocity::default().predict(q)?;
+            let d = if y > 0.0 { self.above } else { self.below };
+            p.trajectories[0].iter_mut().for_each(|x| x.y += d);
+            Ok(p)
+        }
+    }
+
+    #[test]
+    fn the_left_out_score_shows_a_blend_that_does_not_carry_over() {
+        // Three cars at constant velocity (cv exact): on the two on the left the baseline is
+        // exact and the model 1 m off, on the one on the right the model is exact and the
+        // baseline 1.5 m off. Fitted on all three the baseline takes all (2 - w / 2 m of error
+        // in all at weight w): 0.5 m in-sample. Left out, each left car is scored by a fit on
+        // one left and the right car (1 + w / 2: all model, 1 m off), and the right car by a fit
+        // on the two left cars (all baseline, 1.5 m off): 7/6 m.
+        let (left, ep) = testing::scene_with_path(60, |t| (10.0 + 8.0 * t, 2.0));
+        let (right, _) = testing::scene_with_path(60, |t| (10.0 + 8.0 * t, -2.0));
+        let scenes = [left, right];
+        let right_ep = Episode { scene: 1, ..ep.clone() };
+        let episodes = [ep.clone(), ep, right_ep];
+        let cfg = SuiteConfig::new(Protocol::Strict);
+        let model = BySide { above: -1.0, below: 0.0 };
+        let baseline = BySide { above: 0.0, below: 1.5 };
+        let fit = fit_blend(&model, &baseline, &scenes, &episodes, &cfg, 2, &|| {}).unwrap();
+        assert_eq!(fit.weights_per_s, vec![1.0, 1.0]);
+        let left_out = fit.left_out_ade.clone().expect("three tracks");
+        for (blend, left_out) in fit.blend_ade.iter().zip(&left_out) {
+            assert!((blend - 0.5).abs() < 1e-6 && (left_out - 7.0 / 6.0).abs() < 1e-6, "{fit:?}");
+        }
+        assert_eq!(left_out.len(), 2);
     }
 }

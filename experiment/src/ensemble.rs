@@ -55,14 +55,17 @@ pub fn fit_blend(
         baseline: baseline.name().to_string(),
         weights_per_s: fit.weights_per_s.clone(),
         fitted_on: format!(
-            "validation fold {val_fold} of {} ({} tracks, {} protocol): top-1 ADE at 1..{seconds} s model [{}], {} [{}], blend [{}] m",
+            "validation fold {val_fold} of {} ({} tracks, {} protocol): top-1 ADE at 1..{seconds} s model [{}], {} [{}], blend [{}] m{}",
             rec.dataset,
             fit.tracks,
             cfg.protocol.name(),
             metres(&fit.model_ade),
             baseline.name(),
             metres(&fit.baseline_ade),
-            metres(&fit.blend_ade)
+            metres(&fit.blend_ade),
+            fit.left_out_ade
+                .as_ref()
+                .map_or(String::new(), |a| format!(" (each track left out of the fit: [{}] m)", metres(a)))
         ),
     };
     Ok((blend, fit))

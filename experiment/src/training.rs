@@ -93,10 +93,10 @@ impl Recipe {
                 target_sigma: 1.0,
                 // The epoch-1 model was the best on validation in every run of this recipe.
                 epochs: 2,
-                // Three seeds averaged, each with its mirror image: on held-out fold 0 and on
-                // validation a little better than any one of them, and than their mean (README,
-                // "Seeds and ensembles").
-                seeds: 3,
+                // Seven seeds averaged, each with its mirror image: on validation better than
+                // any one of them; with the blend, the best of 3, 5 and 7 seeds on validation
+                // tracks left out of the blend's fit (README, "Seeds and ensembles").
+                seeds: 7,
                 mirror_average: true,
                 // Then blended with constant velocity where the two err differently: better
                 // than the average alone on validation and on held-out fold 0 (README).
@@ -539,7 +539,7 @@ mod tests {
                 resolution: 1.0,
                 target_sigma: 1.0,
                 epochs: 2,
-                seeds: 3,
+                seeds: 7,
                 mirror_average: true,
                 blend: Some(crate::evaluation::Baseline::Cv),
                 ..fast

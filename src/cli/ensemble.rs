@@ -85,20 +85,23 @@ pub fn fit(
     Ok(blend)
 }
 
-/// The fit as a table: the baseline's weight and the three ADEs at each second.
+/// The fit as a table: the baseline's weight and the ADEs at each second, the blend's also
+/// with each track left out of its fit.
 fn fit_table(fit: &infer_eval::BlendFit, baseline: &str) -> String {
     let mut t = format!(
-        "blend fitted on {} validation tracks (top-1 ADE, m)\n{:>7}  {:>14}  {:>8}  {:>8}  {:>8}\n",
+        "blend fitted on {} validation tracks (top-1 ADE, m; \"left out\": each track scored by weights fitted on the others)\n{:>7}  {:>14}  {:>8}  {:>8}  {:>8}  {:>8}\n",
         fit.tracks,
         "ahead",
         format!("weight of {baseline}"),
         "networks",
         baseline,
-        "blend"
+        "blend",
+        "left out"
     );
     for (s, w) in fit.weights_per_s.iter().enumerate() {
+        let left_out = fit.left_out_ade.as_ref().map_or("-".to_string(), |a| format!("{:.3}", a[s]));
         t += &format!(
-            "{:>5} s  {w:>14.2}  {:>8.3}  {:>8.3}  {:>8.3}\n",
+            "{:>5} s  {w:>14.2}  {:>8.3}  {:>8.3}  {:>8.3}  {left_out:>8}\n",
             s + 1,
             fit.model_ade[s],
             fit.baseline_ade[s],

@@ -48,8 +48,8 @@ impl From<ArchArg> for infer_model::Architecture {
 /// unless given.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Recipe {
-    /// The best model here (`models/infer-skip-mean-position-w0-ensemble-kitti-128`): three
-    /// networks (seeds --seed to --seed + 2, each in OUT/seed-S) averaged, each with its
+    /// The best model here (`models/infer-skip-mean-position-w0-ensemble7-kitti-128`): seven
+    /// networks (seeds --seed to --seed + 6, each in OUT/seed-S) averaged, each with its
     /// mirror image, blended with constant velocity by weights fitted on their validation fold
     /// (`--blend cv`), OUT their ensemble; each network is INFER-Skip reading
     /// the constant-velocity and constant-turn-rate positions and the observed track as three
@@ -59,8 +59,9 @@ pub enum Recipe {
     /// distance to the truth plus 0.1 times the cross-entropy, a clean Gaussian at it fed back,
     /// rollout from the first epoch, every run of at least 3 s of the training folds (windows
     /// every 4 s), mirror augmentation; 128 x 128 cells of 1 m (Gaussians of 1 m), batch 4,
-    /// lr 1e-3, 2 epochs (25-32 minutes each on one core: two networks train at once on 2
-    /// cores, the three in about two hours, estimated from those epochs), every observed step trained. `--seeds 1`: one
+    /// lr 1e-3, 2 epochs (25-38 minutes each on one core: two networks train at once on 2
+    /// cores, the seven in four rounds of about an hour, estimated from those epochs), every
+    /// observed step trained. `--seeds 1`: one
     /// network (`models/infer-skip-mean-position-w0-kitti-128`).
     MeanPosition,
     /// One network of mean-position at 64 x 64 cells of 2 m (Gaussians of 2 m), 3 epochs of
