@@ -11,8 +11,9 @@ OUT=${OUT:-out/tracking}
 INFER=${INFER:-./target/release/infer}
 [ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
 mkdir -p "$OUT"
-# The best model (three 128 x 128 networks, each with its mirror image, blended with cv) takes
-# about 10 minutes a run on 2 cores; the others seconds.
+# The three-network ensemble (128 x 128, each network with its mirror image, blended with cv;
+# the best model before the seven-network one) takes about 10 minutes a run on 2 cores; the
+# others seconds.
 for model in ctrv markov frozen models/infer-skip-mean-position-kitti-64 models/infer-skip-paper-network-kitti-64 \
   models/infer-skip-mean-position-w0-ensemble-kitti-128; do
   name=$(basename "$model")

@@ -355,10 +355,10 @@ fn a_blend_with_constant_velocity_is_fitted_on_validation_and_scored_as_fitted()
         let v: Vec<f64> = line.split_whitespace().filter_map(|x| x.parse().ok()).collect();
         let (net, cv, blended) = (v[2], v[3], v[4]);
         assert!(blended <= net.min(cv) + 1e-9, "{line}");
-        // Each track left out of the fit: with cv exact, any weight on it can only help.
-        if let Some(left_out) = v.get(5) {
-            assert!(*left_out <= net + 1e-9, "{line}");
-        }
+        // Each track left out of the fit (the fixture's validation fold has several): with cv
+        // exact, any weight on it can only help.
+        assert_eq!(v.len(), 6, "{line}");
+        assert!(v[5] <= net + 1e-9, "{line}");
     }
     assert!(out.contains("left out"), "{out}");
     // Scored under its own name; an unknown baseline in the file is an error naming the key.

@@ -237,22 +237,27 @@ pub fn fit_blend(
             Ok((m, b))
         })
         .collect::<Result<_>>()?;
-    // The top-1 errors of every track under `weights`.
-    let errors = |weights: &[f64]| -> Vec<Vec<f64>> {
+    // The top-1 errors of every track with the baseline's weight `w` at every step.
+    let errors = |w: f64| -> Vec<Vec<f64>> {
         predictions
             .iter()
             .zip(episodes)
             .map(|((m, b), ep)| {
                 let scene = &scenes[ep.scene];
                 let q = Query::new(scene, ep, cfg.protocol);
-                score(&q, scene, ep, &blend(m.clone(), b, weights, scene.frame_rate), cfg).top1
+                score(&q, scene, ep, &blend(m.clone(), b, &[w], scene.frame_rate), cfg).top1
             })
             .collect()
     };
     // Second (0-based; the last takes every later step) of track `t`'s step `k`.
     let second = |t: usize, k: usize| second_of(k, scenes[episodes[t].scene].frame_rate, seconds);
     let grid: Vec<f64> = (0..=20).map(|i| i as f64 / 20.0).collect();
-    let by_weight: Vec<Vec<Vec<f64>>> = grid.iter().map(|&w| errors(&[w])).collect();
+    let by_weight: Vec<Vec<Vec<f64>>> = grid.iter().map(|&w| errors(w)).collect();
+    // Track `t`'s errors with grid weight `g[s]` in each second `s`: a blend's error at a step
+    // depends only on that step's weight, so the scores at each grid weight are all it needs.
+    let under = |t: usize, g: &[usize]| -> Vec<f64> {
+        (0..by_weight[0][t].len()).map(|k| by_weight[g[second(t, k)]][t][k]).collect()
+    };
     // The grid index of second `s`'s weight fitted on every track but `left_out`.
     let fit_second = |s: usize, left_out: Option<usize>| -> usize {
         let cost = |g: usize| -> f64 {
@@ -266,7 +271,7 @@ pub fn fit_blend(
         let costs: Vec<f64> = (0..grid.len()).map(cost).collect();
         (0..grid.len()).fold(0, |b, g| if costs[g] < costs[b] { g } else { b })
     };
-    let weights_per_s = (0..seconds).map(|s| grid[fit_second(s, None)]).collect::<Vec<f64>>();
+    let fitted: Vec<usize> = (0..seconds).map(|s| fit_second(s, None)).collect();
     // Mean over tracks of each track's mean error up to each whole second.
     let ade = |errors: &[Vec<f64>]| -> Vec<f64> {
         (1..=seconds)
@@ -279,24 +284,20 @@ pub fn fit_blend(
             })
             .collect()
     };
-    // Each track scored with the weights fitted on the others (a blend's error at a step
-    // depends only on that second's weight, so the scores at every grid weight are reused).
+    // Each track scored with the weights fitted on the others.
     let left_out_ade = (episodes.len() > 1).then(|| {
         let errors: Vec<Vec<f64>> = (0..episodes.len())
-            .map(|t| {
-                let g: Vec<usize> = (0..seconds).map(|s| fit_second(s, Some(t))).collect();
-                (0..by_weight[0][t].len()).map(|k| by_weight[g[second(t, k)]][t][k]).collect()
-            })
+            .map(|t| under(t, &(0..seconds).map(|s| fit_second(s, Some(t))).collect::<Vec<_>>()))
             .collect();
         ade(&errors)
     });
     Ok(BlendFit {
         model_ade: ade(&by_weight[0]),
         baseline_ade: ade(&by_weight[grid.len() - 1]),
-        blend_ade: ade(&errors(&weights_per_s)),
+        blend_ade: ade(&(0..episodes.len()).map(|t| under(t, &fitted)).collect::<Vec<_>>()),
         left_out_ade,
         tracks: episodes.len(),
-        weights_per_s,
+        weights_per_s: fitted.iter().map(|&g| grid[g]).collect(),
     })
 }
 

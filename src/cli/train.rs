@@ -59,7 +59,7 @@ pub enum Recipe {
     /// distance to the truth plus 0.1 times the cross-entropy, a clean Gaussian at it fed back,
     /// rollout from the first epoch, every run of at least 3 s of the training folds (windows
     /// every 4 s), mirror augmentation; 128 x 128 cells of 1 m (Gaussians of 1 m), batch 4,
-    /// lr 1e-3, 2 epochs (25-38 minutes each on one core: two networks train at once on 2
+    /// lr 1e-3, 2 epochs (24-39 minutes each on one core: two networks train at once on 2
     /// cores, the seven in four rounds of about an hour, estimated from those epochs), every
     /// observed step trained. `--seeds 1`: one
     /// network (`models/infer-skip-mean-position-w0-kitti-128`).
