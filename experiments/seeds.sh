@@ -3,7 +3,8 @@
 # the mean-position recipe at 64 x 64 cells of 2 m (`--recipe mean-position-64`, two epochs:
 # the epoch-1 model was the best on validation in every run of it so far), three training
 # seeds per variant, fold 0 held out and fold 1 validating as for every committed network.
-# Seed 0 of the recipe itself is the committed models/infer-skip-mean-position-kitti-64.
+# Seed 0 of the recipe itself is the committed models/infer-skip-mean-position-kitti-64 (with
+# today's recipe, w0-recipe-s0: models/infer-skip-mean-position-w0-kitti-64).
 #   recipe-s{1,2}           the recipe, seeds 1 and 2
 #   no-mirror-s{0,1,2}      without mirror augmentation (right-hand traffic only)
 #   sequences-s{0,1,2}      --split sequences: folds by sequence, so fold 0 is unseen streets
@@ -12,7 +13,11 @@
 #   synthetic-rht-s{0,1,2}  synthetic right-hand traffic only (the mix's arterial-rht-10hz-oracle,
 #                           24,658 training vehicle-frames, KITTI has 22,797), no mirroring: made
 #                           by `bash experiments/pretraining-mix.sh` first
-# About 10 minutes per network alone on the 2-core machine; JOBS=2 runs two at once. A killed
+#   no-lane-s*              --drop lane (on KITTI the same information as all channels)
+#   w0-NAME                 any of the above with the recipe as it is now: every observed step
+#                           trained (no --warmup-steps 15), recipe-s0 included (w0-recipe-s0)
+# About 13 minutes per network (two epochs of 6-7 minutes on one core; the warm-up-15 ones 4-10);
+# JOBS=2 (the default) runs two at once on the 2-core machine. A killed
 # run resumes where its last checkpoint left it.
 # The sweeps under sweeps/ read the networks from out/seeds (OUT=... only for your own sweeps).
 # Usage: bash experiments/seeds.sh [NAME ...]   (default: every network above)
@@ -23,20 +28,26 @@ JOBS=${JOBS:-2}
 INFER=${INFER:-./target/release/infer}  # INFER_BUILT=1: do not build it first
 [ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
 mkdir -p "$OUT"
-# --warmup-steps 15: the recipe as it was when these networks were trained (it now trains every
-# observed step), so the tables in the README are what this reproduces.
-RECIPE=(--recipe mean-position-64 --warmup-steps 15 --epochs 2 --checkpoint-every 50)
+RECIPE=(--recipe mean-position-64 --epochs 2 --checkpoint-every 50)
 
 flags() {
   local name=$1 seed=${1##*-s}
   echo "--seed $seed"
+  # Without the w0- prefix, --warmup-steps 15: the recipe as it was when the README's older
+  # tables were made (it now trains every observed step), so they are what this reproduces.
   case "$name" in
+    w0-*) name=${name#w0-} ;;
+    *) echo "--warmup-steps 15" ;;
+  esac
+  case "$name" in
+    recipe-s0) [ "$1" != "$name" ] || { echo "recipe-s0 is the committed checkpoint (w0-recipe-s0: the current recipe)" >&2; return 1; } ;;
     recipe-s*) ;;
     no-mirror-s*) echo "--mirror-prob 0" ;;
     sequences-s*) echo "--split sequences" ;;
     no-road-s*) echo "--drop road" ;;
     no-obstacles-s*) echo "--drop obstacles" ;;
     no-vehicles-s*) echo "--drop vehicles" ;;
+    no-lane-s*) echo "--drop lane" ;;
     synthetic-rht-s*) echo "--data data/pretraining/arterial-rht-10hz-oracle --mirror-prob 0" ;;
     *) echo "unknown network $name" >&2; return 1 ;;
   esac

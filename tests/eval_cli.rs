@@ -123,7 +123,27 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
         let of = |q: &str| verdicts.iter().filter(|v| v["model"] == m && v["question"] == q).count();
         assert!(of("handedness") >= 1 && of("frame-rate") >= 1, "{m}: {verdicts:?}");
     }
-    assert!(page.contains("<table id=\"verdicts\">") && page.contains("<td>rht to lht transfer</td>"), "no verdicts");
+    assert!(page.contains("<table id=\"verdicts\"") && page.contains("<td>rht to lht transfer</td>"), "no verdicts");
+    // Which model is best on each test set, learned models among them.
+    let best = page.split("<table id=\"standings\"").nth(1).expect("no standings").split("</table>").next().unwrap();
+    assert!(best.contains("infer-skip-mean-position-kitti-64 ") && best.contains("<td>kitti</td>"), "{best}");
+    // Every committed experiment below the sweep (the channel ablation among them), each with
+    // its best models and verdicts.
+    let mut names = Vec::new();
+    for e in std::fs::read_dir("experiments/results").unwrap() {
+        let text = std::fs::read_to_string(e.unwrap().path()).unwrap();
+        let r: serde_json::Value = serde_json::from_str(&text).unwrap();
+        names.push(r["name"].as_str().unwrap().to_string());
+    }
+    assert!(names.iter().any(|n| n == "channel-ablation"), "{names:?}");
+    for name in &names {
+        let section = page.split(&format!("Experiment: {name} ")).nth(1).unwrap_or_else(|| panic!("no {name} section"));
+        let section = section.split("class=\"experiment\"").next().unwrap();
+        assert!(
+            section.contains("Best on each test set") && section.contains("<h2>Verdicts</h2>"),
+            "{name}: {section}"
+        );
+    }
     // Per-step curves beside cv and frozen, and each network's rolled-out maps.
     assert!(page.contains("<img src=\"per_step_0.png\""), "no per-step curves");
     for m in ["infer-skip-mean-position-kitti-64", "infer-skip-paper-network-kitti-64"] {

@@ -241,7 +241,10 @@ fn the_report_page_renders_with_its_plots_in_headless_chromium() {
     let o = infer(&["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let report = dir.path().join("report");
-    let o = infer(&["report", out.join("results.json").to_str().unwrap(), "--out", report.to_str().unwrap()]);
+    // A second results file is an experiment section below the sweep's own (here the same one).
+    let results = out.join("results.json");
+    let results = results.to_str().unwrap();
+    let o = infer(&["report", results, results, "--out", report.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     for f in [
         "index.html",
@@ -251,11 +254,22 @@ fn the_report_page_renders_with_its_plots_in_headless_chromium() {
         "transfer_matrix.png",
         "trajectory_0_0.png",
         "trajectory_1_1.png",
+        "x1_ade_0.png",
+        "x1_transfer_matrix.png",
     ] {
         assert!(report.join(f).exists(), "{f}");
     }
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
     assert!(html.contains("<img src=\"ade_0.png\"") && html.contains("<td>cv</td>"));
+    // Which model is best on the test set, with the next and the paired lead, on top.
+    let best =
+        html.split("<table id=\"standings\"").nth(1).expect("a standings table").split("</table>").next().unwrap();
+    assert!(best.contains("<td>kitti</td>") && best.contains("<td><b>") && best.contains(" tracks)"), "{best}");
+    assert!(html.find("id=\"standings\"").unwrap() < html.find("<img").unwrap(), "the standings come before the plots");
+    assert!(
+        html.contains("<h2 id=\"experiment-1\" class=\"experiment\">Experiment: ")
+            && html.contains("id=\"standings-1\"")
+    );
     // The provenance line: data, filter, folds, commit and date.
     let meta = html.split("<p id=\"meta\">").nth(1).expect("a metadata line").split("</p>").next().unwrap();
     assert!(meta.starts_with("Data: kitti = ") && meta.contains("filter ") && meta.contains(" UTC."), "{meta}");

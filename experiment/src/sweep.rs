@@ -300,6 +300,10 @@ pub struct SweepResults {
     /// channels), see [`crate::verdicts`].
     #[serde(default)]
     pub verdicts: Vec<crate::verdicts::Verdict>,
+    /// Which model is best on each test set and setting, see [`crate::verdicts::standings`]
+    /// (empty in results written before it was recorded).
+    #[serde(default)]
+    pub standings: Vec<crate::verdicts::Standing>,
     /// What the results were computed from, by which build, when (`None` in results written
     /// before it was recorded).
     #[serde(default)]
@@ -805,8 +809,10 @@ impl Sweep {
             cells: results,
             transfer_matrix: matrix,
             verdicts: Vec::new(),
+            standings: Vec::new(),
             meta: Some(SweepMeta::of(&self.file, &self.base)),
         };
+        results.standings = crate::verdicts::standings(&results, self.file.bootstrap, self.file.bootstrap_seed);
         results.verdicts = crate::verdicts::verdicts(&results, self.file.bootstrap, self.file.bootstrap_seed);
         results.verdicts.extend(crate::verdicts::comparisons(
             &results,
@@ -1057,6 +1063,13 @@ pub fn to_markdown(r: &SweepResults) -> String {
     );
     if let Some(meta) = &r.meta {
         md += &format!("{}\n\n", meta.line());
+    }
+    if !r.standings.is_empty() {
+        md += "## Best on each test set (ranked by top-1 ADE; the lead paired over the same vehicles)\n\n";
+        for s in &r.standings {
+            md += &format!("- {}\n", s.line());
+        }
+        md.push('\n');
     }
     if !r.verdicts.is_empty() {
         md += "## Verdicts (paired over the same vehicles, 95% bootstrap intervals)\n\n";
@@ -1337,6 +1350,7 @@ mod tests {
             cells,
             transfer_matrix: m,
             verdicts: vec![],
+            standings: vec![],
             meta: None,
         });
         assert!(

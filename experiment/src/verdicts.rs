@@ -65,6 +65,19 @@ pub struct Verdict {
     pub ade: (f64, f64),
     /// Compared minus reference, mean over tracks, and its 95% interval.
     pub difference: (f64, f64, f64),
+    /// Where either model has several training seeds: compared minus reference over the
+    /// seeds' own mean ADEs, with its 95% Welch interval (a model of one seed or a baseline
+    /// counts as fixed), so run-to-run variation is measured beside the tracks'. `None` when
+    /// neither has two seeds.
+    #[serde(default)]
+    pub seed_difference: Option<(f64, f64, f64)>,
+    /// Training seeds of the reference and of the compared model (1 for a baseline).
+    #[serde(default = "one_each")]
+    pub seeds: (usize, usize),
+}
+
+fn one_each() -> (usize, usize) {
+    (1, 1)
 }
 
 impl Verdict {
@@ -76,16 +89,26 @@ impl Verdict {
     /// `Some(true)` when the compared cell is clearly worse (interval above zero), `Some(false)`
     /// when clearly better, `None` when the interval includes zero or there are too few tracks
     /// ([`MIN_TRACKS`]) for a bootstrap interval to mean anything.
+    ///
+    /// With several training seeds both intervals must agree: a difference clear over tracks
+    /// but within the seeds' spread is run-to-run variation, not an effect.
     pub fn worse(&self) -> Option<bool> {
-        let (_, lo, hi) = self.difference;
+        let side = |(_, lo, hi): (f64, f64, f64)| {
+            if lo > 0.0 {
+                Some(true)
+            } else if hi < 0.0 {
+                Some(false)
+            } else {
+                None
+            }
+        };
         if self.n_tracks < MIN_TRACKS {
-            None
-        } else if lo > 0.0 {
-            Some(true)
-        } else if hi < 0.0 {
-            Some(false)
-        } else {
-            None
+            return None;
+        }
+        let tracks = side(self.difference);
+        match self.seed_difference {
+            None => tracks,
+            Some(seeds) => tracks.filter(|t| side(seeds) == Some(*t)),
         }
     }
 
@@ -121,16 +144,25 @@ impl Verdict {
         }
     }
 
-    /// The difference with its interval: `+0.09 [+0.02, +0.16]`.
+    /// The difference with its interval over tracks: `+0.09 [+0.02, +0.16]`.
     pub fn difference_text(&self) -> String {
         let (d, lo, hi) = self.difference;
         format!("{d:+.2} [{lo:+.2}, {hi:+.2}]")
     }
 
+    /// The difference over training seeds with its interval, `+0.06 [-0.12, +0.24] m over 3 / 3
+    /// seeds`; empty without several seeds.
+    pub fn seed_text(&self) -> String {
+        self.seed_difference.map_or(String::new(), |(d, lo, hi)| {
+            format!("{d:+.2} [{lo:+.2}, {hi:+.2}] m over {} / {} seeds", self.seeds.0, self.seeds.1)
+        })
+    }
+
     /// The one-line verdict.
     pub fn line(&self) -> String {
+        let seeds = if self.seed_difference.is_some() { format!("; {}", self.seed_text()) } else { String::new() };
         format!(
-            "{}, {} on {}: {}; ADE at {} s {:.2} ({}) vs {:.2} ({}) m, ratio {:.2}, difference {} m over {} tracks",
+            "{}, {} on {}: {}; ADE at {} s {:.2} ({}) vs {:.2} ({}) m, ratio {:.2}, difference {} m over {} tracks{seeds}",
             self.model,
             self.subject(),
             self.context,
@@ -258,6 +290,108 @@ pub fn comparisons(
     Ok(out)
 }
 
+/// Which model is best in one setting of one test set (the models ranked by top-1 ADE at the
+/// longest horizon every one of them reaches), and whether the best is clearly ahead of the
+/// next by a paired interval over the same vehicles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Standing {
+    /// The test set.
+    pub test_set: String,
+    /// The setting the models share: handedness, rate, channels and inputs.
+    pub setting: String,
+    /// Horizon of the ranking, seconds.
+    pub horizon_s: f64,
+    /// Every model of the setting with its mean top-1 ADE there, best first.
+    pub ranking: Vec<(String, f64)>,
+    /// The best against the next (best minus next, so negative when it leads); `None` with a
+    /// single model or fewer than two paired tracks.
+    pub best_vs_next: Option<Verdict>,
+}
+
+impl Standing {
+    /// The best model's name.
+    pub fn best(&self) -> &str {
+        &self.ranking[0].0
+    }
+
+    /// What the paired interval says about the lead.
+    pub fn answer(&self) -> String {
+        match &self.best_vs_next {
+            None if self.ranking.len() < 2 => "the only model".to_string(),
+            None => "too few paired tracks to tell".to_string(),
+            Some(v) if v.n_tracks < MIN_TRACKS => format!("too few tracks to tell (under {MIN_TRACKS})"),
+            Some(v) if v.worse() == Some(false) => {
+                format!("best, ahead of {} by {:.2} m", v.reference, -v.difference.0)
+            }
+            Some(v) => format!("level with {} (no clear difference)", v.reference),
+        }
+    }
+
+    /// The one-line standing.
+    pub fn line(&self) -> String {
+        let ranking: Vec<String> = self.ranking.iter().map(|(m, a)| format!("{m} {a:.2}")).collect();
+        let difference = self.best_vs_next.as_ref().map_or(String::new(), |v| {
+            let seeds = if v.seed_difference.is_some() { format!(", {}", v.seed_text()) } else { String::new() };
+            format!("; best - next {} m over {} tracks{seeds}", v.difference_text(), v.n_tracks)
+        });
+        format!(
+            "{} ({}), ADE at {} s: {}: {}{}",
+            self.test_set,
+            self.setting,
+            self.horizon_s,
+            self.best(),
+            self.answer(),
+            difference
+        ) + &format!(" (ranking: {})", ranking.join(", "))
+    }
+}
+
+/// One [`Standing`] per test set and setting with at least one scored model, in cell order.
+pub fn standings(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Standing> {
+    // Seeded apart from the verdicts, so adding a model to a sweep leaves their intervals alone.
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7374_616e);
+    let mut groups: Vec<([String; 5], Vec<&CellResult>)> = Vec::new();
+    for c in &results.cells {
+        let x = &c.cell;
+        let key = [&x.test_set, &x.handedness, &x.frame_rate, &x.channels, &x.inputs].map(String::clone);
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, cells)) => cells.push(c),
+            None => groups.push((key, vec![c])),
+        }
+    }
+    let mut out = Vec::new();
+    for ([test_set, handedness, rate, channels, inputs], cells) in groups {
+        // The longest horizon every model of the setting reached.
+        let Some(&h) = cells
+            .iter()
+            .skip(1)
+            .fold(shared_horizons(cells[0], cells[0]), |shared, c| {
+                let theirs = shared_horizons(cells[0], c);
+                shared.into_iter().filter(|i| theirs.contains(i)).collect()
+            })
+            .last()
+        else {
+            continue;
+        };
+        let mut ranked: Vec<&CellResult> = cells;
+        ranked.sort_by(|a, b| a.horizons[h].ade.total_cmp(&b.horizons[h].ade));
+        let best_vs_next = ranked.get(1).and_then(|next| {
+            let (best, next_name) = (ranked[0], next.cell.model.clone());
+            let context = format!("{test_set} ({handedness}, {rate}, {channels} channels, {inputs})");
+            let model = best.cell.model.clone();
+            paired(Question::Models, &model, context, next, best, next_name, model.clone(), h, bootstrap, &mut rng)
+        });
+        out.push(Standing {
+            setting: format!("{handedness}, {rate}, {channels} channels, {inputs}"),
+            test_set,
+            horizon_s: ranked[0].horizons[h].horizon_s,
+            ranking: ranked.iter().map(|c| (c.cell.model.clone(), c.horizons[h].ade)).collect(),
+            best_vs_next,
+        });
+    }
+    out
+}
+
 /// The indices of the horizons both cells scored tracks at.
 fn shared_horizons(a: &CellResult, b: &CellResult) -> Vec<usize> {
     a.horizons
@@ -306,7 +440,15 @@ fn paired(
     let n = pairs.len() as f64;
     let diffs: Vec<f64> = pairs.iter().map(|(x, y)| y - x).collect();
     let e = bootstrap_mean(&diffs, bootstrap, rng);
+    // A baseline or a single network is one fixed value: its ADE, no spread of its own.
+    let seeds = |c: &CellResult| {
+        let x = &c.horizons[h];
+        if x.seeds.is_empty() { vec![x.ade] } else { x.seeds.clone() }
+    };
+    let (sa, sb) = (seeds(a), seeds(b));
     Some(Verdict {
+        seed_difference: welch(&sa, &sb),
+        seeds: (sa.len().max(1), sb.len().max(1)),
         question,
         model: model.to_string(),
         context,
@@ -317,6 +459,47 @@ fn paired(
         ade: (pairs.iter().map(|p| p.0).sum::<f64>() / n, pairs.iter().map(|p| p.1).sum::<f64>() / n),
         difference: (e.mean, e.ci_low, e.ci_high),
     })
+}
+
+/// `b`'s mean minus `a`'s with its 95% Welch interval, each a model's seeds' own ADEs (one
+/// value: a fixed model, no variance of its own); `None` unless one has two seeds or more.
+fn welch(a: &[f64], b: &[f64]) -> Option<(f64, f64, f64)> {
+    let moments = |x: &[f64]| {
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        let var = if x.len() > 1 { x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        (mean, var / n, x.len())
+    };
+    if a.is_empty() || b.is_empty() || (a.len() < 2 && b.len() < 2) {
+        return None;
+    }
+    let ((ma, va, na), (mb, vb, nb)) = (moments(a), moments(b));
+    let se2 = va + vb;
+    let d = mb - ma;
+    if se2 <= 0.0 {
+        return Some((d, d, d));
+    }
+    // Welch-Satterthwaite degrees of freedom, over the models that have several seeds.
+    let part = |v: f64, n: usize| if n > 1 { v * v / (n as f64 - 1.0) } else { 0.0 };
+    let df = se2 * se2 / (part(va, na) + part(vb, nb));
+    let half = t975(df) * se2.sqrt();
+    Some((d, d - half, d + half))
+}
+
+/// The 97.5% quantile of Student's t at `df` degrees of freedom, rounded down to a whole
+/// number of them (so the interval errs wide).
+fn t975(df: f64) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    let k = df.floor().max(1.0) as usize;
+    match k {
+        1..=30 => T[k - 1],
+        31..=60 => 2.042,
+        61..=120 => 2.000,
+        _ => 1.980,
+    }
 }
 
 #[cfg(test)]
@@ -366,6 +549,7 @@ mod tests {
             cells,
             transfer_matrix,
             verdicts: vec![],
+            standings: vec![],
             meta: None,
         }
     }
@@ -420,6 +604,91 @@ mod tests {
         let typo = Comparison { model: "nett".into(), against: "cv".into() };
         let e = comparisons(&r, &[entry, typo], 200, 0).unwrap_err().to_string();
         assert!(e.contains("`compare` 2: \"nett\" is not a model of the sweep"), "{e}");
+    }
+
+    #[test]
+    fn a_difference_within_the_seeds_spread_is_not_called_real() {
+        // Every vehicle 0.1 m worse on the seed average, so clear over tracks.
+        let with_seeds = |channels: &str, offset: f64, seeds: [f64; 3]| {
+            let mut c = cell("rht", "10hz", channels, 3.0, move |i| 1.0 + 0.1 * i as f64 + offset);
+            c.horizons[1].seeds = seeds.to_vec();
+            c
+        };
+        let mean = |x: [f64; 3]| x.iter().sum::<f64>() / 3.0;
+        let all = [1.85, 1.95, 2.05];
+        // Seeds spread 0.2 m: a 0.1 m difference is run-to-run variation.
+        let wide = [1.85, 2.05, 2.25];
+        let r = results(vec![with_seeds("all", 0.0, all), with_seeds("no-road", 0.1, wide)]);
+        let v = verdicts(&r, 300, 0);
+        let v = v.iter().find(|v| v.question == Question::Channel).unwrap();
+        assert!(v.difference.1 > 0.0, "clear over tracks: {v:?}");
+        let (d, lo, hi) = v.seed_difference.unwrap();
+        assert!((d - (mean(wide) - mean(all))).abs() < 1e-9 && lo < 0.0 && hi > 0.0, "{v:?}");
+        // The Welch interval by hand: se^2 = 0.01/3 + 0.04/3 on 2.94 degrees of freedom, rounded
+        // down to 2: t = 4.303.
+        let half = 4.303 * (0.05_f64 / 3.0).sqrt();
+        assert!((hi - d - half).abs() < 1e-9, "{hi} {d} {half}");
+        assert_eq!(v.worse(), None);
+        assert!(
+            v.line().contains("not distinguishable from zero") && v.line().ends_with("m over 3 / 3 seeds"),
+            "{}",
+            v.line()
+        );
+        // Seeds within 0.02 m of each other: the 0.1 m is real.
+        let tight = |x: f64| [x - 0.01, x, x + 0.01];
+        let r = results(vec![with_seeds("all", 0.0, tight(1.95)), with_seeds("no-road", 0.1, tight(2.05))]);
+        let v = verdicts(&r, 300, 0);
+        let v = v.iter().find(|v| v.question == Question::Channel).unwrap();
+        assert_eq!(v.worse(), Some(true), "{v:?}");
+        // A baseline against one network: no seeds to speak of, the tracks decide; against
+        // three seeds, only theirs vary.
+        assert_eq!(welch(&[1.0], &[2.0]), None);
+        let (d, lo, hi) = welch(&[1.0], &[1.9, 2.0, 2.1]).unwrap();
+        assert!((d - 1.0).abs() < 1e-12 && (hi - d - 4.303 * (0.01_f64 / 3.0).sqrt()).abs() < 1e-9, "{lo} {hi}");
+    }
+
+    #[test]
+    fn the_standing_names_the_best_model_and_whether_its_lead_is_clear() {
+        let named = |model: &str, ade: fn(u32) -> f64| {
+            let mut c = cell("rht", "10hz", "all", 3.0, ade);
+            c.cell.model = model.into();
+            c
+        };
+        // The network ahead of cv on every vehicle, frozen far behind: a clear lead.
+        let r = results(vec![
+            named("frozen", |i| 9.0 + 0.1 * i as f64),
+            named("cv", |i| 2.0 + 0.1 * i as f64),
+            named("net", |i| 1.7 + 0.1 * i as f64),
+        ]);
+        let s = standings(&r, 300, 0);
+        assert_eq!(s.len(), 1);
+        assert_eq!((s[0].best(), s[0].horizon_s), ("net", 2.0));
+        let order: Vec<&str> = s[0].ranking.iter().map(|(m, _)| m.as_str()).collect();
+        assert_eq!(order, ["net", "cv", "frozen"]);
+        let v = s[0].best_vs_next.as_ref().unwrap();
+        assert_eq!((v.reference.as_str(), v.compared.as_str(), v.n_tracks), ("cv", "net", 20));
+        assert!((v.difference.0 + 0.3).abs() < 1e-9, "{v:?}");
+        assert!(
+            s[0].line()
+                .starts_with("kitti (rht, 10hz, all channels, labels), ADE at 2 s: net: best, ahead of cv by 0.30 m"),
+            "{}",
+            s[0].line()
+        );
+        // Ahead on average but on only half the vehicles: not a clear lead.
+        let r = results(vec![
+            named("cv", |i| 2.0 + 0.1 * i as f64),
+            named("net", |i| 1.9 + 0.1 * i as f64 + if i.is_multiple_of(2) { 0.6 } else { -0.6 }),
+        ]);
+        let s = standings(&r, 300, 0);
+        assert_eq!(s[0].best(), "net");
+        assert!(s[0].answer().starts_with("level with cv"), "{}", s[0].answer());
+        // Each setting has its own standing: the mirrored cells rank apart.
+        let mut mirrored = named("cv", |i| 2.0 + 0.1 * i as f64);
+        mirrored.cell.handedness = "lht".into();
+        let r = results(vec![named("cv", |i| 2.0 + 0.1 * i as f64), mirrored]);
+        let s = standings(&r, 100, 0);
+        assert_eq!(s.len(), 2);
+        assert_eq!(s[1].answer(), "the only model");
     }
 
     #[test]

@@ -36,6 +36,11 @@ pub struct DemoArgs {
         default_values = ["models/infer-skip-mean-position-kitti-64", "models/infer-skip-paper-network-kitti-64"]
     )]
     learned: Vec<PathBuf>,
+    /// Results of the experiments (each a `results.json` of `infer sweep`, committed with the
+    /// README's tables) shown as sections of the report below the demo's own sweep: their
+    /// best models and verdicts. Every `*.json` of the folder, by name; `none` for none.
+    #[arg(long, value_name = "DIR|none", default_value = "experiments/results")]
+    experiments: PathBuf,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
@@ -108,13 +113,40 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     run_cli(&["sweep", &sweep_s, "--out", &sweep_out_s])?;
     let report = args.out.join("report");
     let (results, report_s) = (sweep_out.join("results.json").display().to_string(), report.display().to_string());
-    run_cli(&["report", &results, "--out", &report_s])?;
+    let experiments = experiment_results(&args.experiments)?;
+    let mut argv = vec!["report", &results];
+    argv.extend(experiments.iter().map(String::as_str));
+    argv.extend(["--out", &report_s]);
+    run_cli(&argv)?;
     if !args.no_synthetic {
         finetune(&args, &kitti_root)?;
     }
     println!("\nbaseline tables: {}", args.out.join("baselines.md").display());
     println!("report: {}", report.join("index.html").display());
     Ok(gate)
+}
+
+/// The `results.json` files of the experiments the report shows, sorted by name; `none`: none.
+fn experiment_results(dir: &std::path::Path) -> anyhow::Result<Vec<String>> {
+    use anyhow::Context;
+    if dir.as_os_str() == "none" {
+        return Ok(Vec::new());
+    }
+    let entries = std::fs::read_dir(dir)
+        .with_context(|| format!("reading the experiments' results in {} (--experiments)", dir.display()))?;
+    let mut files = Vec::new();
+    for e in entries {
+        let path = e.with_context(|| format!("listing {}", dir.display()))?.path();
+        if path.extension().is_some_and(|x| x == "json") {
+            files.push(path.display().to_string());
+        }
+    }
+    files.sort();
+    println!(
+        "experiments shown in the report: {}",
+        if files.is_empty() { "none".to_string() } else { files.join(", ") }
+    );
+    Ok(files)
 }
 
 /// Runs an `infer` subcommand in this process, as if from the command line.

@@ -1,4 +1,5 @@
-//! `infer report RESULTS --out DIR`: an HTML page with PNG plots of a sweep's results.
+//! `infer report RESULTS... --out DIR`: an HTML page with PNG plots of a sweep's results, and
+//! of further sweeps (experiments) below it.
 
 use std::path::{Path, PathBuf};
 
@@ -12,9 +13,11 @@ use infer_experiment::sweep::{Cell, CellResult, SweepResults};
 
 #[derive(Args, Debug)]
 pub struct ReportArgs {
-    /// `results.json` written by `infer sweep`.
-    #[arg(value_name = "RESULTS")]
-    results: PathBuf,
+    /// `results.json` written by `infer sweep`; more than one: the first is the page's own sweep
+    /// (every plot and figure), each further one an experiment section below it (its standings,
+    /// verdicts, ADE plots, transfer matrix and cells; no figures, which re-run the models).
+    #[arg(value_name = "RESULTS", required = true, num_args = 1..)]
+    results: Vec<PathBuf>,
     /// Output folder: index.html and its PNGs.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -54,12 +57,38 @@ const PALETTE: [RGBColor; 8] = [
 ];
 
 pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
-    let text = std::fs::read_to_string(&args.results).with_context(|| format!("reading {}", args.results.display()))?;
-    let results: SweepResults = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not the results.json of `infer sweep`", args.results.display()))?;
+    let mut all = Vec::new();
+    for path in &args.results {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let mut results: SweepResults = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not the results.json of `infer sweep`", path.display()))?;
+        if results.standings.is_empty() {
+            // Written before standings were recorded: ranked here from the cells.
+            let (n, seed) = results.meta.as_ref().map_or((1000, 0), |m| (m.bootstrap, m.bootstrap_seed));
+            results.standings = infer_experiment::verdicts::standings(&results, n, seed);
+        }
+        all.push(results);
+    }
     register_font(args.font.as_deref())?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
 
+    let results = &all[0];
+    let mut sections = plots(results, "", &args.out, true)?;
+    sections.extend(trajectory_figures(results, &args.out)?);
+    let mut experiments = Vec::new();
+    for (j, r) in all.iter().enumerate().skip(1) {
+        experiments.push((r, plots(r, &format!("x{j}_"), &args.out, false)?));
+    }
+    let html = page(results, &sections, &experiments);
+    let index = args.out.join("index.html");
+    write_atomic(&index, &html)?;
+    println!("report: {}", index.display());
+    Ok(0)
+}
+
+/// The plots of one sweep, files named with `prefix`: ADE versus horizon per test set, with
+/// `detail` the per-step curve and histogram too, then the transfer matrix.
+fn plots(results: &SweepResults, prefix: &str, out: &Path, detail: bool) -> anyhow::Result<Vec<(String, String)>> {
     let mut sections = Vec::new();
     let mut test_sets: Vec<&str> = Vec::new();
     for c in &results.cells {
@@ -68,26 +97,26 @@ pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
         }
     }
     for (i, t) in test_sets.iter().enumerate() {
+        // The sweep's own plots take the cells with all channels (the per-step curve reads one
+        // setting); an experiment's ADE plot has a panel per channel set it blanked too.
         let cells: Vec<&CellResult> =
-            results.cells.iter().filter(|c| c.cell.test_set == *t && c.cell.channels == "all").collect();
-        let file = format!("ade_{i}.png");
-        ade_plot(&cells, &format!("ADE vs horizon on {t}"), &args.out.join(&file))?;
+            results.cells.iter().filter(|c| c.cell.test_set == *t && (!detail || c.cell.channels == "all")).collect();
+        let file = format!("{prefix}ade_{i}.png");
+        ade_plot(&cells, &format!("ADE vs horizon on {t}"), &out.join(&file))?;
         sections.push((format!("ADE versus horizon: {t}"), file));
-        let file = format!("per_step_{i}.png");
-        let setting = step_curve_plot(&cells, t, &args.out.join(&file))?;
-        sections.push((format!("Per-step error: {t} ({setting})"), file));
-        let file = format!("errors_{i}.png");
-        histogram_plot(&cells, &format!("Per-step error on {t} (all horizons)"), &args.out.join(&file))?;
-        sections.push((format!("Per-step error histogram: {t}"), file));
+        if detail {
+            let file = format!("{prefix}per_step_{i}.png");
+            let setting = step_curve_plot(&cells, t, &out.join(&file))?;
+            sections.push((format!("Per-step error: {t} ({setting})"), file));
+            let file = format!("{prefix}errors_{i}.png");
+            histogram_plot(&cells, &format!("Per-step error on {t} (all horizons)"), &out.join(&file))?;
+            sections.push((format!("Per-step error histogram: {t}"), file));
+        }
     }
-    matrix_plot(&results, &args.out.join("transfer_matrix.png"))?;
-    sections.push(("Transfer matrix".into(), "transfer_matrix.png".into()));
-    sections.extend(trajectory_figures(&results, &args.out)?);
-    let html = page(&results, &sections);
-    let index = args.out.join("index.html");
-    write_atomic(&index, &html)?;
-    println!("report: {}", index.display());
-    Ok(0)
+    let file = format!("{prefix}transfer_matrix.png");
+    matrix_plot(results, &out.join(&file))?;
+    sections.push(("Transfer matrix".into(), file));
+    Ok(sections)
 }
 
 /// Series label of a cell within one test set.
@@ -529,9 +558,13 @@ fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
-fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
+fn page(
+    r: &SweepResults,
+    sections: &[(String, String)],
+    experiments: &[(&SweepResults, Vec<(String, String)>)],
+) -> String {
     let mut html = format!(
-        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer sweep {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntd:nth-child(-n+{2}), th:nth-child(-n+{2}) {{ text-align: left; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">Sweep {0}</h1>\n<p>Protocol {1}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
+        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer sweep {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntable.cells td:nth-child(-n+{2}), table.cells th:nth-child(-n+{2}) {{ text-align: left; }}\ntable.text td, table.text th {{ text-align: left; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">Sweep {0}</h1>\n<p>Protocol {1}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
         escape(&r.name),
         escape(&r.protocol),
         Cell::COLUMNS.len()
@@ -539,39 +572,117 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
     if let Some(meta) = &r.meta {
         html += &format!("<p id=\"meta\">{}</p>\n", escape(&meta.line()));
     }
-    if !r.verdicts.is_empty() {
-        html += "<h2>Verdicts</h2>\n<p>Each row a paired comparison over the same vehicles, of one model in two settings (handedness, rate, channels: at the longest horizon both cells reach) or of two models in one (the sweep's <code>[[compare]]</code> entries: at every horizon): both ADEs, their ratio, and the mean per-track difference (compared minus reference) with its 95% bootstrap interval; the verdict is what the interval says. A model of several training seeds enters as their per-track average.</p>\n<table id=\"verdicts\">\n<tr><th>model</th><th>compared</th><th>on</th><th>verdict</th><th>horizon</th><th>ADE (m)</th><th>ratio</th><th>difference (m) [95% CI]</th><th>tracks</th></tr>\n";
-        let (shown, few): (Vec<_>, Vec<_>) =
-            r.verdicts.iter().partition(|v| v.n_tracks >= infer_experiment::verdicts::MIN_TRACKS);
-        for v in shown {
-            html += &format!(
-                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} s</td><td>{:.2} / {:.2}</td><td>{:.2}</td><td>{}</td><td>{}</td></tr>\n",
-                escape(&v.model),
-                escape(&v.subject()),
-                escape(&v.context),
-                escape(&v.answer()),
-                v.horizon_s,
-                v.ade.0,
-                v.ade.1,
-                v.ratio(),
-                v.difference_text(),
-                v.n_tracks
-            );
-        }
-        html += "</table>\n";
-        if !few.is_empty() {
-            html += &format!(
-                "<p>{} comparisons of fewer than {} paired tracks are left out (results.json lists them).</p>\n",
-                few.len(),
-                infer_experiment::verdicts::MIN_TRACKS
-            );
-        }
+    if !experiments.is_empty() {
+        html += "<p>Experiments below the sweep: ";
+        let links: Vec<String> = experiments
+            .iter()
+            .enumerate()
+            .map(|(j, (x, _))| format!("<a href=\"#experiment-{}\">{}</a>", j + 1, escape(&x.name)))
+            .collect();
+        html += &links.join(", ");
+        html += ".</p>\n";
     }
+    html += &standings_table(r, "standings");
+    html += &verdicts_table(r, "verdicts");
+    html += &images(sections);
+    html += "<h2>All cells</h2>\n";
+    html += &cells_table(r, "cells");
+    for (j, (x, plots)) in experiments.iter().enumerate() {
+        let j = j + 1;
+        html += &format!(
+            "<h2 id=\"experiment-{j}\" class=\"experiment\">Experiment: {} (protocol {})</h2>\n",
+            escape(&x.name),
+            escape(&x.protocol)
+        );
+        if let Some(meta) = &x.meta {
+            html += &format!("<p class=\"meta\">{}</p>\n", escape(&meta.line()));
+        }
+        html += &standings_table(x, &format!("standings-{j}"));
+        html += &verdicts_table(x, &format!("verdicts-{j}"));
+        html += &images(plots);
+        html += &cells_table(x, &format!("cells-{j}"));
+    }
+    html += "</body>\n</html>\n";
+    html
+}
+
+/// Which model is best on each test set and setting, and whether its lead is clear.
+fn standings_table(r: &SweepResults, id: &str) -> String {
+    if r.standings.is_empty() {
+        return String::new();
+    }
+    let mut html = format!(
+        "<h2>Best on each test set</h2>\n<p>The models of each test set and setting ranked by top-1 ADE at the longest horizon all of them reach; the lead is the best minus the next, paired over the same vehicles with its 95% bootstrap interval.</p>\n<table id=\"{id}\" class=\"text\">\n<tr><th>test set</th><th>setting</th><th>horizon</th><th>best</th><th>verdict</th><th>lead (m) [95% CI]</th><th>ranking (ADE, m)</th></tr>\n"
+    );
+    for s in &r.standings {
+        let lead = s.best_vs_next.as_ref().map_or("".to_string(), |v| {
+            let seeds = if v.seed_difference.is_some() { format!("; {}", v.seed_text()) } else { String::new() };
+            format!("{} ({} tracks){seeds}", v.difference_text(), v.n_tracks)
+        });
+        let ranking: Vec<String> = s.ranking.iter().map(|(m, a)| format!("{} {a:.2}", escape(m))).collect();
+        html += &format!(
+            "<tr><td>{}</td><td>{}</td><td>{} s</td><td><b>{}</b></td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+            escape(&s.test_set),
+            escape(&s.setting),
+            s.horizon_s,
+            escape(s.best()),
+            escape(&s.answer()),
+            lead,
+            ranking.join(" · ")
+        );
+    }
+    html + "</table>\n"
+}
+
+/// One row per paired verdict of enough tracks.
+fn verdicts_table(r: &SweepResults, id: &str) -> String {
+    if r.verdicts.is_empty() {
+        return String::new();
+    }
+    let mut html = format!(
+        "<h2>Verdicts</h2>\n<p>Each row a paired comparison over the same vehicles, of one model in two settings (handedness, rate, channels: at the longest horizon both cells reach) or of two models in one (the sweep's <code>[[compare]]</code> entries: at every horizon): both ADEs, their ratio, and the mean per-track difference (compared minus reference) with its 95% bootstrap interval; the verdict is what the interval says. A model of several training seeds enters as their per-track average, and the difference of the seeds' own ADEs gets a Welch interval beside it (a baseline or a single network counts as fixed): a verdict is clear only where both intervals exclude zero, so run-to-run variation is not called an effect.</p>\n<table id=\"{id}\" class=\"text\">\n<tr><th>model</th><th>compared</th><th>on</th><th>verdict</th><th>horizon</th><th>ADE (m)</th><th>ratio</th><th>difference (m) [95% CI]</th><th>tracks</th><th>over training seeds (m) [95% CI]</th></tr>\n"
+    );
+    let (shown, few): (Vec<_>, Vec<_>) =
+        r.verdicts.iter().partition(|v| v.n_tracks >= infer_experiment::verdicts::MIN_TRACKS);
+    for v in shown {
+        html += &format!(
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} s</td><td>{:.2} / {:.2}</td><td>{:.2}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+            escape(&v.model),
+            escape(&v.subject()),
+            escape(&v.context),
+            escape(&v.answer()),
+            v.horizon_s,
+            v.ade.0,
+            v.ade.1,
+            v.ratio(),
+            v.difference_text(),
+            v.n_tracks,
+            v.seed_text()
+        );
+    }
+    html += "</table>\n";
+    if !few.is_empty() {
+        html += &format!(
+            "<p>{} comparisons of fewer than {} paired tracks are left out (results.json lists them).</p>\n",
+            few.len(),
+            infer_experiment::verdicts::MIN_TRACKS
+        );
+    }
+    html
+}
+
+fn images(sections: &[(String, String)]) -> String {
+    let mut html = String::new();
     for (title, file) in sections {
         html += &format!("<h2>{}</h2>\n<img src=\"{}\" alt=\"{}\">\n", escape(title), file, escape(title));
     }
+    html
+}
+
+/// Every cell with its ADE per horizon.
+fn cells_table(r: &SweepResults, id: &str) -> String {
     let horizons = r.horizons();
-    html += "<h2>All cells</h2>\n<table id=\"cells\">\n<tr>";
+    let mut html = format!("<table id=\"{id}\" class=\"cells\">\n<tr>");
     for name in Cell::COLUMNS {
         html += &format!("<th>{name}</th>");
     }
@@ -589,8 +700,7 @@ fn page(r: &SweepResults, sections: &[(String, String)]) -> String {
         }
         html += "</tr>\n";
     }
-    html += "</table>\n</body>\n</html>\n";
-    html
+    html + "</table>\n"
 }
 
 #[cfg(test)]
