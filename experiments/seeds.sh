@@ -8,12 +8,11 @@
 #   recipe-s{1,2}           the recipe, seeds 1 and 2
 #   no-mirror-s{0,1,2}      without mirror augmentation (right-hand traffic only)
 #   sequences-s{0,1,2}      --split sequences: folds by sequence, so fold 0 is unseen streets
-#   no-{road,obstacles}-s{0,1,2}  one network per input set (the paper's Table IV; KITTI's lane
-#                           layer is empty, so "no lane" is "all"; no-vehicles-s* can be named too)
+#   no-{road,obstacles,vehicles,lane}-s{0,1,2}  one network per input set (the paper's Table
+#                           IV; KITTI's lane layer is empty, so no-lane reads what "all" reads)
 #   synthetic-rht-s{0,1,2}  synthetic right-hand traffic only (the mix's arterial-rht-10hz-oracle,
 #                           24,658 training vehicle-frames, KITTI has 22,797), no mirroring: made
 #                           by `bash experiments/pretraining-mix.sh` first
-#   no-lane-s*              --drop lane (on KITTI the same information as all channels)
 #   w0-NAME                 any of the above with the recipe as it is now: every observed step
 #                           trained (no --warmup-steps 15), recipe-s0 included (w0-recipe-s0)
 # About 13 minutes per network (two epochs of 6-7 minutes on one core; the warm-up-15 ones 4-10);

@@ -2,7 +2,7 @@
 # Unseen sequences: the mean-position network trained with folds by sequence (three training
 # seeds, the w0- networks of experiments/seeds.sh: every observed step trained) against the
 # baselines on held-out fold 0 of that split (sweeps/unseen-sequences.toml -> $OUT/results.md,
-# and experiments/results/unseen-sequences.json, which the demo's report shows). About 25
+# and experiments/results/unseen-sequences.json, which the demo's report shows). About 30
 # minutes on the 2-core machine (two networks at a time, then the third).
 # Usage: bash experiments/unseen-sequences.sh
 set -euo pipefail

@@ -335,14 +335,15 @@ impl Standing {
             format!("; best - next {} m over {} tracks{seeds}", v.difference_text(), v.n_tracks)
         });
         format!(
-            "{} ({}), ADE at {} s: {}: {}{}",
+            "{} ({}), ADE at {} s: {}: {}{} (ranking: {})",
             self.test_set,
             self.setting,
             self.horizon_s,
             self.best(),
             self.answer(),
-            difference
-        ) + &format!(" (ranking: {})", ranking.join(", "))
+            difference,
+            ranking.join(", ")
+        )
     }
 }
 
@@ -362,14 +363,9 @@ pub fn standings(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Sta
     let mut out = Vec::new();
     for ([test_set, handedness, rate, channels, inputs], cells) in groups {
         // The longest horizon every model of the setting reached.
-        let Some(&h) = cells
-            .iter()
-            .skip(1)
-            .fold(shared_horizons(cells[0], cells[0]), |shared, c| {
-                let theirs = shared_horizons(cells[0], c);
-                shared.into_iter().filter(|i| theirs.contains(i)).collect()
-            })
-            .last()
+        let Some(h) = (0..cells[0].horizons.len())
+            .rev()
+            .find(|&i| cells.iter().all(|c| shared_horizons(cells[0], c).contains(&i)))
         else {
             continue;
         };
