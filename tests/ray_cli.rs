@@ -45,10 +45,12 @@ impl RayHead {
         RayHead { _temp: temp, address: format!("127.0.0.1:{port}"), ray, token }
     }
 
-    /// `infer` with `args`, as a client of this cluster.
+    /// `infer` with `args`, as a client of this cluster. Results files carry their creation
+    /// minute; a fixed `SOURCE_DATE_EPOCH` keeps two runs that straddle a minute byte-equal.
     fn infer(&self, args: &[String]) -> Command {
         let mut c = Command::new(env!("CARGO_BIN_EXE_infer"));
         c.args(args).env("RAY_AUTH_MODE", "token").env("RAY_AUTH_TOKEN_PATH", &self.token);
+        c.env("SOURCE_DATE_EPOCH", "1797292800");
         c
     }
 
@@ -105,6 +107,16 @@ fn assert_same_tree(a: &Path, b: &Path, what: &str) {
     assert_eq!(names(&ta), names(&tb), "{what}: the same files");
     for ((name, x), (_, y)) in ta.iter().zip(&tb) {
         assert!(x == y, "{what}: {name} differs");
+    }
+}
+
+/// The two files hold the same bytes; else the first line where they part, so that a failure
+/// says what differs.
+fn assert_same_file(a: &Path, b: &Path, what: &str) {
+    let (x, y) = (std::fs::read_to_string(a).unwrap(), std::fs::read_to_string(b).unwrap());
+    if x != y {
+        let (n, (l, r)) = x.lines().zip(y.lines()).enumerate().find(|(_, (l, r))| l != r).unwrap_or((0, ("", "")));
+        panic!("{what}: {} and {} differ, first at line {}:\n  {l}\n  {r}", a.display(), b.display(), n + 1);
     }
 }
 
@@ -193,8 +205,7 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
     let log = sweep_into(&b, &ray);
     assert!(log.contains("running 4 cells on the Ray cluster"), "{log}");
     assert!(log.contains("4 cells (4 computed, 0 cached)"), "{log}");
-    let results = |d: &Path| std::fs::read(d.join("results.json")).unwrap();
-    assert!(results(&a) == results(&b), "results.json differs between --jobs 2 and Ray");
+    assert_same_file(&a.join("results.json"), &b.join("results.json"), "--jobs 2 against Ray");
     assert_same_tree(&a.join("cache"), &b.join("cache"), "the sweep's cache");
 
     // A sweep whose cell worker is killed: Ray scores the cell again, and the results are those
@@ -222,7 +233,7 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
     assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(results(&c) == results(&d), "results.json differs after a killed cell worker");
+    assert_same_file(&c.join("results.json"), &d.join("results.json"), "after a killed cell worker");
 }
 
 #[test]

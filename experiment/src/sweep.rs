@@ -331,15 +331,17 @@ pub struct SweepMeta {
     pub data: Vec<(String, String)>,
     /// The commit the binary was built from (`git rev-parse HEAD` at build time).
     pub commit: String,
-    /// When the results were assembled, UTC, `YYYY-MM-DD HH:MM`.
+    /// When the results were assembled, UTC, `YYYY-MM-DD HH:MM` (`SOURCE_DATE_EPOCH` when set).
     pub created_utc: String,
 }
 
 impl SweepMeta {
-    /// The provenance of `sweep`'s results, now.
-    fn of(sweep: &SweepFile, base: &Path) -> Self {
-        let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
-        SweepMeta {
+    /// The provenance of `sweep`'s results, made now, or at `SOURCE_DATE_EPOCH` where that is
+    /// set (the reproducible-builds convention): then the same sweep gives the same bytes at any
+    /// time, which comparisons of results files (local against Ray, a rerun) rely on.
+    fn of(sweep: &SweepFile, base: &Path) -> anyhow::Result<Self> {
+        let secs = creation_time(std::env::var("SOURCE_DATE_EPOCH").ok().as_deref())?;
+        Ok(SweepMeta {
             filter: sweep.filter.clone(),
             folds: sweep.folds,
             split: sweep.split.clone(),
@@ -353,7 +355,7 @@ impl SweepMeta {
                 .collect(),
             commit: env!("INFER_COMMIT").to_string(),
             created_utc: utc_minute(secs),
-        }
+        })
     }
 
     /// One line for a page or table header.
@@ -372,6 +374,18 @@ impl SweepMeta {
             self.commit,
             self.created_utc
         )
+    }
+}
+
+/// Seconds since 1970 of the results' creation: `source_date_epoch` (the variable's value) when
+/// given, else now. A value that is not a count of seconds is an error naming the variable, not
+/// a silent fall back to the clock.
+fn creation_time(source_date_epoch: Option<&str>) -> anyhow::Result<u64> {
+    match source_date_epoch {
+        Some(v) => v.trim().parse().map_err(|_| {
+            anyhow::anyhow!("SOURCE_DATE_EPOCH={v:?} is not a count of seconds since 1970 (unset it to use the clock)")
+        }),
+        None => Ok(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())),
     }
 }
 
@@ -810,7 +824,7 @@ impl Sweep {
             transfer_matrix: matrix,
             verdicts: Vec::new(),
             standings: Vec::new(),
-            meta: Some(SweepMeta::of(&self.file, &self.base)),
+            meta: Some(SweepMeta::of(&self.file, &self.base)?),
         };
         results.standings = crate::verdicts::standings(&results, self.file.bootstrap, self.file.bootstrap_seed);
         results.verdicts = crate::verdicts::verdicts(&results, self.file.bootstrap, self.file.bootstrap_seed);
@@ -1291,6 +1305,14 @@ mod tests {
         assert_eq!(utc_minute(0), "1970-01-01 00:00");
         assert_eq!(utc_minute(951_782_400 + 3_660), "2000-02-29 01:01", "a leap day");
         assert_eq!(utc_minute(1_797_292_800 + 86_399), "2026-12-15 23:59");
+    }
+
+    #[test]
+    fn source_date_epoch_fixes_the_creation_time_and_a_bad_one_is_named() {
+        assert_eq!(creation_time(Some("1797292800")).unwrap(), 1_797_292_800);
+        let e = creation_time(Some("yesterday")).unwrap_err().to_string();
+        assert!(e.contains("SOURCE_DATE_EPOCH=\"yesterday\""), "{e}");
+        assert!(creation_time(None).unwrap() > 1_797_292_800, "the clock, after the day this was written");
     }
 
     #[test]

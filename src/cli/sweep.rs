@@ -13,7 +13,8 @@ pub struct SweepArgs {
     /// Sweep file (TOML; see the README).
     #[arg(value_name = "SWEEP.toml")]
     sweep: PathBuf,
-    /// Output folder: results.json, results.md, cache/.
+    /// Output folder: results.json, results.md, cache/. Results record the minute they were
+    /// made; set SOURCE_DATE_EPOCH (seconds since 1970) to fix it, so reruns give equal bytes.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Where the cells' `infer eval` processes run (each writes its report into --out/cache).
