@@ -1,32 +1,39 @@
 #!/usr/bin/env bash
-# Zero-shot transfer, synthetic pretraining and the KITTI learning curve, end to end:
-#   1. a right-hand synthetic town-grid set (SUMO + rapier2d, LiDAR-like sensor);
-#   2. INFER-Skip trained on it alone (zero-shot on KITTI);
-#   3. INFER-Skip on all and on a quarter of the KITTI training folds, each from scratch and
-#      fine-tuned from (2), with the same recipe and epochs (equal KITTI data);
-#   4. one sweep scoring every model and the baselines on held-out KITTI fold 0, right-hand
-#      and mirrored to left-hand (sweeps/pretraining.toml -> $OUT/sweep/results.md).
-# The recipe is the CPU one of models/infer-skip-kitti-64 (64 x 64 cells of 2 m), shortened.
-# About 8 minutes on 2 cores. Usage: bash experiments/pretraining.sh  (OUT=... to relocate)
+# Synthetic pretraining and the KITTI learning curve, with the recipe as it is now (the
+# mean-position network at 64 x 64 cells of 2 m, every observed step trained; the w0- networks
+# of experiments/seeds.sh), three training seeds per arm and share:
+#   1. the pretraining mix (experiments/pretraining-mix.sh: ten synthetic sets, 111k training
+#      vehicle-frames, 4.9x KITTI), if it is not there;
+#   2. one epoch on the whole mix per seed (w0-pretrain-s{0,1,2}, about 35 minutes each on one
+#      core), validated on fold 1 of the right-hand arterial set;
+#   3. at 100%, 50%, 25% and 10% of the KITTI training vehicles (`--train-fraction`: nested
+#      subsets seeded by the fold seed, so both arms and every seed see the same vehicles): the
+#      network fine-tuned from pretrain-sN (`--init`, w0-finetune-F-sN) and the network trained
+#      on KITTI alone (w0-kitti-F-sN; at 100% the three committed seeds,
+#      models/infer-skip-mean-position-w0-kitti-64*), two epochs at 100%, four below;
+#   4. `infer sweep sweeps/pretraining.toml`: every network with the baselines on held-out KITTI
+#      fold 0, each fine-tune paired with KITTI alone at its share -> $OUT/results.md, and
+#      experiments/results/pretraining.json, which the demo's report shows.
+# About 5 hours of one core (the pretrainings 1.7, the 21 fine-tunes and KITTI-only runs 2.9),
+# two networks at a time on the 2-core machine; a killed run resumes from its last checkpoint,
+# so the script may be run again until it is through.
+# Usage: bash experiments/pretraining.sh   (OUT=... to relocate the sweep)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-out/pretraining}
-EPOCHS=${EPOCHS:-5}
-cargo build --release --quiet
-INFER=./target/release/infer
-# The network these tables were made with, before the cv-prior recipe became the default:
-# the paper's five channels and MSE on plain labels, Adam epsilon 1e-5, safety loss 0.1, one
-# window per run of the scored tracks.
-LEGACY=(--recipe paper --label-scale 1 --adam-epsilon 1e-5 --safety-weight 0.1 --train-filter paper --window-stride-s 0)
-RECIPE=("${LEGACY[@]}" --grid-size 64 --resolution 2 --target-sigma 2 --batch-size 4 --lr 3e-4
-        --epochs "$EPOCHS" --curriculum-epochs 3 --mirror-prob 0.5 --rotate-deg 5 --shift-m 2
-        --val-fold 1 --test-fold 0 --checkpoint-every 1000)
-
-"$INFER" generate scenarios/town-grid-rht.toml --out "$OUT/town-grid-rht" --shards 16
-[ -e "$OUT/synth/best" ] || "$INFER" train --out "$OUT/synth" --data "$OUT/town-grid-rht" "${RECIPE[@]}"
-for share in 1.0 0.25; do
-  [ -e "$OUT/kitti-$share/best" ] || "$INFER" train --out "$OUT/kitti-$share" --train-fraction "$share" "${RECIPE[@]}"
-  [ -e "$OUT/synth-kitti-$share/best" ] || "$INFER" train --out "$OUT/synth-kitti-$share" \
-    --init "$OUT/synth/best" --train-fraction "$share" "${RECIPE[@]}"
+INFER=${INFER:-./target/release/infer}
+[ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
+[ -e data/pretraining/spider-rht-5-20hz-rays/manifest.json ] || INFER_BUILT=1 INFER="$INFER" bash experiments/pretraining-mix.sh
+seeds() { OUT=out/seeds INFER_BUILT=1 INFER="$INFER" bash experiments/seeds.sh "$@"; }
+seeds w0-pretrain-s0 w0-pretrain-s1 w0-pretrain-s2
+names=()
+for s in 0 1 2; do
+  for share in 1 0.5 0.25 0.1; do
+    names+=("w0-finetune-$share-s$s")
+    [ "$share" = 1 ] || names+=("w0-kitti-$share-s$s")
+  done
 done
-"$INFER" sweep sweeps/pretraining.toml --out "$OUT/sweep"
+seeds "${names[@]}"
+"$INFER" sweep sweeps/pretraining.toml --out "$OUT"
+mkdir -p experiments/results
+cp "$OUT/results.json" experiments/results/pretraining.json

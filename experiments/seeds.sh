@@ -13,6 +13,14 @@
 #   synthetic-rht-s{0,1,2}  synthetic right-hand traffic only (the mix's arterial-rht-10hz-oracle,
 #                           24,658 training vehicle-frames, KITTI has 22,797), no mirroring: made
 #                           by `bash experiments/pretraining-mix.sh` first
+#   pretrain-s{0,1,2}       the synthetic pretraining mix (experiments/pretraining-mix.sh): all
+#                           ten sets, one epoch (111k vehicle-frames, 4.9x KITTI), validated on
+#                           fold 1 of arterial-rht-10hz-oracle (--data; the other nine --mix)
+#   kitti-F-s{0,1,2}        KITTI only on a share F of its training vehicles (0.5, 0.25, 0.1;
+#                           --train-fraction, nested subsets seeded by the fold seed, so the same
+#                           vehicles in both arms), four epochs (100% is recipe-sN)
+#   finetune-F-s{0,1,2}     pretrain-sN fine-tuned on the same share F of KITTI (1, 0.5, 0.25,
+#                           0.1): two epochs at 100%, four below, as the KITTI-only arm
 #   w0-NAME                 any of the above with the recipe as it is now: every observed step
 #                           trained (no --warmup-steps 15), recipe-s0 included (w0-recipe-s0)
 # About 13 minutes per network (two epochs of 6-7 minutes on one core; the warm-up-15 ones 4-10);
@@ -27,7 +35,13 @@ JOBS=${JOBS:-2}
 INFER=${INFER:-./target/release/infer}  # INFER_BUILT=1: do not build it first
 [ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
 mkdir -p "$OUT"
-RECIPE=(--recipe mean-position-64 --epochs 2 --checkpoint-every 50)
+# Two epochs unless a network's flags say otherwise (clap takes --epochs once).
+RECIPE=(--recipe mean-position-64 --checkpoint-every 50)
+MIX=${MIX:-data/pretraining}
+
+# Epochs on a share of KITTI: two on all of it (as the recipe), four on a half or less, so
+# the small shares still take a few hundred steps (the best epoch on validation is kept).
+epochs() { if [ "$1" = 1 ]; then echo 2; else echo 4; fi; }
 
 flags() {
   local name=$1 seed=${1##*-s}
@@ -48,6 +62,18 @@ flags() {
     no-vehicles-s*) echo "--drop vehicles" ;;
     no-lane-s*) echo "--drop lane" ;;
     synthetic-rht-s*) echo "--data data/pretraining/arterial-rht-10hz-oracle --mirror-prob 0" ;;
+    pretrain-s*)
+      echo "--epochs 1 --data $MIX/arterial-rht-10hz-oracle"
+      for d in "$MIX"/*/; do
+        d=${d%/}
+        [ "$(basename "$d")" = arterial-rht-10hz-oracle ] || echo "--mix $d"
+      done ;;
+    kitti-*-s*) share=${name#kitti-}; share=${share%-s*}; echo "--train-fraction $share --epochs $(epochs "$share")" ;;
+    finetune-*-s*)
+      share=${name#finetune-}; share=${share%-s*}
+      local pre=pretrain-s${name##*-s}
+      [ "$1" = "$name" ] || pre=w0-$pre
+      echo "--init $OUT/$pre/best --train-fraction $share --epochs $(epochs "$share")" ;;
     *) echo "unknown network $name" >&2; return 1 ;;
   esac
 }
@@ -56,8 +82,14 @@ train() {
   local name=$1 extra
   [ -e "$OUT/$name.done" ] && return 0
   extra=$(flags "$name")
-  local resume=()
+  local resume=() init
   [ -e "$OUT/$name/last" ] && resume=(--resume)
+  grep -q -- --epochs <<<"$extra" || extra+=" --epochs 2"
+  init=$(sed -n 's/.*--init \([^ ]*\).*/\1/p' <<<"$extra")
+  if [ -n "$init" ] && [ ! -e "$init" ]; then
+    echo "$name needs $init: train ${init#"$OUT/"} first" >&2
+    return 1
+  fi
   # shellcheck disable=SC2086
   if "$INFER" train --out "$OUT/$name" "${RECIPE[@]}" $extra "${resume[@]}" >"$OUT/$name.log" 2>&1; then
     touch "$OUT/$name.done"

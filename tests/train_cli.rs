@@ -184,17 +184,29 @@ fn a_mixed_dataset_trains_beside_kitti_with_its_weight_and_resumes_from_the_conf
     let dir = tempfile::tempdir().unwrap();
     let root = write_fixture(&dir.path().join("kitti"), 70);
     let root = root.to_str().unwrap();
-    // A user's right-hand recordings, imported as a dataset folder.
+    // A user's right-hand recordings, imported as a dataset folder; at 5 Hz beside KITTI's 10,
+    // so batches must each keep to one frame rate (their tracks step together).
     let synth = dir.path().join("recorded");
     let fixtures = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/import");
+    let csv = std::fs::read_to_string(format!("{fixtures}/right-hand.csv")).unwrap();
+    let every_other_frame: Vec<&str> = csv
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| {
+            *i == 0 || (l.split(',').nth(1).unwrap().parse::<f64>().unwrap() * 10.0).round() as i64 % 2 == 0
+        })
+        .map(|(_, l)| l)
+        .collect();
+    let at_5hz = dir.path().join("right-hand-5hz.csv");
+    std::fs::write(&at_5hz, every_other_frame.join("\n") + "\n").unwrap();
     let o = infer(&[
         "data",
         "import",
         "--format",
         "tracks-csv",
-        &format!("{fixtures}/right-hand.csv"),
+        at_5hz.to_str().unwrap(),
         "--frame-rate",
-        "10",
+        "5",
         "--handedness",
         "right",
         "--out",

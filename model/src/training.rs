@@ -302,11 +302,12 @@ impl Trainer {
         )
     }
 
-    /// The order of training episodes in `epoch`.
-    fn order(&self, epoch: usize, n: usize) -> Vec<usize> {
-        let mut order: Vec<usize> = (0..n).collect();
+    /// The batches of `epoch`: indices into `train`, shuffled, one observed length a batch
+    /// (see [`batches_by_length`]).
+    fn batches(&self, epoch: usize, train: &[Episode]) -> Vec<Vec<usize>> {
+        let mut order: Vec<usize> = (0..train.len()).collect();
         order.shuffle(&mut self.rng(epoch, usize::MAX, 1));
-        order
+        batches_by_length(&order, |i| train[i].observed, self.config.batch_size.max(1))
     }
 
     fn prepare(&self, scene: &Scene, ep: &Episode, rng: &mut ChaCha8Rng) -> Track {
@@ -566,12 +567,11 @@ impl Trainer {
         if data.train.is_empty() {
             return Err(ModelError::Request("no training tracks".into()));
         }
-        let bs = self.config.batch_size.max(1);
-        let batches = data.train.len().div_ceil(bs);
         while self.progress.epoch < self.config.epochs {
             let epoch = self.progress.epoch;
             let started = Instant::now();
-            let order = self.order(epoch, data.train.len());
+            let epoch_batches = self.batches(epoch, &data.train);
+            let batches = epoch_batches.len();
             let feedback = feedback_probability(
                 epoch,
                 self.config.curriculum_epochs,
@@ -580,18 +580,10 @@ impl Trainer {
             for batch in self.progress.batch..batches {
                 let t0 = Instant::now();
                 let mut rng = self.rng(epoch, batch, 2);
-                let idx = &order[batch * bs..((batch + 1) * bs).min(order.len())];
-                // Tracks of one batch step together, so they must share the observed length.
-                let tracks: Vec<Track> = idx
+                let tracks: Vec<Track> = epoch_batches[batch]
                     .iter()
                     .map(|&i| self.prepare(&data.scenes[data.train[i].scene], &data.train[i], &mut rng))
                     .collect();
-                if tracks.iter().any(|t| t.observed != tracks[0].observed) {
-                    return Err(ModelError::Request(
-                        "tracks of one batch have different observed lengths (mixed frame rates): use --batch-size 1"
-                            .into(),
-                    ));
-                }
                 let (loss, frames) = self.train_batch(&tracks, feedback, &mut self.rng(epoch, batch, 3));
                 self.progress.epoch_loss_sum += loss;
                 self.progress.epoch_loss_batches += 1;
@@ -670,9 +662,46 @@ fn json_differences<T: serde::Serialize>(a: &T, b: &T) -> Vec<String> {
     out
 }
 
+/// Batches of `bs` from `order`, each of one observed length. Tracks of one batch step
+/// together, so data mixed from several frame rates is bucketed: walking the order, each window
+/// joins the open batch of its length, which is emitted when full; the partial ones close the
+/// epoch. With one length these are the consecutive chunks of `order`.
+fn batches_by_length(order: &[usize], observed: impl Fn(usize) -> usize, bs: usize) -> Vec<Vec<usize>> {
+    let mut open: Vec<Vec<usize>> = Vec::new();
+    let mut batches = Vec::with_capacity(order.len().div_ceil(bs));
+    for &i in order {
+        let k = match open.iter().position(|b| observed(b[0]) == observed(i)) {
+            Some(k) => k,
+            None => {
+                open.push(Vec::with_capacity(bs));
+                open.len() - 1
+            }
+        };
+        open[k].push(i);
+        if open[k].len() == bs {
+            batches.push(open.remove(k));
+        }
+    }
+    batches.extend(open);
+    batches
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn batches_hold_one_frame_rate_and_one_rate_keeps_the_plain_chunks() {
+        let order = [4, 0, 3, 1, 2, 6, 5];
+        assert_eq!(batches_by_length(&order, |_| 20, 3), vec![vec![4, 0, 3], vec![1, 2, 6], vec![5]]);
+        // Even windows observed at 10 Hz (20 frames), odd ones at 5 Hz (10 frames).
+        let rate = |i: usize| if i % 2 == 0 { 20 } else { 10 };
+        let b = batches_by_length(&order, rate, 2);
+        assert_eq!(b, vec![vec![4, 0], vec![3, 1], vec![2, 6], vec![5]]);
+        let mut every: Vec<usize> = b.concat();
+        every.sort();
+        assert_eq!(every, (0..7).collect::<Vec<_>>(), "every window once");
+    }
 
     fn record(fraction: f64) -> DataRecord {
         DataRecord {
