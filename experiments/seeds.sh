@@ -20,7 +20,9 @@
 #                           --train-fraction, nested subsets seeded by the fold seed, so the same
 #                           vehicles in both arms), four epochs (100% is recipe-sN)
 #   finetune-F-s{0,1,2}     pretrain-sN fine-tuned on the same share F of KITTI (1, 0.5, 0.25,
-#                           0.1): two epochs at 100%, four below, as the KITTI-only arm
+#                           0.1): two epochs at 100%, four below, as the KITTI-only arm; w0- ones
+#                           start from the committed models/infer-skip-mean-position-w0-
+#                           pretrain-mix-64-seedN where it is there
 #   w0-NAME                 any of the above with the recipe as it is now: every observed step
 #                           trained (no --warmup-steps 15), recipe-s0 included (w0-recipe-s0)
 # About 13 minutes per network (two epochs of 6-7 minutes on one core; the warm-up-15 ones 4-10);
@@ -71,9 +73,15 @@ flags() {
     kitti-*-s*) share=${name#kitti-}; share=${share%-s*}; echo "--train-fraction $share --epochs $(epochs "$share")" ;;
     finetune-*-s*)
       share=${name#finetune-}; share=${share%-s*}
-      local pre=pretrain-s${name##*-s}
-      [ "$1" = "$name" ] || pre=w0-$pre
-      echo "--init $OUT/$pre/best --train-fraction $share --epochs $(epochs "$share")" ;;
+      # The committed pretrained network of that seed where there is one, else this run's.
+      local seed=${name##*-s} init
+      init=models/infer-skip-mean-position-w0-pretrain-mix-64-seed$seed
+      if [ "$1" = "$name" ] || [ ! -e "$init/model.bpk" ]; then
+        local pre=pretrain-s$seed
+        [ "$1" = "$name" ] || pre=w0-$pre
+        init=$OUT/$pre/best
+      fi
+      echo "--init $init --train-fraction $share --epochs $(epochs "$share")" ;;
     *) echo "unknown network $name" >&2; return 1 ;;
   esac
 }

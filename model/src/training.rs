@@ -577,10 +577,10 @@ impl Trainer {
                 self.config.curriculum_epochs,
                 self.config.rollout_ramp_epochs.unwrap_or(0),
             );
-            for batch in self.progress.batch..batches {
+            for (batch, members) in epoch_batches.iter().enumerate().skip(self.progress.batch) {
                 let t0 = Instant::now();
                 let mut rng = self.rng(epoch, batch, 2);
-                let tracks: Vec<Track> = epoch_batches[batch]
+                let tracks: Vec<Track> = members
                     .iter()
                     .map(|&i| self.prepare(&data.scenes[data.train[i].scene], &data.train[i], &mut rng))
                     .collect();
@@ -695,7 +695,7 @@ mod tests {
         let order = [4, 0, 3, 1, 2, 6, 5];
         assert_eq!(batches_by_length(&order, |_| 20, 3), vec![vec![4, 0, 3], vec![1, 2, 6], vec![5]]);
         // Even windows observed at 10 Hz (20 frames), odd ones at 5 Hz (10 frames).
-        let rate = |i: usize| if i % 2 == 0 { 20 } else { 10 };
+        let rate = |i: usize| if i.is_multiple_of(2) { 20 } else { 10 };
         let b = batches_by_length(&order, rate, 2);
         assert_eq!(b, vec![vec![4, 0], vec![3, 1], vec![2, 6], vec![5]]);
         let mut every: Vec<usize> = b.concat();
