@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Zero-shot from simulation: the mean-position network trained on synthetic right-hand traffic
-# only (three training seeds with the recipe as it is now, experiments/seeds.sh's w0- networks;
-# the synthetic set from experiments/pretraining-mix.sh), scored on every KITTI track with the
+# only and on the whole synthetic pretraining mix (the committed pretrained networks of
+# experiments/pretraining.sh), three training seeds each with the recipe as it is now
+# (experiments/seeds.sh's w0- networks; the synthetic sets from experiments/pretraining-mix.sh),
+# scored on every KITTI track with the
 # baselines (sweeps/zero-shot.toml -> $OUT/results.md, and experiments/results/zero-shot.json,
 # which the demo's report shows). Its fold-0 comparison with the KITTI-trained networks is
 # experiments/handedness-transfer.sh, which trains the same networks (about 13 minutes each,
