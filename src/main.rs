@@ -32,7 +32,8 @@ fn tune_allocator() {
 fn main() {
     tune_allocator();
     let args = cli::Cli::parse();
-    match cli::run(args) {
+    let setup = infer_model::cpu::flush_from_env().and_then(infer_model::cpu::init_compute_threads);
+    match setup.and_then(|()| cli::run(args)) {
         Ok(code) => std::process::exit(code),
         Err(err) => {
             eprintln!("error: {err:#}");
