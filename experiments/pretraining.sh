@@ -15,9 +15,10 @@
 #   4. `infer sweep sweeps/pretraining.toml`: every network with the baselines on held-out KITTI
 #      fold 0, each fine-tune paired with KITTI alone at its share -> $OUT/results.md, and
 #      experiments/results/pretraining.json, which the demo's report shows.
-# About 5 hours of one core (the pretrainings 2, the 21 fine-tunes and KITTI-only runs 3), two
-# networks at a time on the 2-core machine; a killed run resumes from its last checkpoint,
-# so the script may be run again until it is through.
+# Two networks at a time on the 2-core machine: the pretrainings about 2.5 hours (skipped while
+# the committed ones are there), the 21 fine-tunes and KITTI-only runs about 105 minutes, the
+# sweep under 5 minutes; a killed run resumes from its last checkpoint, so the script may be run again
+# until it is through.
 # Usage: bash experiments/pretraining.sh   (OUT=... to relocate the sweep)
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -133,6 +133,7 @@ fn shards_are_byte_identical_across_worker_counts_and_an_interrupted_run_resumes
 
 #[test]
 fn a_killed_worker_stops_its_sumo_tools_cleans_up_and_says_so_in_one_line() {
+    assert_sigint_is_not_ignored();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("killed");
     let path = scenario("town-grid-rht");

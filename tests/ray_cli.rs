@@ -142,6 +142,7 @@ fn wait_until_gone(needle: &str) {
 
 #[test]
 fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
+    assert_sigint_is_not_ignored();
     let dir = tempfile::tempdir().unwrap();
     let head = RayHead::start();
     let ray = ["--executor", "ray", "--ray-address", head.address.as_str()];

@@ -45,7 +45,8 @@ pub fn register_font(font: Option<&Path>) -> anyhow::Result<()> {
 
 const W: u32 = 760;
 const H: u32 = 440;
-const PALETTE: [RGBColor; 8] = [
+/// Tableau's ten; series past the tenth repeat a colour with a dashed line (and legend sample).
+const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -54,7 +55,37 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
 ];
+
+/// Series `i` as a line with a legend entry: solid in its palette colour, dashed (legend sample
+/// too) once the palette has been used up.
+pub(super) fn add_line<'a, 'b: 'a>(
+    chart: &mut Chart<'a, 'b>,
+    i: usize,
+    name: String,
+    pts: Vec<(f64, f64)>,
+) -> anyhow::Result<RGBColor> {
+    let color = PALETTE[i % PALETTE.len()];
+    let style = color.stroke_width(2);
+    if i < PALETTE.len() {
+        chart
+            .draw_series(LineSeries::new(pts, style))
+            .map_err(plot_err)?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    } else {
+        chart.draw_series(DashedLineSeries::new(pts, 6, 4, style)).map_err(plot_err)?.label(name).legend(
+            move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (6, 0)], style)
+                    + PathElement::new(vec![(10, 0), (16, 0)], style)
+            },
+        );
+    }
+    Ok(color)
+}
 
 pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
     let mut all = Vec::new();
@@ -166,7 +197,7 @@ fn facet(c: &CellResult) -> String {
 }
 
 /// ADE versus horizon, one panel per setting (handedness, rate, channels, inputs), one colour
-/// per model across all panels (dashed after the palette's eight), with the 95% intervals.
+/// per model across all panels (dashed after the palette's ten), with the 95% intervals.
 fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<()> {
     let mut facets: Vec<String> = Vec::new();
     let mut models: Vec<&str> = Vec::new();
@@ -196,24 +227,9 @@ fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<(
                 let m = models.iter().position(|m| *m == c.cell.model).expect("every model is listed");
                 // Small offsets keep the intervals of overlapping series apart.
                 let dx = (m as f64 - models.len() as f64 / 2.0) * 0.03;
-                let color = PALETTE[m % PALETTE.len()];
-                let style = color.stroke_width(2);
                 let pts: Vec<(f64, f64)> =
                     c.horizons.iter().filter(|h| h.n > 0).map(|h| (h.horizon_s + dx, h.ade)).collect();
-                let legend = move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], style);
-                if m < PALETTE.len() {
-                    chart
-                        .draw_series(LineSeries::new(pts, style))
-                        .map_err(plot_err)?
-                        .label(&c.cell.model)
-                        .legend(legend);
-                } else {
-                    chart
-                        .draw_series(DashedLineSeries::new(pts, 6, 4, style))
-                        .map_err(plot_err)?
-                        .label(&c.cell.model)
-                        .legend(legend);
-                }
+                let color = add_line(&mut chart, m, c.cell.model.clone(), pts)?;
                 chart
                     .draw_series(
                         c.horizons.iter().filter(|h| h.n > 0).map(|h| {
@@ -308,22 +324,6 @@ pub(super) fn xy_chart<'a, 'b>(
         .map_err(plot_err)?;
     chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).draw().map_err(plot_err)?;
     Ok(chart)
-}
-
-/// Series `i` as a line with a legend entry.
-pub(super) fn add_line(
-    chart: &mut Chart<'_, '_>,
-    i: usize,
-    name: String,
-    pts: Vec<(f64, f64)>,
-) -> anyhow::Result<RGBColor> {
-    let color = PALETTE[i % PALETTE.len()];
-    chart
-        .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-        .map_err(plot_err)?
-        .label(name)
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-    Ok(color)
 }
 
 pub(super) fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, position: SeriesLabelPosition) -> anyhow::Result<()> {

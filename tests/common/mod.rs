@@ -108,3 +108,21 @@ pub fn write_fixture(root: &Path, frames: usize) -> PathBuf {
     img.save(root.join("raw/maps/2011_09_26_drive_0099_sync_map.png")).unwrap();
     root.to_path_buf()
 }
+
+/// Fails with the reason when this test process ignores SIGINT, as everything started by
+/// `nohup` or by a non-interactive shell's `&` does: the `infer` it starts inherits that, its
+/// interrupt handler is then not installed (ctrlc refuses to replace a disposition someone
+/// set), and a test of what an interrupt does would fail with an exit status that says nothing.
+pub fn assert_sigint_is_not_ignored() {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let ignored = status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigIgn:"))
+        .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
+        .unwrap_or(0);
+    assert!(
+        ignored & (1 << (2 - 1)) == 0,
+        "SIGINT is ignored in this environment (nohup, or a background job of a script), and the \
+         infer processes this test starts inherit that: run the tests in the foreground"
+    );
+}
