@@ -17,8 +17,8 @@
 #      experiments/results/pretraining.json, which the demo's report shows.
 # Two networks at a time on the 2-core machine: the pretrainings about 2.5 hours (skipped while
 # the committed ones are there), the 21 fine-tunes and KITTI-only runs about 105 minutes, the
-# sweep under 5 minutes; a killed run resumes from its last checkpoint, so the script may be run again
-# until it is through.
+# sweep under 5 minutes; a killed run resumes from its last checkpoint, so the script may be
+# run again until it is through.
 # Usage: bash experiments/pretraining.sh   (OUT=... to relocate the sweep)
 set -euo pipefail
 cd "$(dirname "$0")/.."

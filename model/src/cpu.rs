@@ -18,11 +18,18 @@ pub const DENORMALS_ENV: &str = "INFER_DENORMALS";
 /// Whether subnormals are flushed, from [`DENORMALS_ENV`].
 pub fn flush_from_env() -> anyhow::Result<bool> {
     match std::env::var(DENORMALS_ENV) {
-        Err(std::env::VarError::NotPresent) => Ok(true),
-        Ok(v) if v == "flush" => Ok(true),
-        Ok(v) if v == "keep" => Ok(false),
-        Ok(v) => anyhow::bail!("{DENORMALS_ENV}={v:?}: `flush` (the default) or `keep`"),
+        Ok(v) => flush_setting(Some(&v)),
+        Err(std::env::VarError::NotPresent) => flush_setting(None),
         Err(e) => anyhow::bail!("{DENORMALS_ENV}: {e}"),
+    }
+}
+
+/// Whether subnormals are flushed, given [`DENORMALS_ENV`]'s value (`None`: unset).
+fn flush_setting(value: Option<&str>) -> anyhow::Result<bool> {
+    match value {
+        None | Some("flush") => Ok(true),
+        Some("keep") => Ok(false),
+        Some(v) => anyhow::bail!("{DENORMALS_ENV}={v:?}: `flush` (the default) or `keep`"),
     }
 }
 
@@ -101,19 +108,10 @@ mod tests {
 
     #[test]
     fn the_setting_is_read_from_its_variable_and_a_bad_value_is_named() {
-        // One test touches the variable, so no other test reads it set.
-        // SAFETY (edition 2024): no other thread of this test binary reads INFER_DENORMALS.
-        #[allow(unsafe_code)]
-        unsafe {
-            std::env::set_var(DENORMALS_ENV, "keep");
-            assert!(!flush_from_env().unwrap());
-            std::env::set_var(DENORMALS_ENV, "flush");
-            assert!(flush_from_env().unwrap());
-            std::env::set_var(DENORMALS_ENV, "off");
-            let e = flush_from_env().unwrap_err().to_string();
-            assert!(e.contains("INFER_DENORMALS") && e.contains("off"), "{e}");
-            std::env::remove_var(DENORMALS_ENV);
-        }
-        assert!(flush_from_env().unwrap());
+        assert!(!flush_setting(Some("keep")).unwrap());
+        assert!(flush_setting(Some("flush")).unwrap());
+        let e = flush_setting(Some("off")).unwrap_err().to_string();
+        assert!(e.contains("INFER_DENORMALS") && e.contains("off"), "{e}");
+        assert!(flush_setting(None).unwrap());
     }
 }

@@ -120,8 +120,10 @@ pub fn assert_sigint_is_not_ignored() {
         .find_map(|l| l.strip_prefix("SigIgn:"))
         .and_then(|m| u64::from_str_radix(m.trim(), 16).ok())
         .unwrap_or(0);
+    // SigIgn is a mask of signal numbers, bit n - 1 for signal n; SIGINT is 2.
+    const SIGINT_BIT: u64 = 1 << 1;
     assert!(
-        ignored & (1 << (2 - 1)) == 0,
+        ignored & SIGINT_BIT == 0,
         "SIGINT is ignored in this environment (nohup, or a background job of a script), and the \
          infer processes this test starts inherit that: run the tests in the foreground"
     );
