@@ -131,7 +131,11 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     // its best models and verdicts.
     let mut names = Vec::new();
     for e in std::fs::read_dir("experiments/results").unwrap() {
-        let text = std::fs::read_to_string(e.unwrap().path()).unwrap();
+        let path = e.unwrap().path();
+        if path.file_name().unwrap() == "benchmark.json" {
+            continue;
+        }
+        let text = std::fs::read_to_string(path).unwrap();
         let r: serde_json::Value = serde_json::from_str(&text).unwrap();
         names.push(r["name"].as_str().unwrap().to_string());
     }
@@ -143,6 +147,15 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
             section.contains("Best on each test set") && section.contains("<h2>Verdicts</h2>"),
             "{name}: {section}"
         );
+    }
+    // The committed benchmark first, before the sweep's own tables: the sequence split under
+    // the paper protocol leads, with every baseline in it.
+    let at = |needle: &str| page.find(needle).unwrap_or_else(|| panic!("no {needle} in the report"));
+    assert!(at("<section id=\"benchmark\">") < at("<table id=\"standings\""), "the benchmark is not first");
+    assert!(at("<h3>sequences split, paper protocol</h3>") < at("<h3>trajectories split, paper protocol</h3>"));
+    let bench = page.split("<table id=\"benchmark-0\"").nth(1).unwrap().split("</table>").next().unwrap();
+    for m in ["cv", "ctrv", "kalman", "stationary", "markov", "ridge"] {
+        assert!(bench.contains(&format!("<td class=\"name\">{m}</td>")), "{m} missing from the benchmark table");
     }
     // Per-step curves beside cv and frozen, and each network's rolled-out maps.
     assert!(page.contains("<img src=\"per_step_0.png\""), "no per-step curves");
@@ -401,4 +414,43 @@ fn a_blend_with_constant_velocity_is_fitted_on_validation_and_scored_as_fitted()
         member,
     ]);
     assert!(!o.status.success() && stderr(&o).contains("--blend \"cvv\""), "{}", stderr(&o));
+}
+
+#[test]
+fn the_benchmark_scores_every_baseline_by_nested_folds_and_writes_its_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = write_fixture(&dir.path().join("kitti"), 80);
+    let results = dir.path().join("b").join("benchmark.json");
+    let o = infer(&[
+        "benchmark",
+        "--no-train",
+        "--kitti-root",
+        root.to_str().unwrap(),
+        "--folds",
+        "3",
+        "--splits",
+        "trajectories",
+        "--bootstrap",
+        "50",
+        "--out",
+        dir.path().join("runs").to_str().unwrap(),
+        "--results",
+        results.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&results).unwrap()).unwrap();
+    let sections = r["sections"].as_array().unwrap();
+    assert_eq!(sections.len(), 2, "one per protocol");
+    let names: Vec<&str> =
+        sections[0]["models"].as_array().unwrap().iter().map(|m| m["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["cv", "ctrv", "stationary", "markov", "frozen", "kalman", "ridge"]);
+    // Every track of the folder is scored, each in exactly one outer fold.
+    assert_eq!(sections[0]["tracks"], 4);
+    assert_eq!(r["fits"].as_array().unwrap().len(), 3);
+    // The fixture's cars drive straight at constant speed: constant velocity is exact to the cell.
+    assert!(sections[1]["models"][0]["ade"][3]["mean"].as_f64().unwrap() < 0.05, "{}", sections[1]["models"][0]);
+    let md = std::fs::read_to_string(results.with_extension("md")).unwrap();
+    assert!(md.contains("## trajectories split, paper protocol") && stdout(&o).contains("| ridge |"));
+    // No networks were asked for: the table says on which folds they were scored (none).
+    assert!(md.contains("Networks scored on folds []"), "{md}");
 }

@@ -118,3 +118,52 @@ fn the_real_folder_pairs_eleven_sequences_with_their_raw_drives() {
     let text = stdout(&infer(&["data", "summary", "--kitti-root", KITTI]));
     assert!(text.contains("Lane channel: empty"));
 }
+
+#[test]
+fn a_vehicles_own_labels_never_move_the_map_drawn_for_it() {
+    // Two copies of the fixture; in the second, car 2's labels drift 0.6 m sideways from frame
+    // 40 on while the raw drive keeps it in its lane (a mismatch the registration must absorb).
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let (root_a, root_b) = (write_fixture(a.path(), 80), write_fixture(b.path(), 80));
+    let labels = root_b.join("tracking/training/label_02/0000.txt");
+    let drifted: String = std::fs::read_to_string(&labels)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut cols: Vec<String> = l.split(' ').map(str::to_string).collect();
+            if cols[1] == "2" && cols[0].parse::<usize>().unwrap() >= 40 {
+                cols[13] = format!("{:.1}", cols[13].parse::<f64>().unwrap() + 0.6);
+            }
+            cols.join(" ") + "\n"
+        })
+        .collect();
+    std::fs::write(&labels, drifted).unwrap();
+    let load = |root: &std::path::Path| infer_eval::kitti::load(&infer_eval::kitti::KittiOptions::new(root)).unwrap();
+    let (da, db) = (load(&root_a), load(&root_b));
+    let raster = |d: &infer_eval::kitti::KittiDataset| match &d.scenes[0].map[0] {
+        infer_sim::MapLayer::Raster(r) => r.clone(),
+        other => panic!("expected the registered raster map, got {other:?}"),
+    };
+    let (ra, rb) = (raster(&da), raster(&db));
+    assert_eq!(ra.target_georefs.keys().copied().collect::<Vec<_>>(), [0, 1, 2, 3], "one per vehicle");
+    let target = Some(infer_sim::AgentId(2));
+    // Car 2's labels moved the registration everyone else's grids use ...
+    assert_ne!(ra.georef_for(None), rb.georef_for(None));
+    // ... but not the one its own grids use.
+    assert_eq!(ra.georef_for(target), rb.georef_for(target));
+    // And the rasteriser draws that one for it.
+    let r = infer_sim::Rasterizer::new(infer_sim::GridSpec::square(64, 1.0));
+    let scene_b = &db.scenes[0];
+    let only_map = |layer: infer_sim::RasterLayer| infer_sim::Scene {
+        map: vec![infer_sim::MapLayer::Raster(layer)],
+        ..scene_b.clone()
+    };
+    let mut own = rb.clone();
+    own.georef = rb.georef_for(target).clone();
+    own.target_georefs.clear();
+    let view = scene_b.frames[60].ego;
+    let (mut g1, mut g2) = (infer_sim::Grid::zeros(r.spec), infer_sim::Grid::zeros(r.spec));
+    r.draw_static(&mut g1, scene_b, 60, target, &view);
+    r.draw_static(&mut g2, &only_map(own), 60, None, &view);
+    assert_eq!(g1, g2);
+}

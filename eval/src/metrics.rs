@@ -94,6 +94,66 @@ pub fn bootstrap_mean(values: &[f64], resamples: usize, rng: &mut ChaCha8Rng) ->
     Estimate { mean: m, ci_low: q(0.025), ci_high: q(0.975) }
 }
 
+/// Mean of `values` with a percentile bootstrap interval that resamples whole clusters
+/// (`clusters[i]` names the cluster of `values[i]`: the sequence a track comes from), so tracks
+/// of one drive, which share its roads, traffic and ego, count as the one draw they are. Each
+/// resample draws as many clusters as there are, with replacement, and takes the mean over all
+/// their values. Fewer than two clusters give an interval of (-inf, inf): one drive says
+/// nothing about another.
+pub fn bootstrap_clustered_mean<C: Eq + std::hash::Hash + Clone>(
+    values: &[f64],
+    clusters: &[C],
+    resamples: usize,
+    rng: &mut ChaCha8Rng,
+) -> Estimate {
+    assert_eq!(values.len(), clusters.len(), "one cluster per value");
+    let m = mean(values);
+    let mut index = std::collections::HashMap::new();
+    let mut sums: Vec<(f64, usize)> = Vec::new();
+    for (v, c) in values.iter().zip(clusters) {
+        let i = *index.entry(c.clone()).or_insert_with(|| {
+            sums.push((0.0, 0));
+            sums.len() - 1
+        });
+        sums[i].0 += v;
+        sums[i].1 += 1;
+    }
+    if sums.len() < 2 || resamples == 0 {
+        return Estimate { mean: m, ci_low: f64::NEG_INFINITY, ci_high: f64::INFINITY };
+    }
+    let mut means: Vec<f64> = (0..resamples)
+        .map(|_| {
+            let (mut total, mut n) = (0.0, 0usize);
+            for _ in 0..sums.len() {
+                let (s, k) = sums[rng.random_range(0..sums.len())];
+                total += s;
+                n += k;
+            }
+            total / n as f64
+        })
+        .collect();
+    means.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| means[((means.len() - 1) as f64 * p).round() as usize];
+    Estimate { mean: m, ci_low: q(0.025), ci_high: q(0.975) }
+}
+
+/// The mean of `values` (one per training seed) with a 95% Student-t interval, the interval
+/// over seeds a trained model's claim needs beside the one over tracks. Fewer than two values
+/// give (-inf, inf).
+pub fn seed_interval(values: &[f64]) -> Estimate {
+    let n = values.len();
+    let m = mean(values);
+    if n < 2 {
+        return Estimate { mean: m, ci_low: f64::NEG_INFINITY, ci_high: f64::INFINITY };
+    }
+    let var = values.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (n - 1) as f64;
+    // Two-sided 97.5% quantiles of Student's t for 1..=10 degrees of freedom, then 1.96.
+    const T: [f64; 10] = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228];
+    let t = T.get(n - 2).copied().unwrap_or(1.96);
+    let half = t * (var / n as f64).sqrt();
+    Estimate { mean: m, ci_low: m - half, ci_high: m + half }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -156,5 +216,32 @@ mod tests {
         assert!((a.ci_high - a.ci_low - 0.8).abs() < 0.25, "{a:?}");
         let c = bootstrap_mean(&[2.0, 2.0, 2.0], 100, &mut ChaCha8Rng::seed_from_u64(1));
         assert_eq!((c.ci_low, c.ci_high), (2.0, 2.0));
+    }
+
+    #[test]
+    fn a_clustered_interval_is_wider_when_tracks_of_one_drive_agree() {
+        // Ten drives of ten tracks each: every track of a drive has its drive's value.
+        let values: Vec<f64> = (0..100).map(|i| (i / 10) as f64).collect();
+        let drives: Vec<usize> = (0..100).map(|i| i / 10).collect();
+        let flat = bootstrap_mean(&values, 2000, &mut ChaCha8Rng::seed_from_u64(1));
+        let clustered = bootstrap_clustered_mean(&values, &drives, 2000, &mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(flat.mean, clustered.mean);
+        // Ten independent draws, not a hundred: about sqrt(10) times as wide.
+        let ratio = (clustered.ci_high - clustered.ci_low) / (flat.ci_high - flat.ci_low);
+        assert!(ratio > 2.5 && ratio < 4.0, "{ratio}");
+        // One track per drive: the same as the plain bootstrap's width.
+        let singles: Vec<usize> = (0..100).collect();
+        let c = bootstrap_clustered_mean(&values, &singles, 2000, &mut ChaCha8Rng::seed_from_u64(1));
+        assert!(((c.ci_high - c.ci_low) / (flat.ci_high - flat.ci_low) - 1.0).abs() < 0.15);
+        let one = bootstrap_clustered_mean(&values[..10], &drives[..10], 100, &mut ChaCha8Rng::seed_from_u64(1));
+        assert!(one.ci_low.is_infinite() && one.ci_high.is_infinite());
+    }
+
+    #[test]
+    fn the_seed_interval_is_students() {
+        let e = seed_interval(&[1.0, 2.0, 3.0]);
+        // sd 1, n 3, t(2) = 4.303: half-width 4.303 / sqrt(3).
+        assert!((e.mean - 2.0).abs() < 1e-12 && (e.ci_high - 2.0 - 4.303 / 3f64.sqrt()).abs() < 1e-9);
+        assert!(seed_interval(&[1.0]).ci_low.is_infinite());
     }
 }

@@ -189,7 +189,7 @@ impl<'a> Query<'a> {
             Protocol::Strict => self.episode.last_observed(),
         };
         let mut g = Grid::zeros(rasterizer.spec);
-        rasterizer.draw_static(&mut g, self.scene, frame, &self.scoring_pose(k));
+        rasterizer.draw_static(&mut g, self.scene, frame, Some(self.episode.voi), &self.scoring_pose(k));
         g
     }
 }
@@ -295,10 +295,10 @@ mod tests {
         // Static layers of a future step: drawn in the future ego frame under paper, in the
         // last observed frame under strict.
         let mut expect_paper = Grid::zeros(r.spec);
-        r.draw_static(&mut expect_paper, &s, 25, &s.frames[25].ego);
+        r.draw_static(&mut expect_paper, &s, 25, Some(AgentId(1)), &s.frames[25].ego);
         assert_eq!(paper.future_static_grid(5, &r), expect_paper);
         let mut expect_strict = Grid::zeros(r.spec);
-        r.draw_static(&mut expect_strict, &s, 19, &s.frames[19].ego);
+        r.draw_static(&mut expect_strict, &s, 19, Some(AgentId(1)), &s.frames[19].ego);
         assert_eq!(strict.future_static_grid(5, &r), expect_strict);
         assert_ne!(expect_paper, expect_strict);
         // Neither grid shows any agent.

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, Frozen, MarkovFilter};
+use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, Frozen, KalmanFilter, MarkovFilter, Stationary};
 use infer_eval::kitti::KittiDataset;
 use infer_eval::transfer::Domain;
 use infer_eval::{
@@ -414,11 +414,16 @@ pub enum Baseline {
     Frozen,
     /// Grid Bayes filter with a constant-velocity motion model (the paper's Markov baseline).
     Markov,
+    /// Constant velocity from a Kalman filter over the whole observed track.
+    Kalman,
+    /// The target stays at its last observed world position.
+    Stationary,
 }
 
 impl Baseline {
     /// Every baseline.
-    pub const ALL: [Baseline; 4] = [Baseline::Cv, Baseline::Ctrv, Baseline::Markov, Baseline::Frozen];
+    pub const ALL: [Baseline; 6] =
+        [Baseline::Cv, Baseline::Ctrv, Baseline::Kalman, Baseline::Stationary, Baseline::Markov, Baseline::Frozen];
 
     /// Its name on the command line and in reports.
     pub fn name(self) -> &'static str {
@@ -427,7 +432,14 @@ impl Baseline {
             Baseline::Ctrv => "ctrv",
             Baseline::Frozen => "frozen",
             Baseline::Markov => "markov",
+            Baseline::Kalman => "kalman",
+            Baseline::Stationary => "stationary",
         }
+    }
+
+    /// Every baseline's name, comma-separated (for messages and help).
+    pub fn names() -> String {
+        Self::ALL.map(Baseline::name).join(", ")
     }
 
     /// The baseline called `name`, if one is.
@@ -442,6 +454,8 @@ impl Baseline {
             Baseline::Ctrv => Box::new(ConstantTurnRate::default()),
             Baseline::Frozen => Box::new(Frozen),
             Baseline::Markov => Box::new(MarkovFilter::default()),
+            Baseline::Kalman => Box::new(KalmanFilter::default()),
+            Baseline::Stationary => Box::new(Stationary),
         }
     }
 }
@@ -490,7 +504,8 @@ impl ModelSpec {
         }
         anyhow::ensure!(
             path.join("config.json").exists() || infer_model::ensemble::is_ensemble(&path),
-            "model {spec:?}: neither a baseline (cv, ctrv, markov, frozen), a checkpoint folder with config.json (or an ensemble's, with ensemble.json), nor a predictions file (.json or .csv)"
+            "model {spec:?}: neither a baseline ({}), a checkpoint folder with config.json (or an ensemble's, with ensemble.json), nor a predictions file (.json or .csv)",
+            Baseline::names()
         );
         Ok(ModelSpec::Checkpoint(path))
     }
@@ -522,9 +537,10 @@ impl ModelSpec {
                 let file = dir.join(infer_model::ensemble::FILE);
                 let baseline = Baseline::named(&blend.baseline).with_context(|| {
                     format!(
-                        "{}: key \"blend.baseline\": {:?} is none of the baselines (cv, ctrv, markov, frozen)",
+                        "{}: key \"blend.baseline\": {:?} is none of the baselines ({})",
                         file.display(),
-                        blend.baseline
+                        blend.baseline,
+                        Baseline::names()
                     )
                 })?;
                 let blended = infer_eval::Blended::new(averaged, baseline.predictor(), blend.weights_per_s)

@@ -2,6 +2,7 @@
 //! The binary parses arguments and calls these.
 
 pub mod bench;
+pub mod benchmark;
 pub mod diagnosis;
 pub mod ensemble;
 pub mod evaluation;

@@ -560,9 +560,10 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
             let members = match (&m.baseline, &m.checkpoint, m.checkpoints.as_slice()) {
                 (Some(b), None, []) => {
                     anyhow::ensure!(
-                        ["cv", "ctrv", "markov", "frozen"].contains(&b.as_str()),
-                        "model {}: baseline {b:?} is not cv, ctrv, markov or frozen",
-                        m.name
+                        crate::evaluation::Baseline::named(b).is_some(),
+                        "model {}: baseline {b:?} is none of {}",
+                        m.name,
+                        crate::evaluation::Baseline::names()
                     );
                     vec![(vec!["--predictor".to_string(), b.clone()], b.clone(), None)]
                 }
@@ -1218,7 +1219,12 @@ mod tests {
         }
         let mut s = sweep(dir.path(), "");
         s.models[0].baseline = Some("oracle".into());
-        assert!(plan(&s, dir.path(), &w).unwrap_err().to_string().contains("baseline \"oracle\" is not"));
+        assert!(
+            plan(&s, dir.path(), &w)
+                .unwrap_err()
+                .to_string()
+                .contains("baseline \"oracle\" is none of cv, ctrv, kalman")
+        );
         let mut s = sweep(dir.path(), "");
         s.models[0].checkpoints = vec!["seed-0".into()];
         assert!(

@@ -6,8 +6,9 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use serde::{Deserialize, Serialize};
 
-use infer_eval::{Episode, EpisodeFilter, assign_folds, select_episodes, select_windows};
+use infer_eval::{Episode, EpisodeFilter, SplitKind, assign_folds, select_episodes, select_windows};
 use infer_model::checkpoint;
 use infer_model::training::{DataRecord, Loss};
 use infer_model::{Feedback, MapKind, ModelConfig, Upsampling};
@@ -16,7 +17,7 @@ use infer_sim::{AgentId, GridSpec, Scene};
 /// A named set of training defaults: the recipes whose checkpoints are committed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Recipe {
-    /// The best network here (`models/infer-skip-mean-position-kitti-128`): prior channels
+    /// The default recipe (`models/infer-skip-mean-position-w0-ensemble7-kitti-128`): prior channels
     /// without a log-prior, the aligned decoder, the soft-argmax position, every run of at
     /// least 3 s, on 128 x 128 cells of 1 m.
     MeanPosition,
@@ -99,7 +100,8 @@ impl Recipe {
                 seeds: 7,
                 mirror_average: true,
                 // Then blended with constant velocity where the two err differently: better
-                // than the average alone on validation and on held-out fold 0 (README).
+                // than the average alone on validation (fold 0 is spent: no choice rests on it;
+                // `infer benchmark` is the measure).
                 blend: Some(crate::evaluation::Baseline::Cv),
                 ..Recipe::MeanPosition64.defaults()
             },
@@ -332,33 +334,256 @@ pub fn start_fresh(out: &Path, force: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Training windows and validation episodes of `rec`: folds are assigned over the scored
-/// episodes (`rec.filter`, as `infer eval` does), validation is the validation fold's episodes,
-/// and training windows come from runs passing `rec.train_filter` of every vehicle that has no
-/// episode in the validation or test fold.
-pub fn training_split(scenes: &[Scene], rec: &DataRecord) -> anyhow::Result<(Vec<Episode>, Vec<Episode>)> {
+/// Which windows of a dataset train, which episodes validate, and which are held out for the
+/// test, as one run's [`DataRecord`] selects them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Split {
+    /// Training windows (runs passing the training filter, after the held-out rule and the
+    /// training share).
+    pub train: Vec<Episode>,
+    /// The validation fold's scored episodes.
+    pub validation: Vec<Episode>,
+    /// The test fold's scored episodes.
+    pub test: Vec<Episode>,
+}
+
+/// The split `rec` selects on `scenes`: folds are assigned over the scored episodes
+/// (`rec.filter`, as `infer eval` does), validation and test are those folds' episodes, and
+/// training windows come from runs passing `rec.train_filter`, minus everything the split kind
+/// holds out: under a trajectory split every window of a vehicle that has an episode in the
+/// validation or test fold, under a sequence split every window of every vehicle of a sequence
+/// that has one (its short runs and the runs the scoring filter drops included, so a held-out
+/// sequence's streets and traffic never train).
+pub fn split(scenes: &[Scene], rec: &DataRecord) -> anyhow::Result<Split> {
     let visible = GridSpec::PAPER;
     let episodes = select_episodes(scenes, &rec.filter, &visible);
     let folds = assign_folds(&episodes, rec.folds, rec.split, rec.fold_seed)?;
-    let held: HashSet<(usize, AgentId)> = episodes
-        .iter()
-        .zip(&folds)
-        .filter(|(_, f)| Some(**f) == rec.val_fold || Some(**f) == rec.test_fold)
-        .map(|(e, _)| (e.scene, e.voi))
-        .collect();
-    let val = episodes.iter().zip(&folds).filter(|(_, f)| Some(**f) == rec.val_fold).map(|(e, _)| e.clone()).collect();
+    let in_fold = |fold: Option<usize>| -> Vec<Episode> {
+        episodes.iter().zip(&folds).filter(|(_, f)| Some(**f) == fold).map(|(e, _)| e.clone()).collect()
+    };
+    let (validation, test) = (in_fold(rec.val_fold), in_fold(rec.test_fold));
+    let held = HeldOut::of(rec.split, validation.iter().chain(&test));
     let windows = match (rec.train_filter, rec.window_stride_s) {
         (None, None) => episodes.clone(),
         (filter, stride) => select_windows(scenes, &filter.unwrap_or(rec.filter), &visible, stride),
     };
-    let windows: Vec<Episode> = windows.into_iter().filter(|e| !held.contains(&(e.scene, e.voi))).collect();
+    let windows: Vec<Episode> = windows.into_iter().filter(|e| !held.holds(e)).collect();
     // Subsets (--train-fraction) are of vehicles, so a vehicle's windows stay together.
     let mut seen = HashSet::new();
     let vehicles: Vec<(usize, AgentId)> =
         windows.iter().map(|e| (e.scene, e.voi)).filter(|v| seen.insert(*v)).collect();
     let kept: HashSet<_> = rec.training_subset(&vehicles).into_iter().collect();
     let train = windows.into_iter().filter(|e| kept.contains(&(e.scene, e.voi))).collect();
-    Ok((train, val))
+    Ok(Split { train, validation, test })
+}
+
+/// Training windows and validation episodes of `rec` ([`split`] without its test fold).
+pub fn training_split(scenes: &[Scene], rec: &DataRecord) -> anyhow::Result<(Vec<Episode>, Vec<Episode>)> {
+    let Split { train, validation, .. } = split(scenes, rec)?;
+    Ok((train, validation))
+}
+
+/// What a split kind keeps away from training, given the held-out episodes: their vehicles
+/// (trajectory split) or their whole sequences (sequence split).
+enum HeldOut {
+    Vehicles(HashSet<(String, AgentId)>),
+    Sequences(HashSet<String>),
+}
+
+impl HeldOut {
+    fn of<'a>(kind: SplitKind, held: impl Iterator<Item = &'a Episode>) -> Self {
+        match kind {
+            SplitKind::Trajectories => HeldOut::Vehicles(held.map(|e| (e.sequence.clone(), e.voi)).collect()),
+            SplitKind::Sequences => HeldOut::Sequences(held.map(|e| e.sequence.clone()).collect()),
+        }
+    }
+
+    fn holds(&self, e: &Episode) -> bool {
+        match self {
+            HeldOut::Vehicles(v) => v.contains(&(e.sequence.clone(), e.voi)),
+            HeldOut::Sequences(s) => s.contains(&e.sequence),
+        }
+    }
+}
+
+/// One entry of `split.json`: a training window or a scored episode.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct SplitEntry {
+    /// Its sequence (scene name).
+    pub sequence: String,
+    /// The vehicle's track id.
+    pub vehicle: u32,
+    /// First observed frame.
+    pub first_frame: usize,
+}
+
+impl SplitEntry {
+    fn of(e: &Episode) -> Self {
+        Self { sequence: e.sequence.clone(), vehicle: e.voi.0, first_frame: e.first_frame }
+    }
+}
+
+/// The training windows a mixed dataset contributed (before weighting).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MixedSplit {
+    /// The folder, as the run's config records it.
+    pub path: String,
+    /// Its windows.
+    pub train: Vec<SplitEntry>,
+}
+
+/// `split.json`: what a training run trained on, validated on and held out, window by window,
+/// so a reader can check that no held-out sequence or vehicle trained without rerunning it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SplitRecord {
+    /// `trajectories` or `sequences`.
+    pub split: SplitKind,
+    /// The dataset, as the run's config names it.
+    pub dataset: String,
+    /// Folds and the seed of their assignment.
+    pub folds: usize,
+    /// The fold assignment's seed.
+    pub fold_seed: u64,
+    /// The validation fold.
+    pub validation_fold: Option<usize>,
+    /// The held-out test fold.
+    pub test_fold: Option<usize>,
+    /// Every training window of the dataset (a window per entry: a vehicle may have several).
+    pub train: Vec<SplitEntry>,
+    /// Every validation episode.
+    pub validation: Vec<SplitEntry>,
+    /// Every test episode.
+    pub test: Vec<SplitEntry>,
+    /// Windows of the datasets mixed into training (never validated or scored).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub mixed: Vec<MixedSplit>,
+}
+
+/// The file name beside a run's checkpoints and in every committed model folder.
+pub const SPLIT_FILE: &str = "split.json";
+
+impl SplitRecord {
+    /// The record of `split` made by `rec`; `mixed` are the mixed datasets' paths and windows.
+    pub fn new(rec: &DataRecord, split: &Split, mixed: Vec<(String, &[Episode])>) -> Self {
+        let entries = |es: &[Episode]| es.iter().map(SplitEntry::of).collect::<Vec<_>>();
+        SplitRecord {
+            split: rec.split,
+            dataset: rec.dataset.clone(),
+            folds: rec.folds,
+            fold_seed: rec.fold_seed,
+            validation_fold: rec.val_fold,
+            test_fold: rec.test_fold,
+            train: entries(&split.train),
+            validation: entries(&split.validation),
+            test: entries(&split.test),
+            mixed: mixed.into_iter().map(|(path, w)| MixedSplit { path, train: entries(w) }).collect(),
+        }
+    }
+
+    /// The training windows that break the split kind's rule: a window of a held-out sequence
+    /// (sequence split) or of a held-out vehicle (trajectory split). Empty for a clean split.
+    pub fn leaks(&self) -> Vec<&SplitEntry> {
+        let held = self.validation.iter().chain(&self.test);
+        let (sequences, vehicles): (HashSet<&str>, HashSet<(&str, u32)>) = match self.split {
+            SplitKind::Sequences => (held.map(|e| e.sequence.as_str()).collect(), HashSet::new()),
+            SplitKind::Trajectories => (HashSet::new(), held.map(|e| (e.sequence.as_str(), e.vehicle)).collect()),
+        };
+        self.train
+            .iter()
+            .filter(|e| sequences.contains(e.sequence.as_str()) || vehicles.contains(&(e.sequence.as_str(), e.vehicle)))
+            .collect()
+    }
+
+    /// Writes `dir/split.json` (a temporary file renamed into place).
+    pub fn write(&self, dir: &Path) -> anyhow::Result<PathBuf> {
+        let path = dir.join(SPLIT_FILE);
+        let tmp = dir.join(format!(".{SPLIT_FILE}.tmp"));
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n")
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
+
+    /// Reads `dir/split.json`.
+    pub fn read(dir: &Path) -> anyhow::Result<Self> {
+        let path = dir.join(SPLIT_FILE);
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{}: not a split record", path.display()))
+    }
+}
+
+/// The [`SplitRecord`] of a run made by `rec` on `scenes`, with its mixed datasets loaded as
+/// `(path, scenes)` (their windows selected as [`mix_training`] selects them, before weighting).
+pub fn split_record(scenes: &[Scene], rec: &DataRecord, mixes: &[(String, &[Scene])]) -> anyhow::Result<SplitRecord> {
+    let s = split(scenes, rec)?;
+    let filter = rec.train_filter.unwrap_or(rec.filter);
+    let windows: Vec<(String, Vec<Episode>)> = mixes
+        .iter()
+        .map(|(path, mix)| (path.clone(), select_windows(mix, &filter, &GridSpec::PAPER, rec.window_stride_s)))
+        .collect();
+    Ok(SplitRecord::new(rec, &s, windows.iter().map(|(p, w)| (p.clone(), w.as_slice())).collect()))
+}
+
+/// Writes `split.json` into a model folder (and into each member of an ensemble) from its
+/// config's data record: for checkpoints trained before runs wrote one. `scenes` are the
+/// dataset it trained on, named `dataset` (checked against the record), and `mixes` each
+/// mixed dataset the record lists, by path, with its name. Returns the files written.
+pub fn write_model_split(
+    dir: &Path,
+    scenes: &[Scene],
+    dataset: &str,
+    mixes: &[(String, Vec<Scene>, String)],
+) -> anyhow::Result<Vec<PathBuf>> {
+    let members = if infer_model::ensemble::is_ensemble(dir) {
+        infer_model::ensemble::load(dir).with_context(|| format!("reading the ensemble {}", dir.display()))?.1
+    } else {
+        vec![dir.to_path_buf()]
+    };
+    let mut written = Vec::new();
+    let mut first = None;
+    for m in &members {
+        let cfg = checkpoint::load_config(m).with_context(|| format!("{}: reading its config.json", m.display()))?;
+        let rec = cfg.data.with_context(|| format!("{}: its config records no data selection", m.display()))?;
+        anyhow::ensure!(
+            rec.dataset == dataset,
+            "{} was trained on {}, but the data given is {dataset}",
+            m.display(),
+            rec.dataset
+        );
+        let mut named = Vec::new();
+        for mix in &rec.mix {
+            let (_, scenes, name) = mixes.iter().find(|(p, _, _)| *p == mix.path).with_context(|| {
+                format!("{} mixed {} ({}) into training: load it too", m.display(), mix.path, mix.dataset)
+            })?;
+            anyhow::ensure!(
+                *name == mix.dataset,
+                "{}: it mixed in {} as {}, the folder now holds {name}",
+                m.display(),
+                mix.path,
+                mix.dataset
+            );
+            named.push((mix.path.clone(), scenes.as_slice()));
+        }
+        let record = split_record(scenes, &rec, &named)?;
+        // The counts the run recorded (after weighting) must come out again, or these are not
+        // the data it trained on.
+        let uses = |n: usize, w: f64| n * w.floor() as usize + ((w - w.floor()) * n as f64).round() as usize;
+        let counted = uses(record.train.len(), rec.weight)
+            + rec.mix.iter().zip(&record.mixed).map(|(m, w)| uses(w.train.len(), m.weight)).sum::<usize>();
+        anyhow::ensure!(
+            rec.train_tracks == 0 || counted == rec.train_tracks,
+            "{}: its config counts {} training windows, the split rebuilt from it {counted}: not the data it trained on",
+            m.display(),
+            rec.train_tracks,
+        );
+        written.push(record.write(m)?);
+        first.get_or_insert(record);
+    }
+    if members.len() > 1 || members[0] != dir {
+        written.push(first.expect("an ensemble has members").write(dir)?);
+    }
+    Ok(written)
 }
 
 /// A training set of several datasets: the primary's scenes first (its training windows and
@@ -427,7 +652,6 @@ pub fn weighted(windows: Vec<Episode>, weight: f64, seed: u64) -> anyhow::Result
 mod tests {
     use super::*;
     use crate::testing::convoy;
-    use infer_eval::SplitKind;
     use infer_model::InferNetConfig;
 
     fn record(window_stride_s: Option<f64>, train_fraction: f64) -> DataRecord {
@@ -467,6 +691,61 @@ mod tests {
         let kept: HashSet<AgentId> = half.iter().map(|e| e.voi).collect();
         assert!(kept.len() < vehicles.len());
         assert_eq!(half.len(), train.iter().filter(|e| kept.contains(&e.voi)).count());
+    }
+
+    /// Six sequences, each of two cars seen for 10 s and one seen for 4 s only: the short runs
+    /// are never scored (the paper filter wants 6 s) but train under the loose training filter.
+    fn sequences_with_short_runs() -> Vec<Scene> {
+        (0..6)
+            .map(|i| {
+                let mut s = convoy(&format!("seq{i}"), 10.0, 10.0, 3, 3.0);
+                for f in s.frames.iter_mut().skip(40) {
+                    f.agents.retain(|a| a.id != AgentId(3));
+                }
+                s
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_sequence_split_holds_out_every_window_of_its_validation_and_test_sequences() {
+        let scenes = sequences_with_short_runs();
+        let rec = DataRecord { split: SplitKind::Sequences, ..record(Some(4.0), 1.0) };
+        let s = split(&scenes, &rec).unwrap();
+        let held: HashSet<&str> = s.validation.iter().chain(&s.test).map(|e| e.sequence.as_str()).collect();
+        assert!(!held.is_empty() && !s.train.is_empty());
+        let leaked: Vec<_> = s.train.iter().filter(|e| held.contains(e.sequence.as_str())).collect();
+        assert!(leaked.is_empty(), "windows of held-out sequences train: {leaked:?}");
+        // The short runs of the training sequences do train.
+        assert!(s.train.iter().any(|e| e.voi == AgentId(3)));
+        let record = SplitRecord::new(&rec, &s, vec![]);
+        assert!(record.leaks().is_empty());
+        // The record's own check sees a leak that is put back in.
+        let mut bad = record.clone();
+        bad.train.push(SplitEntry { sequence: held.iter().next().unwrap().to_string(), vehicle: 3, first_frame: 0 });
+        assert_eq!(bad.leaks().len(), 1);
+        // split.json round-trips.
+        let dir = tempfile::tempdir().unwrap();
+        record.write(dir.path()).unwrap();
+        assert_eq!(SplitRecord::read(dir.path()).unwrap(), record);
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join(SPLIT_FILE)).unwrap()).unwrap();
+        assert_eq!(json["split"], "sequences");
+        assert!(json["train"][0]["sequence"].is_string() && json["train"][0]["vehicle"].is_number());
+    }
+
+    #[test]
+    fn a_trajectory_split_holds_out_every_window_of_its_held_out_vehicles_only() {
+        let scenes = sequences_with_short_runs();
+        let rec = record(Some(4.0), 1.0);
+        let s = split(&scenes, &rec).unwrap();
+        let held: HashSet<(&str, AgentId)> =
+            s.validation.iter().chain(&s.test).map(|e| (e.sequence.as_str(), e.voi)).collect();
+        assert!(s.train.iter().all(|e| !held.contains(&(e.sequence.as_str(), e.voi))));
+        // Other vehicles of a held-out vehicle's sequence still train (that is the split kind).
+        let held_sequences: HashSet<&str> = held.iter().map(|h| h.0).collect();
+        assert!(s.train.iter().any(|e| held_sequences.contains(e.sequence.as_str())));
+        assert!(SplitRecord::new(&rec, &s, vec![]).leaks().is_empty());
     }
 
     #[test]

@@ -158,6 +158,17 @@ pub fn load_net(dir: &Path, device: &Device) -> Result<(TrainingConfig, InferNet
     Ok((config, net))
 }
 
+/// Reads the progress of a training checkpoint (epochs finished, their losses and times).
+pub fn load_progress(dir: &Path) -> Result<Progress> {
+    let path = dir.join("progress.json");
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    serde_json::from_str(&text).map_err(|e| ModelError::Corrupt {
+        path,
+        format: "progress JSON",
+        message: e.to_string(),
+    })
+}
+
 /// Loads the optimiser state and progress of a training checkpoint.
 pub fn load_training_state(
     dir: &Path,
@@ -165,14 +176,7 @@ pub fn load_training_state(
 ) -> Result<(burn::optim::ModuleOptimizer, Progress)> {
     let p = dir.join("optim.bpk");
     let optim = optim.load(&p).map_err(|e| record_error(&p, e))?;
-    let path = dir.join("progress.json");
-    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    let progress = serde_json::from_str(&text).map_err(|e| ModelError::Corrupt {
-        path,
-        format: "progress JSON",
-        message: e.to_string(),
-    })?;
-    Ok((optim, progress))
+    Ok((optim, load_progress(dir)?))
 }
 
 /// The conventional sub-folders of a training output folder.

@@ -143,7 +143,7 @@ impl EpisodeTargets {
             );
             g.clear();
             let static_frame = if protocol == Protocol::Strict { ep.last_observed() } else { frame };
-            rasterizer.draw_static(&mut g, scene, static_frame, &view);
+            rasterizer.draw_static(&mut g, scene, static_frame, Some(ep.voi), &view);
             obstacles.push(g.channel(Channel::Obstacles).to_vec());
         }
         // Future input k - 1 is drawn in the view of future frame k - 1, i.e. episode frame

@@ -61,7 +61,7 @@ impl Rasterizer {
         assert_eq!(grid.spec, self.spec, "grid shape differs from the rasteriser's");
         grid.clear();
         let f = &scene.frames[frame];
-        self.draw_static(grid, scene, frame, view);
+        self.draw_static(grid, scene, frame, voi, view);
         self.draw_vehicles(grid, &f.agents, voi, view);
         if let Some(state) = voi.and_then(|id| f.agent(id)) {
             self.draw_gaussian(grid.channel_mut(Channel::Target), state.position, view);
@@ -76,12 +76,14 @@ impl Rasterizer {
         Some(out)
     }
 
-    /// Draws the static layers of `frame` (road, lane, obstacles) seen from `view`.
-    pub fn draw_static(&self, grid: &mut Grid, scene: &Scene, frame: usize, view: &Pose2) {
+    /// Draws the static layers of `frame` (road, lane, obstacles) seen from `view`, as they are
+    /// for a grid whose target is `target` (a raster's georeference fitted without the
+    /// target's own track, where the layer has one: [`crate::RasterLayer::georef_for`]).
+    pub fn draw_static(&self, grid: &mut Grid, scene: &Scene, frame: usize, target: Option<AgentId>, view: &Pose2) {
         for layer in &scene.map {
             match layer {
                 MapLayer::Vector(v) => self.draw_vector_layer(grid, v, view),
-                MapLayer::Raster(r) => self.draw_raster_layer(grid, r, frame, view),
+                MapLayer::Raster(r) => self.draw_raster_layer(grid, r, frame, target, view),
             }
         }
     }
@@ -153,7 +155,14 @@ impl Rasterizer {
         }
     }
 
-    fn draw_raster_layer(&self, grid: &mut Grid, layer: &RasterLayer, frame: usize, view: &Pose2) {
+    fn draw_raster_layer(
+        &self,
+        grid: &mut Grid,
+        layer: &RasterLayer,
+        frame: usize,
+        target: Option<AgentId>,
+        view: &Pose2,
+    ) {
         let spec = self.spec;
         // One affine from continuous cell coordinates to pixel coordinates; walking a row adds
         // a constant step, so the per-cell work is two additions and a lookup.
@@ -161,7 +170,7 @@ impl Rasterizer {
             linear: nalgebra::Matrix2::new(spec.resolution, 0.0, 0.0, -spec.resolution),
             translation: Vector2::new(0.0, spec.rows as f64 / 2.0 * spec.resolution),
         };
-        let cell_to_pixel = layer.georef.at(frame).compose(&view.local_to_world()).compose(&cell_to_local);
+        let cell_to_pixel = layer.georef_for(target).at(frame).compose(&view.local_to_world()).compose(&cell_to_local);
         let step = cell_to_pixel.linear.column(0).into_owned();
         let mut lut = [None::<usize>; 256];
         for (class, ch) in &layer.class_channels {
@@ -484,6 +493,7 @@ mod tests {
                 linear: nalgebra::Matrix2::new(1.0, 0.0, 0.0, -1.0),
                 translation: Vector2::zeros(),
             }),
+            target_georefs: Default::default(),
             interpolation: Interpolation::Nearest,
         };
         // Ego at (30, -50) facing +x: the road is 10..30 m ahead, buildings from 50 m (off a 32 m grid).
@@ -529,6 +539,7 @@ mod tests {
                     linear: nalgebra::Matrix2::new(1.0, 0.0, 0.0, -1.0),
                     translation: Vector2::zeros(),
                 }),
+                target_georefs: Default::default(),
                 interpolation,
             })
         };

@@ -293,8 +293,26 @@ pub struct RasterLayer {
     pub class_channels: Vec<(u8, StaticChannel)>,
     /// World -> pixel coordinates.
     pub georef: Georef,
+    /// Georeferences used instead of `georef` while a given vehicle (by track id) is the
+    /// target: a registration fitted without that vehicle's own track, so the map drawn for
+    /// it does not encode where it went (KITTI's maps are registered on every labelled
+    /// object; see `infer data registration`). Empty for maps that need none.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub target_georefs: std::collections::BTreeMap<u32, Georef>,
     /// Sampling rule.
     pub interpolation: Interpolation,
+}
+
+impl RasterLayer {
+    /// The georeference for a grid whose target is `target` (the layer's own without one).
+    pub fn georef_for(&self, target: Option<AgentId>) -> &Georef {
+        target.and_then(|t| self.target_georefs.get(&t.0)).unwrap_or(&self.georef)
+    }
+
+    /// Every georeference the layer holds, its own first.
+    fn georefs_mut(&mut self) -> impl Iterator<Item = &mut Georef> {
+        std::iter::once(&mut self.georef).chain(self.target_georefs.values_mut())
+    }
 }
 
 /// A static map layer.
@@ -411,9 +429,11 @@ impl Scene {
                         .map(|l| Polyline { points: l.points.iter().map(|q| t.apply(*q)).collect(), ..l.clone() })
                         .collect(),
                 }),
-                MapLayer::Raster(r) => {
-                    MapLayer::Raster(RasterLayer { georef: r.georef.map(|g| g.compose(&inv)), ..r.clone() })
-                }
+                MapLayer::Raster(r) => MapLayer::Raster(RasterLayer {
+                    georef: r.georef.map(|g| g.compose(&inv)),
+                    target_georefs: r.target_georefs.iter().map(|(k, v)| (*k, v.map(|g| g.compose(&inv)))).collect(),
+                    ..r.clone()
+                }),
             })
             .collect();
         let mut provenance = self.provenance.clone();
@@ -445,8 +465,12 @@ impl Scene {
         s.frames = self.frames.iter().step_by(k).cloned().collect();
         s.frame_rate = self.frame_rate / k as f64;
         for layer in &mut s.map {
-            if let MapLayer::Raster(RasterLayer { georef: Georef::PerFrame(v), .. }) = layer {
-                *v = v.iter().step_by(k).cloned().collect();
+            if let MapLayer::Raster(r) = layer {
+                for g in r.georefs_mut() {
+                    if let Georef::PerFrame(v) = g {
+                        *v = v.iter().step_by(k).cloned().collect();
+                    }
+                }
             }
         }
         s.provenance.transforms.push(format!("every {k} frames"));
@@ -510,8 +534,12 @@ impl Scene {
         s.frames = frames;
         s.frame_rate = rate;
         for layer in &mut s.map {
-            if let MapLayer::Raster(RasterLayer { georef: Georef::PerFrame(v), .. }) = layer {
-                *v = nearest.iter().map(|&i| v[i.min(v.len() - 1)]).collect();
+            if let MapLayer::Raster(r) = layer {
+                for g in r.georefs_mut() {
+                    if let Georef::PerFrame(v) = g {
+                        *v = nearest.iter().map(|&i| v[i.min(v.len() - 1)]).collect();
+                    }
+                }
             }
         }
         s.provenance.transforms.push(format!("resampled to {rate} Hz"));
@@ -542,6 +570,7 @@ mod tests {
             classes: Arc::new(ClassRaster { width: 1, height: 1, data: vec![1] }),
             class_channels: vec![(1, StaticChannel::Road)],
             georef: Georef::PerFrame(georefs.collect()),
+            target_georefs: Default::default(),
             interpolation: Interpolation::Nearest,
         };
         Scene {

@@ -103,6 +103,30 @@ pub enum DataCommand {
     },
     /// Print the JSON Schema of a scene document (the committed `schemas/scene.schema.json`).
     Schema,
+    /// How much each scored vehicle's own track moves the KITTI map under its future
+    /// positions: the registration fitted with and without that track, per episode. A
+    /// vehicle's grids use the map registered without its track, so this is the leak of the
+    /// target's future into its map that those registrations remove.
+    Registration {
+        #[command(flatten)]
+        kitti: super::KittiArgs,
+        /// Print every episode, not only the summary.
+        #[arg(long)]
+        per_track: bool,
+    },
+    /// Write a model folder's `split.json` (every training window, validation and test episode
+    /// by sequence and vehicle) from its config, for checkpoints trained before `infer train`
+    /// wrote one. `--data` is the dataset it trained on; mixed datasets are read from the
+    /// paths its config records.
+    ///
+    /// Example: `infer data split --model models/infer-skip-mean-position-w0-kitti-64`
+    Split {
+        #[command(flatten)]
+        data: DataArgs,
+        /// The checkpoint or ensemble folder.
+        #[arg(long, value_name = "DIR")]
+        model: PathBuf,
+    },
 }
 
 /// Input formats of `infer data import`.
@@ -147,6 +171,45 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
             let (scenes, _) = data.load()?;
             let written = render(&scenes, &sequence, &frames, voi, GridSpec::square(size, resolution), mirror, &out)?;
             for p in written {
+                println!("{}", p.display());
+            }
+            Ok(0)
+        }
+        DataCommand::Registration { kitti, per_track } => {
+            let mut opts = infer_eval::kitti::KittiOptions::new(&kitti.kitti_root);
+            opts.include_raw_only = false;
+            let shifts = infer_eval::kitti::self_registration_shifts(&opts, &EpisodeFilter::PAPER)?;
+            anyhow::ensure!(!shifts.is_empty(), "no scored track of a sequence with a map");
+            if per_track {
+                for s in &shifts {
+                    println!("{} vehicle {:>3}: max {:.4} m, mean {:.4} m", s.sequence, s.vehicle, s.max_m, s.mean_m);
+                }
+            }
+            let mut max: Vec<f64> = shifts.iter().map(|s| s.max_m).collect();
+            max.sort_by(f64::total_cmp);
+            let mean = shifts.iter().map(|s| s.mean_m).sum::<f64>() / shifts.len() as f64;
+            println!(
+                "{} scored tracks on mapped sequences: registering the map without the track itself (as its grids are drawn) moves the map under its future positions by {:.3} m on average; largest shift per track: median {:.3} m, 90th percentile {:.3} m, max {:.3} m",
+                shifts.len(),
+                mean,
+                max[max.len() / 2],
+                max[(max.len() - 1) * 9 / 10],
+                max[max.len() - 1]
+            );
+            Ok(0)
+        }
+        DataCommand::Split { data, model } => {
+            let (scenes, name) = data.load()?;
+            let rec = infer_experiment::evaluation::network_config(&model)?
+                .data
+                .with_context(|| format!("{}: its config records no data selection", model.display()))?;
+            let mut mixes = Vec::new();
+            for m in &rec.mix {
+                let (scenes, name) =
+                    DataArgs::named(&m.path, &data).load().with_context(|| format!("mixed dataset {}", m.path))?;
+                mixes.push((m.path.clone(), scenes, name));
+            }
+            for p in infer_experiment::training::write_model_split(&model, &scenes, &name, &mixes)? {
                 println!("{}", p.display());
             }
             Ok(0)

@@ -113,10 +113,13 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     run_cli(&["sweep", &sweep_s, "--out", &sweep_out_s])?;
     let report = args.out.join("report");
     let (results, report_s) = (sweep_out.join("results.json").display().to_string(), report.display().to_string());
-    let experiments = experiment_results(&args.experiments)?;
+    let (experiments, benchmark) = experiment_results(&args.experiments)?;
     let mut argv = vec!["report", &results];
     argv.extend(experiments.iter().map(String::as_str));
     argv.extend(["--out", &report_s]);
+    if let Some(b) = &benchmark {
+        argv.extend(["--benchmark", b.as_str()]);
+    }
     run_cli(&argv)?;
     if !args.no_synthetic {
         finetune(&args, &kitti_root)?;
@@ -126,18 +129,22 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     Ok(gate)
 }
 
-/// The `results.json` files of the experiments the report shows, sorted by name; `none`: none.
-fn experiment_results(dir: &std::path::Path) -> anyhow::Result<Vec<String>> {
+/// The sweeps' `results.json` files of the experiments the report shows, sorted by name, and
+/// the benchmark's results (`benchmark.json`, shown first) when there are any; `none`: none.
+fn experiment_results(dir: &std::path::Path) -> anyhow::Result<(Vec<String>, Option<String>)> {
     use anyhow::Context;
     if dir.as_os_str() == "none" {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), None));
     }
+    let mut benchmark = None;
     let entries = std::fs::read_dir(dir)
         .with_context(|| format!("reading the experiments' results in {} (--experiments)", dir.display()))?;
     let mut files = Vec::new();
     for e in entries {
         let path = e.with_context(|| format!("listing {}", dir.display()))?.path();
-        if path.extension().is_some_and(|x| x == "json") {
+        if path.file_name().is_some_and(|n| n == BENCHMARK_FILE) {
+            benchmark = Some(path.display().to_string());
+        } else if path.extension().is_some_and(|x| x == "json") {
             files.push(path.display().to_string());
         }
     }
@@ -146,8 +153,11 @@ fn experiment_results(dir: &std::path::Path) -> anyhow::Result<Vec<String>> {
         "experiments shown in the report: {}",
         if files.is_empty() { "none".to_string() } else { files.join(", ") }
     );
-    Ok(files)
+    Ok((files, benchmark))
 }
+
+/// The benchmark's results among the experiments' (`infer benchmark --results`).
+const BENCHMARK_FILE: &str = "benchmark.json";
 
 /// Runs an `infer` subcommand in this process, as if from the command line.
 fn run_cli(argv: &[&str]) -> anyhow::Result<i32> {

@@ -58,7 +58,7 @@ pub fn run(args: EnsembleArgs) -> anyhow::Result<i32> {
 
 /// The baseline `--blend` names.
 pub fn parse_baseline(name: &str) -> anyhow::Result<Baseline> {
-    Baseline::named(name).with_context(|| format!("--blend {name:?}: not a baseline (cv, ctrv, markov, frozen)"))
+    Baseline::named(name).with_context(|| format!("--blend {name:?}: not a baseline ({})", Baseline::names()))
 }
 
 /// Fits the blend of `members` (their average, each with its mirror image when

@@ -167,6 +167,10 @@ pub enum PredictorName {
     Frozen,
     /// Grid Bayes filter with a constant-velocity motion model (the paper's Markov baseline).
     Markov,
+    /// Constant velocity from a Kalman filter over the whole observed track (smoothed velocity).
+    Kalman,
+    /// The target stays at its last observed world position (drawn in each future view).
+    Stationary,
     /// INFER from --checkpoint.
     Infer,
     /// INFER-Skip from --checkpoint.
@@ -227,6 +231,8 @@ impl PredictorName {
             PredictorName::Ctrv => Baseline::Ctrv,
             PredictorName::Frozen => Baseline::Frozen,
             PredictorName::Markov => Baseline::Markov,
+            PredictorName::Kalman => Baseline::Kalman,
+            PredictorName::Stationary => Baseline::Stationary,
             _ => return None,
         })
     }
@@ -250,6 +256,8 @@ impl PredictorName {
                 Baseline::Ctrv => PredictorName::Ctrv,
                 Baseline::Frozen => PredictorName::Frozen,
                 Baseline::Markov => PredictorName::Markov,
+                Baseline::Kalman => PredictorName::Kalman,
+                Baseline::Stationary => PredictorName::Stationary,
             },
             (ModelSpec::Predictions(_), _) | (_, None) => return None,
             (_, Some(Architecture::Infer)) => PredictorName::Infer,

@@ -1,6 +1,7 @@
 //! Argument definitions and dispatch.
 
 mod bench;
+mod benchmark;
 mod check;
 mod compare;
 mod data;
@@ -44,11 +45,15 @@ enum Command {
     /// Score two models on the same tracks: per horizon both ADEs, the mean per-track
     /// difference with a paired bootstrap 95% interval, and how many tracks each wins.
     ///
-    /// Each model is a baseline (cv, ctrv, markov, frozen) or a checkpoint folder, e.g.
+    /// Each model is a baseline (cv, ctrv, kalman, stationary, markov, frozen) or a checkpoint folder, e.g.
     /// `infer compare models/infer-skip-cv-prior-kitti-64 cv --only-fold 0`.
     Compare(compare::CompareArgs),
     /// Train an INFER network (the paper's curriculum, TBPTT, checkpoints, resume, fine-tune).
     Train(train::TrainArgs),
+    /// Evaluate a training recipe by nested cross-validation against every baseline: per
+    /// split kind and outer fold, networks trained and validated inside the other folds, the
+    /// outer fold scored once, pooled over every track with sequence-clustered intervals.
+    Benchmark(benchmark::BenchmarkArgs),
     /// Make one model of several trained networks (e.g. training seeds): their positions
     /// averaged at every step, optionally each with its mirror image. Read like a checkpoint.
     Ensemble(ensemble::EnsembleArgs),
@@ -197,6 +202,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Eval(a) => eval::run(a),
         Command::Compare(a) => compare::run(a),
         Command::Train(a) => train::run(a),
+        Command::Benchmark(a) => benchmark::run(a),
         Command::Ensemble(a) => ensemble::run(a),
         Command::Generate(a) => generate::run(a),
         Command::GenerateShard(a) => generate::run_shard(a),

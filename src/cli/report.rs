@@ -21,6 +21,9 @@ pub struct ReportArgs {
     /// Output folder: index.html and its PNGs.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// The results of `infer benchmark` (its JSON), shown first on the page.
+    #[arg(long, value_name = "FILE")]
+    benchmark: Option<PathBuf>,
     /// A TrueType font for the plots' text (default: DejaVu Sans, built into the binary).
     #[arg(long, value_name = "FILE")]
     font: Option<PathBuf>,
@@ -110,7 +113,16 @@ pub fn run(args: ReportArgs) -> anyhow::Result<i32> {
     for (j, r) in all.iter().enumerate().skip(1) {
         experiments.push((r, plots(r, &format!("x{j}_"), &args.out, false)?));
     }
-    let html = page(results, &sections, &experiments);
+    let benchmark = match &args.benchmark {
+        None => String::new(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let b: infer_experiment::benchmark::BenchmarkResults = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not the results of `infer benchmark`", path.display()))?;
+            b.to_html()
+        }
+    };
+    let html = page(results, &benchmark, &sections, &experiments);
     let index = args.out.join("index.html");
     write_atomic(&index, &html)?;
     println!("report: {}", index.display());
@@ -560,6 +572,7 @@ fn escape(s: &str) -> String {
 
 fn page(
     r: &SweepResults,
+    benchmark: &str,
     sections: &[(String, String)],
     experiments: &[(&SweepResults, Vec<(String, String)>)],
 ) -> String {
@@ -569,6 +582,7 @@ fn page(
         escape(&r.protocol),
         Cell::COLUMNS.len()
     );
+    html += benchmark;
     if let Some(meta) = &r.meta {
         html += &format!("<p id=\"meta\">{}</p>\n", escape(&meta.line()));
     }

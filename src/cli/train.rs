@@ -7,8 +7,8 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_experiment::training::{
-    ModelFlag, Recipe as LibRecipe, RecipeDefaults, fine_tune_model, loss_for, mix_training, start_fresh,
-    training_split,
+    ModelFlag, Recipe as LibRecipe, RecipeDefaults, Split, fine_tune_model, loss_for, mix_training, split,
+    split_record, start_fresh,
 };
 use infer_model::checkpoint;
 use infer_model::config::ChannelSet;
@@ -48,7 +48,7 @@ impl From<ArchArg> for infer_model::Architecture {
 /// unless given.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Recipe {
-    /// The best model here (`models/infer-skip-mean-position-w0-ensemble7-kitti-128`): seven
+    /// The default (`models/infer-skip-mean-position-w0-ensemble7-kitti-128`): seven
     /// networks (seeds --seed to --seed + 6, each in OUT/seed-S) averaged, each with its
     /// mirror image, blended with constant velocity by weights fitted on their validation fold
     /// (`--blend cv`), OUT their ensemble; each network is INFER-Skip reading
@@ -96,7 +96,19 @@ pub enum Recipe {
 }
 
 impl Recipe {
-    fn defaults(self) -> RecipeDefaults {
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Recipe::MeanPosition => "mean-position",
+            Recipe::MeanPosition64 => "mean-position-64",
+            Recipe::PaperNetwork => "paper-network",
+            Recipe::CvPrior => "cv-prior",
+            Recipe::Paper => "paper",
+        }
+    }
+
+    /// Its settings.
+    pub fn defaults(self) -> RecipeDefaults {
         match self {
             Recipe::MeanPosition => LibRecipe::MeanPosition,
             Recipe::MeanPosition64 => LibRecipe::MeanPosition64,
@@ -395,6 +407,40 @@ pub struct TrainArgs {
     devices: usize,
 }
 
+/// Trains one network of `infer benchmark` (`run`'s split, folds and seed, the recipe's
+/// settings otherwise, one network), resuming it when it has started.
+pub fn fold_run(
+    recipe: Recipe,
+    run: &infer_experiment::benchmark::FoldRun,
+    data: &DataArgs,
+    label: &str,
+    quiet: bool,
+) -> anyhow::Result<()> {
+    use clap::{Args, FromArgMatches};
+    let out = run.dir.display().to_string();
+    let matches =
+        TrainArgs::augment_args(clap::Command::new("train")).try_get_matches_from(["train", "--out", &out])?;
+    let defaults = TrainArgs::from_arg_matches(&matches)?;
+    let split = match run.split {
+        infer_eval::SplitKind::Trajectories => SplitArg::Trajectories,
+        infer_eval::SplitKind::Sequences => SplitArg::Sequences,
+    };
+    let args = TrainArgs {
+        data: data.clone(),
+        recipe,
+        seeds: Some(1),
+        seed: run.seed,
+        split,
+        test_fold: run.test_fold,
+        val_fold: run.val_fold,
+        resume: checkpoint::last(&run.dir).exists(),
+        label: quiet.then(|| label.to_string()),
+        jobs: 1,
+        ..defaults
+    };
+    run_one(args).map(|_| ())
+}
+
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     let recipe = args.recipe.defaults();
     // Fine-tuning continues one network: one, unless more are asked for.
@@ -469,6 +515,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
             Some(super::ensemble::fit(&dirs, mirror_average, baseline, &args.data)?)
         }
     };
+    // Every member trained on the same split: the ensemble's folder carries it too.
+    infer_experiment::training::SplitRecord::read(&args.out.join(&names[0]))?.write(&args.out)?;
     let config = infer_model::ensemble::EnsembleConfig { members, mirror_average, blend };
     infer_model::ensemble::write(&args.out, &config)
         .with_context(|| format!("writing the ensemble of {}", args.out.display()))?;
@@ -529,7 +577,7 @@ fn run_one(args: TrainArgs) -> anyhow::Result<i32> {
         "the checkpoint was trained on {}, but --data gives {dataset}",
         rec.dataset
     );
-    let (train, val) = training_split(&scenes, &rec)?;
+    let Split { train, validation: val, .. } = split(&scenes, &rec)?;
     let (val_fold, test_fold) = (rec.val_fold, rec.test_fold);
     // The mixed datasets: from the flags on a fresh run, from the config on a resumed one.
     let planned: Vec<(String, f64)> =
@@ -548,6 +596,11 @@ fn run_one(args: TrainArgs) -> anyhow::Result<i32> {
         mixes.push((mix_scenes, *weight));
         labels.push(label);
     }
+    // What trains, validates and is held out, window by window, beside the checkpoints.
+    let named: Vec<(String, &[infer_sim::Scene])> =
+        planned.iter().zip(&mixes).map(|((path, _), (m, _))| (path.clone(), m.as_slice())).collect();
+    let record = split_record(&scenes, &rec, &named)?;
+    record.write(&args.out)?;
     let mixed = mix_training(scenes, train, &rec, mixes)?;
     if !args.resume {
         let d = trainer.config.data.as_mut().expect("set by config()");

@@ -28,8 +28,7 @@ impl Predictor for ConstantVelocity {
         let fps = q.frame_rate();
         let v = observed_velocity(&states, fps, self.window_s);
         let last = states.last().expect("episodes observe at least one frame").position;
-        let traj = (0..q.future_len()).map(|k| q.to_scoring(k, last + v * ((k + 1) as f64 / fps))).collect();
-        Ok(Prediction { trajectories: vec![traj], heatmaps: None })
+        Ok(super::straight_line(q, last, v))
     }
 }
 

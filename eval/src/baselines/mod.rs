@@ -4,16 +4,24 @@
 mod ctrv;
 mod cv;
 mod frozen;
+mod kalman;
 mod markov;
+mod ridge;
+mod stationary;
 
 pub use ctrv::{Arc, ConstantTurnRate};
 pub use cv::ConstantVelocity;
 pub use frozen::Frozen;
+pub use kalman::KalmanFilter;
 pub use markov::MarkovFilter;
+pub use ridge::{RidgeFit, RidgeTrack};
+pub use stationary::Stationary;
 
-use nalgebra::Vector2;
+use nalgebra::{Point2, Vector2};
 
 use infer_sim::AgentState;
+
+use crate::predictor::{Prediction, Query};
 
 /// World velocity (m/s) from the displacement over the last `window_s` seconds of `states`
 /// (or over all of them when shorter). Zero for a single state.
@@ -24,6 +32,14 @@ pub fn observed_velocity(states: &[AgentState], fps: f64, window_s: f64) -> Vect
         return Vector2::zeros();
     }
     (states[n - 1].position - states[n - 1 - m].position) * fps / m as f64
+}
+
+/// The prediction of a vehicle moving on from world point `start` at the constant world
+/// velocity `velocity` (m/s): one trajectory, each future step in its scoring frame.
+pub(crate) fn straight_line(q: &Query, start: Point2<f64>, velocity: Vector2<f64>) -> Prediction {
+    let fps = q.frame_rate();
+    let traj = (0..q.future_len()).map(|k| q.to_scoring(k, start + velocity * ((k + 1) as f64 / fps))).collect();
+    Prediction { trajectories: vec![traj], heatmaps: None }
 }
 
 #[cfg(test)]

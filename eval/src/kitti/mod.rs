@@ -191,10 +191,29 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
             if map_path.exists() {
                 let classes = Arc::new(files::load_class_map(&map_path)?);
                 let pixel = raw_world_to_pixel();
-                scene.map.push(map_layer(
-                    classes,
-                    Georef::PerFrame(reg.per_frame.iter().map(|t| pixel.compose(t)).collect()),
-                ));
+                let georef = |r: &registration::Registration| {
+                    Georef::PerFrame(r.per_frame.iter().map(|t| pixel.compose(t)).collect())
+                };
+                // Every vehicle that can be a target gets the map registered without its own
+                // track, so its grids never encode where it went.
+                let tracks = &drives[&drive];
+                let mut vehicles: Vec<u32> = labels
+                    .iter()
+                    .filter(|r| AgentClass::from_kitti(&r.class).is_some_and(|c| c.is_vehicle()))
+                    .map(|r| r.track_id)
+                    .collect();
+                vehicles.sort_unstable();
+                vehicles.dedup();
+                let n = scene.frames.len();
+                let target_georefs = vehicles
+                    .into_iter()
+                    .map(|id| {
+                        let pairs = drive_pairs(&scene, &labels, tracks, Some(id));
+                        let without = register(&pairs, n, &opts.registration).unwrap_or_else(|| reg.clone());
+                        (id, georef(&without))
+                    })
+                    .collect();
+                scene.map.push(map_layer(classes, georef(&reg), target_georefs));
                 registration = Some(MapRegistration {
                     drive: drive.clone(),
                     global: reg.global_residual,
@@ -324,7 +343,7 @@ fn raw_world_to_pixel() -> Affine2 {
     Affine2 { linear: Matrix2::new(2.0, 0.0, 0.0, -2.0), translation: Vector2::zeros() }
 }
 
-fn map_layer(classes: Arc<ClassRaster>, georef: Georef) -> MapLayer {
+fn map_layer(classes: Arc<ClassRaster>, georef: Georef, target_georefs: BTreeMap<u32, Georef>) -> MapLayer {
     MapLayer::Raster(RasterLayer {
         classes,
         class_channels: vec![
@@ -334,6 +353,7 @@ fn map_layer(classes: Arc<ClassRaster>, georef: Georef) -> MapLayer {
             (4, StaticChannel::Obstacles),
         ],
         georef,
+        target_georefs,
         interpolation: Interpolation::Nearest,
     })
 }
@@ -353,17 +373,7 @@ fn pair_with_drive(
         if ego.start != 0 || ego.end + 1 != n {
             continue;
         }
-        let mut pairs: Vec<PointPair> = (0..n)
-            .filter_map(|f| {
-                raw_point(ego, f).map(|q| PointPair { frame: f, source: scene.frames[f].ego.position, target: q })
-            })
-            .collect();
-        for r in labels {
-            let raw = tracks.get(&format!("track_{}", r.track_id + 1)).and_then(|t| raw_point(t, r.frame));
-            if let (Some(q), Some(a)) = (raw, scene.frames[r.frame].agent(AgentId(r.track_id))) {
-                pairs.push(PointPair { frame: r.frame, source: a.position, target: q });
-            }
-        }
+        let pairs = drive_pairs(scene, labels, tracks, None);
         let Some(reg) = register(&pairs, n, &opts.registration) else { continue };
         if reg.global_residual.median <= opts.max_pairing_residual
             && best.as_ref().is_none_or(|(_, b)| reg.global_residual.median < b.global_residual.median)
@@ -372,6 +382,88 @@ fn pair_with_drive(
         }
     }
     best
+}
+
+/// The matched points of a tracking scene and a raw drive of the same run: the ego path and
+/// every labelled object at every frame both record it, less the track `exclude`.
+fn drive_pairs(
+    scene: &Scene,
+    labels: &[LabelRow],
+    tracks: &BTreeMap<String, RawTrack>,
+    exclude: Option<u32>,
+) -> Vec<PointPair> {
+    let ego = &tracks["track_0"];
+    let mut pairs: Vec<PointPair> = (0..scene.frames.len())
+        .filter_map(|f| {
+            raw_point(ego, f).map(|q| PointPair { frame: f, source: scene.frames[f].ego.position, target: q })
+        })
+        .collect();
+    for r in labels.iter().filter(|r| Some(r.track_id) != exclude) {
+        let raw = tracks.get(&format!("track_{}", r.track_id + 1)).and_then(|t| raw_point(t, r.frame));
+        if let (Some(q), Some(a)) = (raw, scene.frames[r.frame].agent(AgentId(r.track_id))) {
+            pairs.push(PointPair { frame: r.frame, source: a.position, target: q });
+        }
+    }
+    pairs
+}
+
+/// How far a scored vehicle's own track moves the map under its future positions.
+///
+/// A tracking sequence's map is registered with every labelled object's positions. Fitted
+/// that way, the map drawn for a vehicle of interest would be aligned partly by its own
+/// future positions, which the grids must not encode; so every vehicle's grids use the
+/// registration fitted without its track ([`infer_sim::RasterLayer::target_georefs`]). This
+/// measures what that removes: for each scored episode (`filter`) of each sequence with a
+/// map, the distance between where the two registrations put the vehicle's true position in
+/// the map, at each future frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SelfRegistrationShift {
+    /// The sequence.
+    pub sequence: String,
+    /// The vehicle of interest.
+    pub vehicle: u32,
+    /// The largest displacement over its future frames, metres.
+    pub max_m: f64,
+    /// The mean displacement over its future frames, metres.
+    pub mean_m: f64,
+}
+
+/// [`SelfRegistrationShift`] of every scored episode (`filter`) of every sequence with a map.
+pub fn self_registration_shifts(
+    opts: &KittiOptions,
+    filter: &crate::EpisodeFilter,
+) -> Result<Vec<SelfRegistrationShift>> {
+    let paths = Paths::new(&opts.root);
+    let drives =
+        if paths.trajectories.exists() { files::parse_raw_drives(&paths.trajectories)? } else { RawDrives::new() };
+    let mut out = Vec::new();
+    for name in list_sequences(&paths.labels)? {
+        let labels = files::parse_labels(&paths.labels.join(format!("{name}.txt")))?;
+        let poses = files::parse_poses(&paths.poses.join(format!("{name}.txt")))?;
+        let scene = tracking_scene(&name, &labels, &poses);
+        let Some((drive, full)) = pair_with_drive(&scene, &labels, &drives, opts) else { continue };
+        let n = scene.frames.len();
+        let scenes = std::slice::from_ref(&scene);
+        for e in crate::select_episodes(scenes, filter, &infer_sim::GridSpec::PAPER) {
+            let pairs = drive_pairs(&scene, &labels, &drives[&drive], Some(e.voi.0));
+            let Some(without) = register(&pairs, n, &opts.registration) else { continue };
+            let shifts: Vec<f64> = (0..e.future)
+                .map(|k| {
+                    let f = e.future_frame(k);
+                    let p =
+                        scene.frames[f].agent(e.voi).expect("episodes cover runs where the VoI is present").position;
+                    (full.per_frame[f].apply(p) - without.per_frame[f].apply(p)).norm()
+                })
+                .collect();
+            out.push(SelfRegistrationShift {
+                sequence: name.clone(),
+                vehicle: e.voi.0,
+                max_m: shifts.iter().copied().fold(0.0, f64::max),
+                mean_m: shifts.iter().sum::<f64>() / shifts.len().max(1) as f64,
+            });
+        }
+    }
+    Ok(out)
 }
 
 /// Headings from motion: direction of the displacement over a centred window of about 0.4 s;
@@ -434,7 +526,8 @@ fn raw_scene(drive: &str, tracks: &BTreeMap<String, RawTrack>, classes: Option<A
             });
         }
     }
-    let map = classes.map(|c| vec![map_layer(c, Georef::Fixed(raw_world_to_pixel()))]).unwrap_or_default();
+    let map =
+        classes.map(|c| vec![map_layer(c, Georef::Fixed(raw_world_to_pixel()), BTreeMap::new())]).unwrap_or_default();
     Scene {
         provenance: Provenance::new("kitti-raw", drive),
         frame_rate: KITTI_FPS,

@@ -133,7 +133,7 @@ impl MapAccumulator {
             map: layers.iter().cloned().map(MapLayer::Vector).collect(),
         };
         let mut grid = Grid::zeros(spec);
-        Rasterizer::new(spec).draw_static(&mut grid, &scene, 0, &view);
+        Rasterizer::new(spec).draw_static(&mut grid, &scene, 0, None, &view);
         let (road, lane, obst) =
             (grid.channel(Channel::Road), grid.channel(Channel::Lane), grid.channel(Channel::Obstacles));
         let truth = (0..spec.cells())
@@ -216,6 +216,7 @@ impl MapAccumulator {
                 (SEEN_OBSTACLE, StaticChannel::Obstacles),
             ],
             georef: Georef::Fixed(georef),
+            target_georefs: Default::default(),
             interpolation: Interpolation::Nearest,
         }
     }

@@ -359,6 +359,7 @@ mod tests {
             classes: Arc::new(ClassRaster { width: 3, height: 2, data: vec![0, 0, 1, 1, 1, 3] }),
             class_channels: vec![(1, StaticChannel::Road), (3, StaticChannel::Obstacles)],
             georef: Georef::Fixed(Affine2::identity()),
+            target_georefs: Default::default(),
             interpolation: Interpolation::Nearest,
         };
         let scene = Scene {

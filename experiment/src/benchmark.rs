@@ -1,0 +1,859 @@
+//! `infer benchmark`: a training recipe evaluated the way a paper would, by nested
+//! cross-validation.
+//!
+//! For each split kind and each outer test fold `k`, the networks train on the other folds
+//! with fold `k + 1 (mod F)` taken from among them for validation: every choice (the best
+//! epoch, the ridge baseline's strength, the blend's weights, the Kalman filter's noise) is
+//! made on the training and validation folds, and the test fold is scored once. Every track of
+//! the dataset is then a test track of exactly one fold, so the pooled table covers all of
+//! them, and its intervals resample sequences (the tracks of one drive share its roads,
+//! traffic and ego, so they are not independent draws).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use infer_eval::baselines::{KalmanFilter, RidgeTrack};
+use infer_eval::metrics::{Estimate, TrackErrors, bootstrap_clustered_mean, seed_interval, track_horizon};
+use infer_eval::{Episode, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, track_errors};
+use infer_model::checkpoint;
+use infer_model::training::DataRecord;
+use infer_sim::Scene;
+
+use crate::evaluation::{Baseline, ModelSpec, NetworkOptions};
+use crate::training::split;
+
+/// What the benchmark evaluates and how.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BenchmarkConfig {
+    /// Outer folds (each one test fold once).
+    pub folds: usize,
+    /// Seed of the fold assignment.
+    pub fold_seed: u64,
+    /// The scored tracks (and what folds are assigned over).
+    pub filter: EpisodeFilter,
+    /// Which runs give training windows (the recipe's), `None`: the scored tracks.
+    pub train_filter: Option<EpisodeFilter>,
+    /// Seconds between training windows along a run (the recipe's).
+    pub window_stride_s: Option<f64>,
+    /// Split kinds, each a benchmark of its own.
+    pub splits: Vec<SplitKind>,
+    /// Protocols every model is scored under.
+    pub protocols: Vec<Protocol>,
+    /// Training seeds per fold (`first_seed` onwards).
+    pub seeds: usize,
+    /// The first training seed.
+    pub first_seed: u64,
+    /// Also score the seeds' ensemble (each with its mirror image when the recipe says so)
+    /// and its blend with constant velocity fitted on the validation fold.
+    pub ensemble: bool,
+    /// The ensemble averages each network with its prediction on the mirrored scene.
+    pub mirror_average: bool,
+    /// Horizons, seconds.
+    pub horizons_s: Vec<f64>,
+    /// Bootstrap resamples of every interval.
+    pub bootstrap: usize,
+    /// Seed of the bootstrap.
+    pub bootstrap_seed: u64,
+}
+
+/// One network the benchmark trains: a split kind, an outer fold and a seed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FoldRun {
+    /// Split kind.
+    pub split: SplitKind,
+    /// The outer test fold (never read while training).
+    pub test_fold: usize,
+    /// The validation fold (one of the training folds).
+    pub val_fold: usize,
+    /// Training seed.
+    pub seed: u64,
+    /// Its run folder (`last/`, `best/`, `split.json`).
+    pub dir: PathBuf,
+}
+
+impl FoldRun {
+    /// Whether its training has finished (its last checkpoint has all its epochs).
+    pub fn finished(&self) -> bool {
+        let Ok(cfg) = checkpoint::load_config(&checkpoint::last(&self.dir)) else { return false };
+        let Ok(p) = checkpoint::load_progress(&checkpoint::last(&self.dir)) else { return false };
+        p.epoch >= cfg.epochs && checkpoint::best(&self.dir).join("config.json").exists()
+    }
+}
+
+/// The name of a split kind in folder names and tables.
+pub fn split_name(s: SplitKind) -> &'static str {
+    match s {
+        SplitKind::Trajectories => "trajectories",
+        SplitKind::Sequences => "sequences",
+    }
+}
+
+impl BenchmarkConfig {
+    /// The validation fold of outer fold `test_fold`: the next one round.
+    pub fn val_fold(&self, test_fold: usize) -> usize {
+        (test_fold + 1) % self.folds
+    }
+
+    /// Every network to train, in `out/<split>/fold-<k>/seed-<s>`, fold by fold (so a partial
+    /// run has whole folds first).
+    pub fn runs(&self, out: &Path) -> Vec<FoldRun> {
+        let mut runs = Vec::new();
+        for &split in &self.splits {
+            for test_fold in 0..self.folds {
+                for i in 0..self.seeds as u64 {
+                    let seed = self.first_seed + i;
+                    runs.push(FoldRun {
+                        split,
+                        test_fold,
+                        val_fold: self.val_fold(test_fold),
+                        seed,
+                        dir: out.join(split_name(split)).join(format!("fold-{test_fold}")).join(format!("seed-{seed}")),
+                    });
+                }
+            }
+        }
+        runs
+    }
+
+    /// The data record a run of `split` and `test_fold` trains with on `dataset`: what the
+    /// baselines that are fitted (Kalman, ridge) are fitted on too.
+    pub fn record(&self, dataset: &str, split: SplitKind, test_fold: usize) -> DataRecord {
+        DataRecord {
+            dataset: dataset.to_string(),
+            filter: self.filter,
+            folds: self.folds,
+            val_fold: Some(self.val_fold(test_fold)),
+            test_fold: Some(test_fold),
+            split,
+            fold_seed: self.fold_seed,
+            train_fraction: 1.0,
+            train_filter: self.train_filter,
+            window_stride_s: self.window_stride_s,
+            train_tracks: 0,
+            val_tracks: 0,
+            weight: 1.0,
+            mix: Vec::new(),
+        }
+    }
+}
+
+/// What a model in the table is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// A fixed baseline.
+    Baseline,
+    /// A baseline fitted on the training folds (Kalman noise, the ridge regression).
+    Fitted,
+    /// One network per seed, per-track errors averaged over the seeds (what one trained
+    /// network is expected to score).
+    Network,
+    /// The seeds' networks averaged into one predictor.
+    Ensemble,
+    /// The ensemble blended with constant velocity by weights fitted on validation.
+    Blend,
+}
+
+/// One scored track of one model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackScore {
+    /// Sequence (the bootstrap's cluster).
+    pub sequence: String,
+    /// Vehicle id.
+    pub vehicle: u32,
+    /// First observed frame.
+    pub first_frame: usize,
+    /// Its outer fold.
+    pub fold: usize,
+    /// Top-1 ADE at each horizon (`None` where the track is shorter).
+    pub ade_m: Vec<Option<f64>>,
+}
+
+/// A model's pooled scores under one split kind and protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelScores {
+    /// Its name in the table.
+    pub name: String,
+    /// What it is.
+    pub kind: ModelKind,
+    /// Pooled top-1 ADE per horizon with its sequence-clustered interval.
+    pub ade: Vec<Estimate>,
+    /// Tracks per horizon.
+    pub tracks: Vec<usize>,
+    /// Mean ADE per fold and horizon (`None`: no track of that fold reaches it).
+    pub per_fold: Vec<Vec<Option<f64>>>,
+    /// For networks: each seed's pooled ADE per horizon.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub per_seed: Vec<Vec<f64>>,
+    /// Every track.
+    pub per_track: Vec<TrackScore>,
+}
+
+/// One horizon of a model against a reference on the same tracks.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DifferenceRow {
+    /// Horizon, seconds.
+    pub horizon_s: f64,
+    /// Tracks compared.
+    pub tracks: usize,
+    /// Mean of the per-track `ADE(model) - ADE(reference)`, with the interval that resamples
+    /// sequences.
+    pub difference: Estimate,
+    /// For networks: the same difference per seed, with the Student-t interval over seeds.
+    pub over_seeds: Option<Estimate>,
+    /// Tracks where the model is better, and where the reference is.
+    pub wins: (usize, usize),
+}
+
+impl DifferenceRow {
+    /// "better" when every interval there is lies below zero, "worse" when above, otherwise
+    /// "no difference shown".
+    pub fn verdict(&self) -> &'static str {
+        let all = std::iter::once(self.difference).chain(self.over_seeds);
+        let below = all.clone().all(|e| e.ci_high < 0.0);
+        let above = all.clone().all(|e| e.ci_low > 0.0);
+        if below {
+            "better"
+        } else if above {
+            "worse"
+        } else {
+            "no difference shown"
+        }
+    }
+}
+
+/// A learned model against one reference.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Difference {
+    /// The model.
+    pub model: String,
+    /// The reference.
+    pub against: String,
+    /// Per horizon.
+    pub rows: Vec<DifferenceRow>,
+}
+
+/// The benchmark under one split kind and protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Section {
+    /// Split kind.
+    pub split: SplitKind,
+    /// Protocol.
+    pub protocol: Protocol,
+    /// The protocol's sentence.
+    pub future_information: String,
+    /// Scored tracks and the sequences they come from.
+    pub tracks: usize,
+    /// Distinct sequences (the bootstrap's clusters).
+    pub sequences: usize,
+    /// Outer folds whose networks were all trained and scored (the networks' rows pool only
+    /// these; baselines pool every fold).
+    pub network_folds: Vec<usize>,
+    /// Every model.
+    pub models: Vec<ModelScores>,
+    /// Each learned model against each baseline (on the networks' folds).
+    pub differences: Vec<Difference>,
+}
+
+/// What was fitted on each fold's training and validation data.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FoldFit {
+    /// Split kind.
+    pub split: SplitKind,
+    /// Outer fold.
+    pub test_fold: usize,
+    /// Training windows, validation and test tracks.
+    pub windows: (usize, usize, usize),
+    /// The Kalman filter's noise.
+    pub kalman: KalmanFilter,
+    /// The ridge baseline's strength and its validation errors at each strength tried.
+    pub ridge_lambda: f64,
+    /// Validation error of the ridge baseline at each strength.
+    pub ridge_validation_m: Vec<f64>,
+    /// The blend's weight of constant velocity per second, per protocol (when scored).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub blend_weights: Vec<(Protocol, Vec<f64>)>,
+    /// Seconds of training of each network (its epochs' sum).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub training_s: Vec<f64>,
+}
+
+/// `experiments/results/benchmark.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BenchmarkResults {
+    /// The dataset.
+    pub dataset: String,
+    /// The recipe the networks were trained with (its name).
+    pub recipe: String,
+    /// How it was run.
+    pub config: BenchmarkConfig,
+    /// One per split kind and protocol.
+    pub sections: Vec<Section>,
+    /// What each fold fitted.
+    pub fits: Vec<FoldFit>,
+}
+
+/// Scores every model of the benchmark on `scenes` (named `dataset`): the baselines on every
+/// fold, the networks of `runs` on the folds where every seed has finished.
+#[allow(clippy::too_many_arguments)]
+pub fn score(
+    cfg: &BenchmarkConfig,
+    recipe: &str,
+    scenes: &[Scene],
+    dataset: &str,
+    runs: &[FoldRun],
+    net: &NetworkOptions,
+    progress: &(dyn Fn(&str) + Sync),
+) -> anyhow::Result<BenchmarkResults> {
+    let one = NetworkOptions { rollouts: 1, ..net.clone() };
+    let mut sections = Vec::new();
+    let mut fits = Vec::new();
+    for &split_kind in &cfg.splits {
+        // Per protocol: model name -> (kind, per-track scores, per-seed per-track scores).
+        let mut pooled: Vec<HashMap<String, Pooled>> = vec![HashMap::new(); cfg.protocols.len()];
+        let mut order: Vec<(String, ModelKind)> = Vec::new();
+        let mut network_folds = Vec::new();
+        for fold in 0..cfg.folds {
+            let rec = cfg.record(dataset, split_kind, fold);
+            let s = split(scenes, &rec)?;
+            anyhow::ensure!(!s.test.is_empty(), "{} split, fold {fold}: no test tracks", split_name(split_kind));
+            let kalman = KalmanFilter::fit(scenes, &s.train);
+            let ridge = RidgeTrack::fit(scenes, &s.train, &s.validation)?;
+            let fold_runs: Vec<&FoldRun> =
+                runs.iter().filter(|r| r.split == split_kind && r.test_fold == fold).collect();
+            let trained = !fold_runs.is_empty() && fold_runs.iter().all(|r| r.finished());
+            let mut fit = FoldFit {
+                split: split_kind,
+                test_fold: fold,
+                windows: (s.train.len(), s.validation.len(), s.test.len()),
+                kalman,
+                ridge_lambda: ridge.model.lambda,
+                ridge_validation_m: ridge.validation_error_m.clone(),
+                blend_weights: Vec::new(),
+                training_s: Vec::new(),
+            };
+            if trained {
+                network_folds.push(fold);
+                for r in &fold_runs {
+                    let p = checkpoint::load_progress(&checkpoint::last(&r.dir))?;
+                    fit.training_s.push(p.history.iter().map(|e| e.seconds).sum());
+                    // The run must have trained on the split the benchmark scores.
+                    let recorded = crate::training::SplitRecord::read(&r.dir)?;
+                    anyhow::ensure!(
+                        recorded.train == crate::training::SplitRecord::new(&rec, &s, vec![]).train,
+                        "{}: trained on other windows than the benchmark's {} split of fold {fold}",
+                        r.dir.display(),
+                        split_name(split_kind)
+                    );
+                }
+            }
+            for (pi, &protocol) in cfg.protocols.iter().enumerate() {
+                let suite = SuiteConfig { horizons_s: cfg.horizons_s.clone(), ..SuiteConfig::new(protocol) };
+                let label = format!("{} split, fold {fold}, {}", split_name(split_kind), protocol.name());
+                let mut models: Vec<(String, ModelKind, Box<dyn Predictor>)> = Baseline::ALL
+                    .into_iter()
+                    .filter(|b| *b != Baseline::Kalman)
+                    .map(|b| (b.name().to_string(), ModelKind::Baseline, b.predictor()))
+                    .collect();
+                models.push(("kalman".into(), ModelKind::Fitted, Box::new(kalman)));
+                models.push(("ridge".into(), ModelKind::Fitted, Box::new(ridge.model.clone())));
+                for (name, kind, model) in models {
+                    progress(&format!("{label}: {name}"));
+                    let errs = track_errors(&*model, scenes, scenes, &s.test, &suite, &|| {})?;
+                    add(&mut pooled[pi], &mut order, &name, kind, None, scores(&errs, &s.test, scenes, fold, cfg));
+                }
+                if !trained {
+                    continue;
+                }
+                let load = || -> anyhow::Result<Vec<Box<dyn Predictor>>> {
+                    fold_runs.iter().map(|r| ModelSpec::Checkpoint(checkpoint::best(&r.dir)).load(None, &one)).collect()
+                };
+                for (i, member) in load()?.into_iter().enumerate() {
+                    progress(&format!("{label}: network seed {}", fold_runs[i].seed));
+                    let errs = track_errors(&*member, scenes, scenes, &s.test, &suite, &|| {})?;
+                    add(
+                        &mut pooled[pi],
+                        &mut order,
+                        "network",
+                        ModelKind::Network,
+                        Some(i),
+                        scores(&errs, &s.test, scenes, fold, cfg),
+                    );
+                }
+                if cfg.ensemble && fold_runs.len() > 1 {
+                    progress(&format!("{label}: ensemble"));
+                    let averaged = infer_eval::Averaged::new(load()?, cfg.mirror_average);
+                    let errs = track_errors(&averaged, scenes, scenes, &s.test, &suite, &|| {})?;
+                    add(
+                        &mut pooled[pi],
+                        &mut order,
+                        "ensemble",
+                        ModelKind::Ensemble,
+                        None,
+                        scores(&errs, &s.test, scenes, fold, cfg),
+                    );
+                    progress(&format!("{label}: blend fitted on validation"));
+                    let seconds = cfg.filter.future_s.ceil().max(1.0) as usize;
+                    let averaged = infer_eval::Averaged::new(load()?, cfg.mirror_average);
+                    let cv = Baseline::Cv.predictor();
+                    let bf = infer_eval::fit_blend(&averaged, &*cv, scenes, &s.validation, &suite, seconds, &|| {})?;
+                    fit.blend_weights.push((protocol, bf.weights_per_s.clone()));
+                    let blended = infer_eval::Blended::new(Box::new(averaged), cv, bf.weights_per_s)?;
+                    let errs = track_errors(&blended, scenes, scenes, &s.test, &suite, &|| {})?;
+                    add(
+                        &mut pooled[pi],
+                        &mut order,
+                        "ensemble + cv blend",
+                        ModelKind::Blend,
+                        None,
+                        scores(&errs, &s.test, scenes, fold, cfg),
+                    );
+                }
+            }
+            fits.push(fit);
+        }
+        for (pi, &protocol) in cfg.protocols.iter().enumerate() {
+            sections.push(section(cfg, split_kind, protocol, &pooled[pi], &order, &network_folds));
+        }
+    }
+    Ok(BenchmarkResults {
+        dataset: dataset.to_string(),
+        recipe: recipe.to_string(),
+        config: cfg.clone(),
+        sections,
+        fits,
+    })
+}
+
+/// A model's scores gathered over the folds.
+#[derive(Clone, Debug, Default)]
+struct Pooled {
+    kind: Option<ModelKind>,
+    tracks: Vec<TrackScore>,
+    /// Networks: per seed index, its tracks.
+    seeds: Vec<Vec<TrackScore>>,
+}
+
+fn add(
+    pooled: &mut HashMap<String, Pooled>,
+    order: &mut Vec<(String, ModelKind)>,
+    name: &str,
+    kind: ModelKind,
+    seed: Option<usize>,
+    tracks: Vec<TrackScore>,
+) {
+    if !order.iter().any(|(n, _)| n == name) {
+        order.push((name.to_string(), kind));
+    }
+    let p = pooled.entry(name.to_string()).or_default();
+    p.kind = Some(kind);
+    match seed {
+        None => p.tracks.extend(tracks),
+        Some(i) => {
+            if p.seeds.len() <= i {
+                p.seeds.resize(i + 1, Vec::new());
+            }
+            p.seeds[i].extend(tracks);
+        }
+    }
+}
+
+fn scores(
+    errs: &[TrackErrors],
+    eps: &[Episode],
+    scenes: &[Scene],
+    fold: usize,
+    cfg: &BenchmarkConfig,
+) -> Vec<TrackScore> {
+    errs.iter()
+        .zip(eps)
+        .map(|(e, ep)| TrackScore {
+            sequence: ep.sequence.clone(),
+            vehicle: ep.voi.0,
+            first_frame: ep.first_frame,
+            fold,
+            ade_m: cfg
+                .horizons_s
+                .iter()
+                .map(|h| track_horizon(e, (h * scenes[ep.scene].frame_rate).round() as usize).map(|t| t.ade))
+                .collect(),
+        })
+        .collect()
+}
+
+/// Per-track mean over the seeds (the seeds score the same tracks in the same order).
+fn seed_mean(seeds: &[Vec<TrackScore>]) -> Vec<TrackScore> {
+    let mut out = seeds[0].clone();
+    for (i, t) in out.iter_mut().enumerate() {
+        for (h, a) in t.ade_m.iter_mut().enumerate() {
+            *a = a.map(|_| seeds.iter().map(|s| s[i].ade_m[h].expect("same tracks")).sum::<f64>() / seeds.len() as f64);
+        }
+    }
+    out
+}
+
+fn section(
+    cfg: &BenchmarkConfig,
+    split: SplitKind,
+    protocol: Protocol,
+    pooled: &HashMap<String, Pooled>,
+    order: &[(String, ModelKind)],
+    network_folds: &[usize],
+) -> Section {
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.bootstrap_seed);
+    let mut models = Vec::new();
+    for (name, kind) in order {
+        let p = &pooled[name];
+        let tracks = if *kind == ModelKind::Network { seed_mean(&p.seeds) } else { p.tracks.clone() };
+        let per_seed_tracks: &[Vec<TrackScore>] = if *kind == ModelKind::Network { &p.seeds } else { &[] };
+        let mut ade = Vec::new();
+        let mut counts = Vec::new();
+        for h in 0..cfg.horizons_s.len() {
+            let (v, c): (Vec<f64>, Vec<&str>) =
+                tracks.iter().filter_map(|t| t.ade_m[h].map(|a| (a, t.sequence.as_str()))).unzip();
+            counts.push(v.len());
+            ade.push(bootstrap_clustered_mean(&v, &c, cfg.bootstrap, &mut rng));
+        }
+        let per_fold = (0..cfg.folds)
+            .map(|f| {
+                (0..cfg.horizons_s.len())
+                    .map(|h| {
+                        let v: Vec<f64> = tracks.iter().filter(|t| t.fold == f).filter_map(|t| t.ade_m[h]).collect();
+                        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+                    })
+                    .collect()
+            })
+            .collect();
+        let per_seed = per_seed_tracks
+            .iter()
+            .map(|s| {
+                (0..cfg.horizons_s.len())
+                    .map(|h| {
+                        let v: Vec<f64> = s.iter().filter_map(|t| t.ade_m[h]).collect();
+                        v.iter().sum::<f64>() / v.len().max(1) as f64
+                    })
+                    .collect()
+            })
+            .collect();
+        models.push(ModelScores {
+            name: name.clone(),
+            kind: *kind,
+            ade,
+            tracks: counts,
+            per_fold,
+            per_seed,
+            per_track: tracks,
+        });
+    }
+    // Learned models against every baseline and the fitted ones, on the tracks both scored.
+    let mut differences = Vec::new();
+    let references: Vec<&ModelScores> =
+        models.iter().filter(|m| matches!(m.kind, ModelKind::Baseline | ModelKind::Fitted)).collect();
+    // The Kalman filter is a reference, not a learned model; frozen is a diagnostic of copying.
+    for m in models.iter().filter(|m| m.kind != ModelKind::Baseline && m.name != "kalman") {
+        for r in references.iter().filter(|r| r.name != m.name && r.name != "frozen") {
+            let seeds = &pooled[&m.name].seeds;
+            let rows = (0..cfg.horizons_s.len())
+                .filter_map(|h| difference_row(cfg, h, m, r, seeds, &mut rng))
+                .collect::<Vec<_>>();
+            differences.push(Difference { model: m.name.clone(), against: r.name.clone(), rows });
+        }
+    }
+    let tracks = models.first().map_or(0, |m| m.per_track.len());
+    let sequences = models
+        .first()
+        .map_or(0, |m| m.per_track.iter().map(|t| t.sequence.as_str()).collect::<std::collections::HashSet<_>>().len());
+    Section {
+        split,
+        protocol,
+        future_information: protocol.future_information().to_string(),
+        tracks,
+        sequences,
+        network_folds: network_folds.to_vec(),
+        models,
+        differences,
+    }
+}
+
+type Key = (String, u32, usize);
+
+fn key(t: &TrackScore) -> Key {
+    (t.sequence.clone(), t.vehicle, t.first_frame)
+}
+
+fn difference_row(
+    cfg: &BenchmarkConfig,
+    h: usize,
+    m: &ModelScores,
+    r: &ModelScores,
+    seeds: &[Vec<TrackScore>],
+    rng: &mut ChaCha8Rng,
+) -> Option<DifferenceRow> {
+    let reference: HashMap<Key, f64> = r.per_track.iter().filter_map(|t| t.ade_m[h].map(|a| (key(t), a))).collect();
+    let (d, c): (Vec<f64>, Vec<&str>) =
+        m.per_track.iter().filter_map(|t| Some((t.ade_m[h]? - reference.get(&key(t))?, t.sequence.as_str()))).unzip();
+    if d.is_empty() {
+        return None;
+    }
+    let over_seeds = (seeds.len() > 1).then(|| {
+        let per_seed: Vec<f64> = seeds
+            .iter()
+            .map(|s| {
+                let v: Vec<f64> = s.iter().filter_map(|t| Some(t.ade_m[h]? - reference.get(&key(t))?)).collect();
+                v.iter().sum::<f64>() / v.len().max(1) as f64
+            })
+            .collect();
+        seed_interval(&per_seed)
+    });
+    Some(DifferenceRow {
+        horizon_s: cfg.horizons_s[h],
+        tracks: d.len(),
+        difference: bootstrap_clustered_mean(&d, &c, cfg.bootstrap, rng),
+        over_seeds,
+        wins: (d.iter().filter(|x| **x < -1e-6).count(), d.iter().filter(|x| **x > 1e-6).count()),
+    })
+}
+
+impl BenchmarkResults {
+    /// Writes the results as JSON (a temporary file renamed into place).
+    pub fn write(&self, path: &Path) -> anyhow::Result<()> {
+        let tmp = path.with_extension("json.tmp");
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        std::fs::write(&tmp, serde_json::to_string_pretty(self)? + "\n")
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// The headline: per split kind and protocol, every model's pooled ADE with its
+    /// sequence-clustered interval, then the learned models against the strongest baselines.
+    pub fn to_markdown(&self) -> String {
+        let hs: Vec<String> = self.config.horizons_s.iter().map(|h| format!("{h} s")).collect();
+        let est = |e: &Estimate| {
+            if e.ci_low.is_finite() {
+                format!("{:.2} [{:.2}, {:.2}]", e.mean, e.ci_low, e.ci_high)
+            } else {
+                format!("{:.2}", e.mean)
+            }
+        };
+        let diff = |e: &Estimate| {
+            if e.ci_low.is_finite() {
+                format!("{:+.2} [{:+.2}, {:+.2}]", e.mean, e.ci_low, e.ci_high)
+            } else {
+                format!("{:+.2}", e.mean)
+            }
+        };
+        let mut out = format!(
+            "# Benchmark: {} on {}, nested {}-fold cross-validation\n\nTop-1 ADE in metres, pooled over every track of every outer fold, with 95% intervals that resample sequences ({} resamples). Networks: the mean over {} training seeds of each track's error; their differences also carry a Student-t interval over seeds. \"better\" only where every interval excludes zero.\n",
+            self.recipe, self.dataset, self.config.folds, self.config.bootstrap, self.config.seeds
+        );
+        for s in &self.sections {
+            out += &format!(
+                "\n## {} split, {} protocol\n\n{} tracks from {} sequences. {}. Networks scored on folds {:?}.\n\n| model | {} |\n|---|{}\n",
+                split_name(s.split),
+                s.protocol.name(),
+                s.tracks,
+                s.sequences,
+                s.future_information,
+                s.network_folds,
+                hs.join(" | "),
+                "---|".repeat(hs.len())
+            );
+            for m in &s.models {
+                let cells: Vec<String> =
+                    m.ade.iter().zip(&m.tracks).map(|(e, n)| format!("{} (n={n})", est(e))).collect();
+                out += &format!("| {} | {} |\n", m.name, cells.join(" | "));
+            }
+            if s.differences.is_empty() {
+                continue;
+            }
+            out += &format!("\n| model minus reference | {} |\n|---|{}\n", hs.join(" | "), "---|".repeat(hs.len()));
+            for d in &s.differences {
+                let cells: Vec<String> = d
+                    .rows
+                    .iter()
+                    .map(|r| {
+                        let seeds = r
+                            .over_seeds
+                            .map_or(String::new(), |e| format!(", seeds [{:+.2}, {:+.2}]", e.ci_low, e.ci_high));
+                        format!("{}{seeds}: {} ({}/{})", diff(&r.difference), r.verdict(), r.wins.0, r.wins.1)
+                    })
+                    .collect();
+                out += &format!("| {} - {} | {} |\n", d.model, d.against, cells.join(" | "));
+            }
+        }
+        out
+    }
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+impl BenchmarkResults {
+    /// The benchmark as the first section of a report page (`<section id="benchmark">`): one
+    /// table of pooled ADE per split kind and protocol, the sequence split under `paper` first,
+    /// and the learned models against each baseline with their verdicts.
+    pub fn to_html(&self) -> String {
+        let hs: Vec<String> = self.config.horizons_s.iter().map(|h| format!("<th>{h} s</th>")).collect();
+        let est = |e: &Estimate| {
+            if e.ci_low.is_finite() {
+                format!("{:.2} [{:.2}, {:.2}]", e.mean, e.ci_low, e.ci_high)
+            } else {
+                format!("{:.2}", e.mean)
+            }
+        };
+        let mut order: Vec<&Section> = self.sections.iter().collect();
+        order.sort_by_key(|s| (s.split != SplitKind::Sequences, s.protocol != Protocol::Paper));
+        let mut html = format!(
+            "<section id=\"benchmark\">\n<h2>Benchmark: {} on {}</h2>\n<p>Nested {}-fold cross-validation, precomputed by <code>infer benchmark</code> (committed results): every track of every outer fold scored once by models whose every choice was made inside the other folds. Top-1 ADE in metres, pooled, with 95% intervals that resample sequences; networks: {} seeds per fold (each track's error averaged over them), and their differences also carry a Student-t interval over seeds. \"better\" only where every interval excludes zero.</p>\n",
+            escape(&self.recipe),
+            escape(&self.dataset),
+            self.config.folds,
+            self.config.seeds
+        );
+        for (i, s) in order.iter().enumerate() {
+            html += &format!(
+                "<h3>{} split, {} protocol</h3>\n<p>{} tracks from {} sequences; {}; networks on folds {:?} of {}.</p>\n<table id=\"benchmark-{i}\" class=\"benchmark\">\n<tr><th>model</th>{}</tr>\n",
+                split_name(s.split),
+                s.protocol.name(),
+                s.tracks,
+                s.sequences,
+                escape(&s.future_information),
+                s.network_folds,
+                self.config.folds,
+                hs.join("")
+            );
+            for m in &s.models {
+                let cells: Vec<String> = m.ade.iter().map(|e| format!("<td>{}</td>", est(e))).collect();
+                html += &format!("<tr><td class=\"name\">{}</td>{}</tr>\n", escape(&m.name), cells.join(""));
+            }
+            html += "</table>\n";
+            if !s.differences.is_empty() {
+                html += &format!(
+                    "<table class=\"benchmark-differences\">\n<tr><th>model minus reference</th>{}</tr>\n",
+                    hs.join("")
+                );
+                for d in &s.differences {
+                    let cells: Vec<String> = d
+                        .rows
+                        .iter()
+                        .map(|r| {
+                            let seeds = r
+                                .over_seeds
+                                .map_or(String::new(), |e| format!("; seeds [{:+.2}, {:+.2}]", e.ci_low, e.ci_high));
+                            format!(
+                                "<td>{:+.2} [{:+.2}, {:+.2}]{seeds}: {}</td>",
+                                r.difference.mean,
+                                r.difference.ci_low,
+                                r.difference.ci_high,
+                                r.verdict()
+                            )
+                        })
+                        .collect();
+                    html += &format!(
+                        "<tr><td class=\"name\">{} - {}</td>{}</tr>\n",
+                        escape(&d.model),
+                        escape(&d.against),
+                        cells.join("")
+                    );
+                }
+                html += "</table>\n";
+            }
+        }
+        html + "</section>\n"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> BenchmarkConfig {
+        BenchmarkConfig {
+            folds: 3,
+            fold_seed: 0,
+            filter: EpisodeFilter::PAPER,
+            train_filter: Some(EpisodeFilter::LOOSE),
+            window_stride_s: Some(4.0),
+            splits: vec![SplitKind::Trajectories, SplitKind::Sequences],
+            protocols: vec![Protocol::Paper, Protocol::Strict],
+            seeds: 2,
+            first_seed: 0,
+            ensemble: true,
+            mirror_average: false,
+            horizons_s: vec![1.0, 2.0],
+            bootstrap: 200,
+            bootstrap_seed: 0,
+        }
+    }
+
+    #[test]
+    fn every_track_is_a_test_track_of_exactly_one_outer_fold_and_validation_is_inside_training() {
+        let scenes: Vec<Scene> = (0..6).map(|i| crate::testing::convoy(&format!("s{i}"), 10.0, 8.0, 2, 4.0)).collect();
+        let cfg = config();
+        for &kind in &cfg.splits {
+            let mut seen = std::collections::HashSet::new();
+            for fold in 0..cfg.folds {
+                let s = split(&scenes, &cfg.record("t", kind, fold)).unwrap();
+                assert_eq!(cfg.val_fold(fold), (fold + 1) % 3);
+                for e in &s.test {
+                    assert!(seen.insert((e.sequence.clone(), e.voi)), "{e:?} tested twice");
+                }
+            }
+            let all = infer_eval::select_episodes(&scenes, &cfg.filter, &infer_sim::GridSpec::PAPER);
+            assert_eq!(seen.len(), all.len());
+        }
+        let runs = cfg.runs(Path::new("b"));
+        assert_eq!(runs.len(), 2 * 3 * 2);
+        assert_eq!(runs[0].dir, Path::new("b/trajectories/fold-0/seed-0"));
+        assert!(runs.iter().all(|r| r.val_fold != r.test_fold && !r.finished()));
+    }
+
+    #[test]
+    fn baselines_are_scored_on_every_track_pooled_with_clustered_intervals() {
+        let scenes: Vec<Scene> = (0..6).map(|i| crate::testing::convoy(&format!("s{i}"), 10.0, 8.0, 2, 4.0)).collect();
+        let mut cfg = config();
+        cfg.splits = vec![SplitKind::Sequences];
+        let r = score(&cfg, "none", &scenes, "t", &[], &NetworkOptions::default(), &|_| {}).unwrap();
+        assert_eq!(r.sections.len(), 2);
+        let s = &r.sections[0];
+        assert_eq!((s.tracks, s.sequences), (12, 6));
+        let names: Vec<&str> = s.models.iter().map(|m| m.name.as_str()).collect();
+        assert_eq!(names, ["cv", "ctrv", "stationary", "markov", "frozen", "kalman", "ridge"]);
+        // Straight constant-speed tracks: constant velocity is exact (to the paper's cells).
+        assert!(s.models[0].ade[1].mean < 0.2, "{:?}", s.models[0].ade);
+        // Ridge (the one learned model without networks) against every reference but frozen.
+        let against: Vec<&str> = s.differences.iter().map(|d| d.against.as_str()).collect();
+        assert!(s.differences.iter().all(|d| d.model == "ridge"));
+        assert_eq!(against, ["cv", "ctrv", "stationary", "markov", "kalman"]);
+        assert!(s.network_folds.is_empty());
+        assert_eq!(r.fits.len(), 3);
+        let html = r.to_html();
+        assert!(
+            html.starts_with("<section id=\"benchmark\">") && html.contains("<h3>sequences split, paper protocol</h3>")
+        );
+        let md = r.to_markdown();
+        assert!(md.contains("## sequences split, paper protocol") && md.contains("| kalman |"), "{md}");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("b.json");
+        r.write(&path).unwrap();
+        let back: BenchmarkResults = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert_eq!(back.sections[0].models.len(), r.sections[0].models.len());
+    }
+
+    #[test]
+    fn a_verdict_needs_every_interval_clear_of_zero() {
+        let e = |lo: f64, hi: f64| Estimate { mean: (lo + hi) / 2.0, ci_low: lo, ci_high: hi };
+        let row = |d, s| DifferenceRow { horizon_s: 1.0, tracks: 9, difference: d, over_seeds: s, wins: (0, 0) };
+        assert_eq!(row(e(-0.3, -0.1), None).verdict(), "better");
+        assert_eq!(row(e(-0.3, -0.1), Some(e(-0.5, 0.1))).verdict(), "no difference shown");
+        assert_eq!(row(e(0.1, 0.3), Some(e(0.05, 0.5))).verdict(), "worse");
+    }
+}

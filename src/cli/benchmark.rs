@@ -1,0 +1,149 @@
+//! `infer benchmark`: a training recipe by nested cross-validation, against every baseline.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+
+use infer_eval::{EpisodeFilter, Protocol};
+use infer_experiment::benchmark::{self, BenchmarkConfig, FoldRun};
+use infer_experiment::evaluation::NetworkOptions;
+
+use super::DataArgs;
+use super::eval::{FilterArg, SplitArg, filter_of, split_of};
+use super::train::{self, Recipe};
+
+/// Evaluate a training recipe the way a paper would (nested cross-validation).
+///
+/// For each split kind and each outer fold k of --folds, `--seeds` networks train on the other
+/// folds, with fold k + 1 (mod F) from among them validating (best epoch, blend weights); the
+/// fitted baselines (the Kalman filter's noise, the ridge regression on the observed track)
+/// are fitted on the same training windows and validation tracks; then fold k is scored once,
+/// under both protocols. The predictions pool over every track, and every interval resamples
+/// sequences. Finished networks are kept in `--out` and reused: an interrupted benchmark goes
+/// on where it stopped, and `--no-train` scores whatever folds are finished (the baselines on
+/// all of them).
+///
+/// Examples:
+///
+/// `infer benchmark --recipe mean-position-64 --seeds 3 --out out/benchmark`
+///
+/// `infer benchmark --out out/benchmark --no-train --results experiments/results/benchmark.json`
+#[derive(Args, Debug)]
+pub struct BenchmarkArgs {
+    /// Folder of the trained networks (`<split>/fold-<k>/seed-<s>/`).
+    #[arg(long, value_name = "DIR", default_value = "out/benchmark")]
+    out: PathBuf,
+    /// The results (JSON; the Markdown table is written beside it).
+    #[arg(long, value_name = "FILE", default_value = "out/benchmark/benchmark.json")]
+    results: PathBuf,
+    #[command(flatten)]
+    data: DataArgs,
+    /// The recipe whose networks are benchmarked (`infer train --recipe`).
+    #[arg(long, value_enum, default_value_t = Recipe::MeanPosition64)]
+    recipe: Recipe,
+    /// Networks per outer fold (training seeds --seed onwards); with more than one, their
+    /// ensemble and its blend with constant velocity are scored too.
+    #[arg(long, default_value_t = 3, value_parser = super::at_least_one)]
+    seeds: usize,
+    /// The first training seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Outer folds.
+    #[arg(long, default_value_t = 5)]
+    folds: usize,
+    /// Seed of the fold assignment.
+    #[arg(long, default_value_t = 0)]
+    fold_seed: u64,
+    /// Split kinds, each benchmarked on its own.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [SplitArg::Trajectories, SplitArg::Sequences])]
+    splits: Vec<SplitArg>,
+    /// The scored tracks.
+    #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
+    filter: FilterArg,
+    /// Score what is trained; train nothing.
+    #[arg(long)]
+    no_train: bool,
+    /// Networks trained at once (about one core and 1.5 GB each).
+    #[arg(long, short, default_value_t = super::generate::default_jobs(), value_parser = super::at_least_one)]
+    jobs: usize,
+    /// Bootstrap resamples of every interval.
+    #[arg(long, default_value_t = 1000, value_parser = super::at_least_one)]
+    bootstrap: usize,
+}
+
+pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
+    let recipe = args.recipe.defaults();
+    let filter = filter_of(args.filter);
+    let stride = recipe.window_stride_s;
+    // The data record `infer train` writes for this recipe (see train::config).
+    let train_filter: Option<EpisodeFilter> = Some(recipe.train_filter).filter(|f| stride > 0.0 || *f != filter);
+    let cfg = BenchmarkConfig {
+        folds: args.folds,
+        fold_seed: args.fold_seed,
+        filter,
+        train_filter,
+        window_stride_s: (stride > 0.0).then_some(stride),
+        splits: args.splits.iter().map(|s| split_of(*s)).collect(),
+        protocols: vec![Protocol::Paper, Protocol::Strict],
+        seeds: args.seeds,
+        first_seed: args.seed,
+        ensemble: args.seeds > 1,
+        mirror_average: recipe.mirror_average,
+        horizons_s: vec![1.0, 2.0, 3.0, 4.0],
+        bootstrap: args.bootstrap,
+        bootstrap_seed: 0,
+    };
+    anyhow::ensure!(args.folds >= 3, "--folds must be at least 3 (a test fold, a validation fold, training)");
+    let runs = cfg.runs(&args.out);
+    if !args.no_train {
+        train_all(&args, &runs)?;
+    }
+    let (scenes, dataset) = args.data.load()?;
+    let bar = indicatif::ProgressBar::new_spinner();
+    let results =
+        benchmark::score(&cfg, args.recipe.name(), &scenes, &dataset, &runs, &NetworkOptions::default(), &|m| {
+            bar.set_message(m.to_string());
+            bar.tick();
+        })?;
+    bar.finish_and_clear();
+    results.write(&args.results)?;
+    let md = args.results.with_extension("md");
+    let table = results.to_markdown();
+    std::fs::write(&md, &table).with_context(|| format!("writing {}", md.display()))?;
+    print!("{table}");
+    println!("\nresults: {} and {}", args.results.display(), md.display());
+    Ok(0)
+}
+
+/// Trains every unfinished network, `--jobs` at once (each resumes where it stopped).
+fn train_all(args: &BenchmarkArgs, runs: &[FoldRun]) -> anyhow::Result<()> {
+    let todo: Vec<&FoldRun> = runs.iter().filter(|r| !r.finished()).collect();
+    eprintln!(
+        "benchmark: {} of {} networks to train ({} at once)",
+        todo.len(),
+        runs.len(),
+        args.jobs.min(todo.len().max(1))
+    );
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<anyhow::Result<()>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..args.jobs.min(todo.len()))
+            .map(|_| {
+                scope.spawn(|| -> anyhow::Result<()> {
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                        let Some(run) = todo.get(i) else { return Ok(()) };
+                        let label =
+                            format!("{}/fold-{}/seed-{}", benchmark::split_name(run.split), run.test_fold, run.seed);
+                        eprintln!("benchmark: training {label} in {}", run.dir.display());
+                        train::fold_run(args.recipe, run, &args.data, &label, args.jobs > 1)
+                            .with_context(|| format!("training {label}"))?;
+                    }
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().expect("a training thread panicked")).collect()
+    });
+    results.into_iter().collect::<anyhow::Result<Vec<()>>>()?;
+    Ok(())
+}
