@@ -201,6 +201,10 @@ pub struct DifferenceRow {
     pub horizon_s: f64,
     /// Tracks compared.
     pub tracks: usize,
+    /// The sequences they come from (the bootstrap's draws: below [`FEW_SEQUENCES`] its
+    /// interval is flagged as a rough guide).
+    #[serde(default)]
+    pub sequences: usize,
     /// Mean of the per-track `ADE(model) - ADE(reference)`, with the interval that resamples
     /// sequences.
     pub difference: Estimate,
@@ -210,7 +214,16 @@ pub struct DifferenceRow {
     pub wins: (usize, usize),
 }
 
+/// Below this many sequences a sequence-clustered interval is flagged in the tables: a
+/// percentile bootstrap over so few draws covers less often than it says.
+pub const FEW_SEQUENCES: usize = 10;
+
 impl DifferenceRow {
+    /// `, N sequences only` where the interval rests on fewer than [`FEW_SEQUENCES`].
+    fn few(&self) -> String {
+        if self.sequences < FEW_SEQUENCES { format!(", {} sequences only", self.sequences) } else { String::new() }
+    }
+
     /// "better" when every interval there is lies below zero, "worse" when above, otherwise
     /// "no difference shown".
     pub fn verdict(&self) -> &'static str {
@@ -613,6 +626,7 @@ fn difference_row(
     Some(DifferenceRow {
         horizon_s: cfg.horizons_s[h],
         tracks: d.len(),
+        sequences: c.iter().collect::<std::collections::HashSet<_>>().len(),
         difference: bootstrap_clustered_mean(&d, &c, cfg.bootstrap, rng),
         over_seeds,
         wins: (d.iter().filter(|x| **x < -1e-6).count(), d.iter().filter(|x| **x > 1e-6).count()),
@@ -682,7 +696,14 @@ impl BenchmarkResults {
                         let seeds = r
                             .over_seeds
                             .map_or(String::new(), |e| format!(", seeds [{:+.2}, {:+.2}]", e.ci_low, e.ci_high));
-                        format!("{}{seeds}: {} ({}/{})", diff(&r.difference), r.verdict(), r.wins.0, r.wins.1)
+                        format!(
+                            "{}{seeds}: {} ({}/{}{})",
+                            diff(&r.difference),
+                            r.verdict(),
+                            r.wins.0,
+                            r.wins.1,
+                            r.few()
+                        )
                     })
                     .collect();
                 out += &format!("| {} - {} | {} |\n", d.model, d.against, cells.join(" | "));
@@ -749,11 +770,12 @@ impl BenchmarkResults {
                                 .over_seeds
                                 .map_or(String::new(), |e| format!("; seeds [{:+.2}, {:+.2}]", e.ci_low, e.ci_high));
                             format!(
-                                "<td>{:+.2} [{:+.2}, {:+.2}]{seeds}: {}</td>",
+                                "<td>{:+.2} [{:+.2}, {:+.2}]{seeds}: {}{}</td>",
                                 r.difference.mean,
                                 r.difference.ci_low,
                                 r.difference.ci_high,
-                                r.verdict()
+                                r.verdict(),
+                                r.few()
                             )
                         })
                         .collect();
@@ -851,9 +873,17 @@ mod tests {
     #[test]
     fn a_verdict_needs_every_interval_clear_of_zero() {
         let e = |lo: f64, hi: f64| Estimate { mean: (lo + hi) / 2.0, ci_low: lo, ci_high: hi };
-        let row = |d, s| DifferenceRow { horizon_s: 1.0, tracks: 9, difference: d, over_seeds: s, wins: (0, 0) };
+        let row = |d, s| DifferenceRow {
+            horizon_s: 1.0,
+            tracks: 9,
+            sequences: 3,
+            difference: d,
+            over_seeds: s,
+            wins: (0, 0),
+        };
         assert_eq!(row(e(-0.3, -0.1), None).verdict(), "better");
         assert_eq!(row(e(-0.3, -0.1), Some(e(-0.5, 0.1))).verdict(), "no difference shown");
         assert_eq!(row(e(0.1, 0.3), Some(e(0.05, 0.5))).verdict(), "worse");
+        assert_eq!(row(e(0.1, 0.3), None).few(), ", 3 sequences only");
     }
 }
