@@ -62,6 +62,11 @@ fn unusable_requests_are_errors_not_verdicts() {
         (vec!["--model", "cv"], "give a bound"),
         (vec!["--model", "nope", "--max-ratio", "1"], "neither a baseline"),
         (vec!["--model", "cv", "--test-domain", "sideways", "--max-ratio", "1"], "not a domain"),
+        // A NaN bound passed every model; 0 or a negative one failed as if measured.
+        (vec!["--model", "cv", "--test-domain", "5hz", "--max-ratio", "nan"], "finite number above 0"),
+        (vec!["--model", "cv", "--test-domain", "5hz", "--max-gap-m", "nan"], "finite number of metres"),
+        (vec!["--model", "cv", "--test-domain", "5hz", "--max-ratio", "0"], "finite number above 0"),
+        (vec!["--model", "cv", "--test-domain", "5hz", "--max-ratio=-1"], "finite number above 0"),
     ] {
         let mut a = vec!["check", "transfer", "--kitti-root", KITTI];
         a.extend(args);

@@ -62,12 +62,43 @@ impl Domain {
 }
 
 /// Bounds on the degradation from the reference to the shifted domain, at every horizon.
+/// Made by [`TransferBounds::new`], which refuses a bound that could not be measured against
+/// (NaN compares false with everything, so a NaN bound would pass every model).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct TransferBounds {
     /// Shifted ADE may be at most this many times the reference ADE.
-    pub max_ratio: Option<f64>,
+    max_ratio: Option<f64>,
     /// Shifted ADE may exceed the reference ADE by at most this many metres.
-    pub max_gap_m: Option<f64>,
+    max_gap_m: Option<f64>,
+}
+
+impl TransferBounds {
+    /// Bounds of a gate: a ratio must be finite and above zero, a gap finite and at least zero
+    /// (zero: no worse at all), and at least one must be given.
+    pub fn new(max_ratio: Option<f64>, max_gap_m: Option<f64>) -> Result<Self> {
+        if max_ratio.is_none() && max_gap_m.is_none() {
+            return Err(EvalError::Request("give a bound: --max-ratio R and/or --max-gap-m METRES".into()));
+        }
+        if let Some(r) = max_ratio.filter(|r| !(r.is_finite() && *r > 0.0)) {
+            return Err(EvalError::Request(format!("--max-ratio {r}: a ratio bound must be a finite number above 0")));
+        }
+        if let Some(g) = max_gap_m.filter(|g| !(g.is_finite() && *g >= 0.0)) {
+            return Err(EvalError::Request(format!(
+                "--max-gap-m {g}: a gap bound must be a finite number of metres, at least 0"
+            )));
+        }
+        Ok(Self { max_ratio, max_gap_m })
+    }
+
+    /// The ratio bound, if any.
+    pub fn max_ratio(&self) -> Option<f64> {
+        self.max_ratio
+    }
+
+    /// The gap bound in metres, if any.
+    pub fn max_gap_m(&self) -> Option<f64> {
+        self.max_gap_m
+    }
 }
 
 /// One horizon of a transfer check.
@@ -269,7 +300,19 @@ mod tests {
 
     #[test]
     fn every_horizon_is_held_to_both_bounds() {
-        let bounds = TransferBounds { max_ratio: Some(1.2), max_gap_m: Some(0.5) };
+        let bounds = TransferBounds::new(Some(1.2), Some(0.5)).unwrap();
+        // A bound that cannot be measured against is refused, not a gate that always passes.
+        for (r, g) in [
+            (Some(f64::NAN), None),
+            (None, Some(f64::NAN)),
+            (Some(0.0), None),
+            (Some(-1.0), None),
+            (None, Some(-0.1)),
+            (Some(f64::INFINITY), None),
+            (None, None),
+        ] {
+            assert!(TransferBounds::new(r, g).is_err(), "{r:?} {g:?}");
+        }
         let c = TransferCheck::new(&report(&[1.0, 2.0, 4.0]), &report(&[1.1, 2.5, 4.6]), "rht", "lht", bounds);
         // 1 s: 1.1x, +0.1 m ok. 2 s: 1.25x (fails ratio), +0.5 m (not > 0.5: ok). 3 s: 1.15x ok, +0.6 m fails gap.
         assert_eq!(c.rows[0].violations.len(), 0);
@@ -295,7 +338,7 @@ mod tests {
             &report(&[0.3]),
             "a",
             "b",
-            TransferBounds { max_ratio: Some(2.0), ..Default::default() },
+            TransferBounds::new(Some(2.0), None).unwrap(),
         );
         assert!(!c.passed());
     }

@@ -82,10 +82,8 @@ pub fn run(cmd: CheckCommand) -> anyhow::Result<i32> {
 }
 
 fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
-    anyhow::ensure!(
-        args.max_ratio.is_some() || args.max_gap_m.is_some(),
-        "give a bound: --max-ratio R and/or --max-gap-m METRES"
-    );
+    // Checked before any data is read: a bound that cannot be measured against is a usage error.
+    let bounds = TransferBounds::new(args.max_ratio, args.max_gap_m)?;
     let (scenes, name) = args.data.load()?;
     let (test_scenes, test_name) = match &args.test_data {
         Some(d) => DataArgs { data: d.clone(), kitti: args.data.kitti.clone() }.load()?,
@@ -119,7 +117,6 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     };
     let a = score(&eval, &reference, predictor.as_ref())?.0;
     let b = score(&eval, &shifted, predictor.as_ref())?.0;
-    let bounds = TransferBounds { max_ratio: args.max_ratio, max_gap_m: args.max_gap_m };
     let check = TransferCheck::new(&a, &b, &ref_name, &shift_name, bounds);
     print!("{}", check.to_table());
     if let Some(p) = &args.json {
