@@ -144,18 +144,40 @@ pub fn load_net(dir: &Path, device: &Device) -> Result<(TrainingConfig, InferNet
     }
     let net = config.model.net.init(0, device).try_load_file(&model).map_err(|e| record_error(&model, e))?;
     // After the shape check (which names the tensor that differs): what shapes cannot show.
-    if let Some(expected) = &config.checkpoint_seal {
-        let weights = std::fs::read(&model).map_err(io(&model))?;
-        if seal(&config, &weights) != *expected {
-            return Err(ModelError::Unpaired {
-                path: model,
-                message: "checkpoint_seal differs: weights from another checkpoint, or the network or grids in \
-                          config.json edited"
-                    .into(),
-            });
-        }
+    // A config without a seal is refused too: a deleted seal must not switch the check off.
+    let Some(expected) = &config.checkpoint_seal else {
+        return Err(ModelError::Unsealed { path: dir.join("config.json") });
+    };
+    let weights = std::fs::read(&model).map_err(io(&model))?;
+    if seal(&config, &weights) != *expected {
+        return Err(ModelError::Unpaired {
+            path: model,
+            message: "checkpoint_seal differs: weights from another checkpoint, or the network or grids in \
+                      config.json edited"
+                .into(),
+        });
     }
     Ok((config, net))
+}
+
+/// Seals a checkpoint folder saved without a seal (before seals existed): checks that its
+/// weights load into the network its `config.json` describes, then writes the seal into it
+/// (a temporary file renamed into place). Only for a config known to be the one the weights
+/// were trained with: sealing an edited config would certify the edit. A sealed folder is
+/// left as it is. Returns whether it sealed.
+pub fn seal_unsealed(dir: &Path, device: &Device) -> Result<bool> {
+    let mut config = load_config(dir)?;
+    if config.checkpoint_seal.is_some() {
+        return Ok(false);
+    }
+    let model = dir.join("model.bpk");
+    config.model.net.init(0, device).try_load_file(&model).map_err(|e| record_error(&model, e))?;
+    let weights = std::fs::read(&model).map_err(io(&model))?;
+    config.checkpoint_seal = Some(seal(&config, &weights));
+    let (path, tmp) = (dir.join("config.json"), dir.join(".config.json.tmp"));
+    config.save(&tmp).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    Ok(true)
 }
 
 /// Reads the progress of a training checkpoint (epochs finished, their losses and times).

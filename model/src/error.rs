@@ -41,6 +41,14 @@ pub enum ModelError {
         /// What differs.
         message: String,
     },
+    /// A checkpoint's config.json has no seal, so nothing ties it to its weights.
+    #[error(
+        "{path}: no checkpoint_seal, so its grids and network cannot be checked against its weights (an edited grid shows in no weight shape); refusing to score it. If this config.json is the one the weights were trained with, `infer seal` seals it"
+    )]
+    Unsealed {
+        /// The config file.
+        path: PathBuf,
+    },
     /// A tensor has the wrong shape or type for this network.
     #[error("{path}: tensor '{name}' is {found}, this network needs {expected}")]
     Mismatch {

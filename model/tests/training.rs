@@ -200,6 +200,20 @@ fn broken_checkpoints_say_which_file_and_what() {
     std::fs::write(&cfg_path, cfg.replace("\"grid_size\": 32", "\"grid_size\": 64")).unwrap();
     let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
     assert!(err.contains("model.bpk") && err.contains("not the weights its config.json was saved with"), "{err}");
+    // The same edit with the seal deleted: refused as unsealed, not scored with the wrong grid.
+    let mut unsealed: serde_json::Value =
+        serde_json::from_str(&cfg.replace("\"grid_size\": 32", "\"grid_size\": 64")).unwrap();
+    unsealed.as_object_mut().unwrap().remove("checkpoint_seal");
+    std::fs::write(&cfg_path, serde_json::to_string_pretty(&unsealed).unwrap()).unwrap();
+    let err = checkpoint::load_net(&last, &dev).err().unwrap().to_string();
+    assert!(err.contains("config.json") && err.contains("no checkpoint_seal"), "{err}");
+    // Sealing is explicit (it trusts the config it is given: no shape shows a grid edit).
+    let mut original: serde_json::Value = serde_json::from_str(&cfg).unwrap();
+    original.as_object_mut().unwrap().remove("checkpoint_seal");
+    std::fs::write(&cfg_path, serde_json::to_string_pretty(&original).unwrap()).unwrap();
+    assert!(checkpoint::seal_unsealed(&last, &dev).unwrap());
+    assert!(checkpoint::load_net(&last, &dev).is_ok(), "sealed again, it loads");
+    assert!(!checkpoint::seal_unsealed(&last, &dev).unwrap(), "a sealed checkpoint is left as it is");
     std::fs::write(&cfg_path, &cfg).unwrap();
     assert!(checkpoint::load_net(&last, &dev).is_ok(), "the untouched checkpoint loads");
     // One weight changed (the last byte is inside the last tensor's data).

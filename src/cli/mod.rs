@@ -14,6 +14,7 @@ mod export;
 mod generate;
 mod import_weights;
 mod report;
+mod seal;
 mod sweep;
 mod track;
 mod train;
@@ -74,6 +75,8 @@ enum Command {
     /// Import official PyTorch INFER / INFER-Skip weights (safetensors) as a checkpoint that
     /// `eval`, `compare`, `diagnose` and `train --init` read.
     ImportWeights(import_weights::ImportWeightsArgs),
+    /// Seal checkpoints saved before checkpoints were sealed (every command refuses an unsealed one).
+    Seal(seal::SealArgs),
     /// Write the scored episodes of a dataset as tensors for PyTorch (safetensors) with an
     /// index of their keys, metric states and scoring poses.
     Export(export::ExportArgs),
@@ -212,6 +215,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Diagnose(a) => diagnose::run(a),
         Command::ImportWeights(a) => import_weights::run(a),
         Command::Export(a) => export::run(a),
+        Command::Seal(a) => seal::run(a),
         Command::Check(c) => check::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),
