@@ -132,7 +132,8 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     let mut names = Vec::new();
     for e in std::fs::read_dir("experiments/results").unwrap() {
         let path = e.unwrap().path();
-        if path.file_name().unwrap() == "benchmark.json" {
+        // The benchmark has a section of its own (below); its Markdown table is no sweep.
+        if path.file_name().unwrap() == "benchmark.json" || path.extension().is_none_or(|x| x != "json") {
             continue;
         }
         let text = std::fs::read_to_string(path).unwrap();
