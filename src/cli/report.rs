@@ -577,7 +577,7 @@ fn page(
     experiments: &[(&SweepResults, Vec<(String, String)>)],
 ) -> String {
     let mut html = format!(
-        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer sweep {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntable.cells td:nth-child(-n+{2}), table.cells th:nth-child(-n+{2}) {{ text-align: left; }}\ntable.text td, table.text th {{ text-align: left; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">Sweep {0}</h1>\n<p>Protocol {1}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
+        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer sweep {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntable.cells td:nth-child(-n+{2}), table.cells th:nth-child(-n+{2}) {{ text-align: left; }}\ntable.text td, table.text th {{ text-align: left; }}\ntd.name {{ text-align: left; }}\ntable.benchmark-differences {{ margin: 0.6em 0 1.2em; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">Sweep {0}</h1>\n<p>Protocol {1}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
         escape(&r.name),
         escape(&r.protocol),
         Cell::COLUMNS.len()
