@@ -752,7 +752,13 @@ impl BenchmarkResults {
                 hs.join("")
             );
             for m in &s.models {
-                let cells: Vec<String> = m.ade.iter().map(|e| format!("<td>{}</td>", est(e))).collect();
+                // Networks pool only the folds they were scored on: every cell says how many tracks.
+                let cells: Vec<String> = m
+                    .ade
+                    .iter()
+                    .zip(&m.tracks)
+                    .map(|(e, n)| format!("<td>{} <small>n={n}</small></td>", est(e)))
+                    .collect();
                 html += &format!("<tr><td class=\"name\">{}</td>{}</tr>\n", escape(&m.name), cells.join(""));
             }
             html += "</table>\n";
