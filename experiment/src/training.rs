@@ -513,16 +513,15 @@ impl SplitRecord {
     }
 }
 
-/// The [`SplitRecord`] of a run made by `rec` on `scenes`, with its mixed datasets loaded as
+/// The [`SplitRecord`] of `split` (made by `rec`), with its mixed datasets loaded as
 /// `(path, scenes)` (their windows selected as [`mix_training`] selects them, before weighting).
-pub fn split_record(scenes: &[Scene], rec: &DataRecord, mixes: &[(String, &[Scene])]) -> anyhow::Result<SplitRecord> {
-    let s = split(scenes, rec)?;
+pub fn split_record(split: &Split, rec: &DataRecord, mixes: &[(String, &[Scene])]) -> SplitRecord {
     let filter = rec.train_filter.unwrap_or(rec.filter);
     let windows: Vec<(String, Vec<Episode>)> = mixes
         .iter()
         .map(|(path, mix)| (path.clone(), select_windows(mix, &filter, &GridSpec::PAPER, rec.window_stride_s)))
         .collect();
-    Ok(SplitRecord::new(rec, &s, windows.iter().map(|(p, w)| (p.clone(), w.as_slice())).collect()))
+    SplitRecord::new(rec, split, windows.iter().map(|(p, w)| (p.clone(), w.as_slice())).collect())
 }
 
 /// Writes `split.json` into a model folder (and into each member of an ensemble) from its
@@ -565,7 +564,7 @@ pub fn write_model_split(
             );
             named.push((mix.path.clone(), scenes.as_slice()));
         }
-        let record = split_record(scenes, &rec, &named)?;
+        let record = split_record(&split(scenes, &rec)?, &rec, &named);
         // The counts the run recorded (after weighting) must come out again, or these are not
         // the data it trained on.
         let uses = |n: usize, w: f64| n * w.floor() as usize + ((w - w.floor()) * n as f64).round() as usize;

@@ -577,7 +577,7 @@ fn run_one(args: TrainArgs) -> anyhow::Result<i32> {
         "the checkpoint was trained on {}, but --data gives {dataset}",
         rec.dataset
     );
-    let Split { train, validation: val, .. } = split(&scenes, &rec)?;
+    let data_split = split(&scenes, &rec)?;
     let (val_fold, test_fold) = (rec.val_fold, rec.test_fold);
     // The mixed datasets: from the flags on a fresh run, from the config on a resumed one.
     let planned: Vec<(String, f64)> =
@@ -599,8 +599,8 @@ fn run_one(args: TrainArgs) -> anyhow::Result<i32> {
     // What trains, validates and is held out, window by window, beside the checkpoints.
     let named: Vec<(String, &[infer_sim::Scene])> =
         planned.iter().zip(&mixes).map(|((path, _), (m, _))| (path.clone(), m.as_slice())).collect();
-    let record = split_record(&scenes, &rec, &named)?;
-    record.write(&args.out)?;
+    split_record(&data_split, &rec, &named).write(&args.out)?;
+    let Split { train, validation: val, .. } = data_split;
     let mixed = mix_training(scenes, train, &rec, mixes)?;
     if !args.resume {
         let d = trainer.config.data.as_mut().expect("set by config()");
