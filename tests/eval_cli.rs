@@ -67,9 +67,13 @@ fn sequence_folds_and_bad_requests() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--folds must be at least 1"));
     // Zero resamples would print zero-width intervals; zero jobs would run nothing.
-    for args in
-        [&["eval", "--bootstrap", "0"][..], &["compare", "cv", "frozen", "--bootstrap", "0"], &["eval", "-k", "0"]]
-    {
+    for args in [
+        &["eval", "--bootstrap", "0"][..],
+        &["compare", "cv", "frozen", "--bootstrap", "0"],
+        &["eval", "-k", "0"],
+        // Zero rollouts ran one, silently.
+        &["eval", "--rollouts", "0"],
+    ] {
         let o = infer(args);
         assert_eq!(o.status.code(), Some(2), "{args:?}");
         assert!(stderr(&o).contains("must be at least 1"), "{}", stderr(&o));
@@ -82,6 +86,18 @@ fn sequence_folds_and_bad_requests() {
     let o = infer(&["eval", "--data", "shards/", "--kitti-root", KITTI]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--data shards/"));
+    // A mistyped grid size aborted with a 200 GB allocation and a backtrace.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("png");
+    let render = ["data", "render", "--kitti-root", KITTI, "--sequence", "0001", "--out", out.to_str().unwrap()];
+    let o = infer(&[&render[..], &["--size", "100000"]].concat());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("100000 cells per side: it must be 1 to 8192"), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("backtrace") && !out.exists(), "{}", stderr(&o));
+    // An --out that cannot be written fails before any training, not after an epoch.
+    let o = infer(&["train", "--kitti-root", KITTI, "--out", "/proc/infer-cannot-write-here", "--epochs", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/proc/infer-cannot-write-here") && !stderr(&o).contains("epoch"), "{}", stderr(&o));
 }
 
 #[test]
@@ -454,4 +470,28 @@ fn the_benchmark_scores_every_baseline_by_nested_folds_and_writes_its_tables() {
     assert!(md.contains("## trajectories split, paper protocol") && stdout(&o).contains("| ridge |"));
     // No networks were asked for: the table says on which folds they were scored (none).
     assert!(md.contains("Networks scored on folds []"), "{md}");
+}
+
+#[test]
+fn a_kitti_folder_missing_or_emptying_a_sequences_file_is_refused_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = write_fixture(&dir.path().join("kitti"), 40);
+    let t = root.join("tracking/training");
+    for d in ["label_02", "poses", "det_02_pointrcnn"] {
+        std::fs::copy(t.join(d).join("0000.txt"), t.join(d).join("0001.txt")).unwrap();
+    }
+    let summary = || infer(&["data", "summary", "--kitti-root", root.to_str().unwrap()]);
+    let o = summary();
+    assert!(o.status.success() && stdout(&o).contains("0001"), "{}", stderr(&o));
+    // A deleted label file dropped the sequence (and let a raw drive stand in for it).
+    std::fs::remove_file(t.join("label_02/0001.txt")).unwrap();
+    let o = summary();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("incomplete KITTI folder: sequence 0001 has no label_02/0001.txt"), "{}", stderr(&o));
+    // An emptied detection file read as "nothing detected".
+    std::fs::copy(t.join("label_02/0000.txt"), t.join("label_02/0001.txt")).unwrap();
+    std::fs::write(t.join("det_02_pointrcnn/0001.txt"), "").unwrap();
+    let o = infer(&["track", "--kitti-root", root.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("det_02_pointrcnn/0001.txt: empty file"), "{}", stderr(&o));
 }

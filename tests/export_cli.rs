@@ -149,6 +149,24 @@ fn constant_velocity_computed_outside_the_harness_scores_the_cv_table_exactly() 
     std::fs::write(&few, serde_json::json!({"tracks": tracks[1..]}).to_string()).unwrap();
     let o = infer(&["eval", "--kitti-root", KITTI, "--only-fold", "0", "--predictions", few.to_str().unwrap()]);
     assert!(stderr(&o).contains("no predictions for track (sequence"), "{}", stderr(&o));
+    // A track the data does not have (made for other data) is refused, not ignored.
+    let mut extra = tracks.clone();
+    let mut stray = tracks[0].clone();
+    stray["vehicle"] = serde_json::json!(9999);
+    extra.push(stray);
+    let more = dir.path().join("more.json");
+    std::fs::write(&more, serde_json::json!({"tracks": extra}).to_string()).unwrap();
+    let o = infer(&["eval", "--kitti-root", KITTI, "--only-fold", "0", "--predictions", more.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("1 of its") && stderr(&o).contains("vehicle 9999"), "{}", stderr(&o));
+    // Positions no vehicle can be at (1e30 printed as a finite ADE of 7e28 m).
+    let mut absurd = tracks.clone();
+    absurd[0]["trajectories"][0][3] = serde_json::json!([1e30, 0.0]);
+    let far = dir.path().join("far.json");
+    std::fs::write(&far, serde_json::json!({"tracks": absurd}).to_string()).unwrap();
+    let o = infer(&["eval", "--kitti-root", KITTI, "--only-fold", "0", "--predictions", far.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("farther than 10 km"), "{}", stderr(&o));
 }
 
 #[test]

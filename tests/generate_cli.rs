@@ -22,6 +22,29 @@ fn generate(name: &str, out: &Path, extra: &[&str]) -> String {
     stderr(&o) + &stdout(&o)
 }
 
+/// Waits until shard 0's worker of the run into `out` simulates (its process and its work
+/// folder exist); returns its `pgrep -af` line's first word, the PID.
+fn wait_for_first_worker(out: &Path) -> String {
+    let worker = format!("generate-shard --shard 0 --out {}", out.display());
+    let started = std::time::Instant::now();
+    loop {
+        if let Some(line) = processes_mentioning(&worker).first().filter(|_| out.join(".work-00000").exists()) {
+            return line.split_whitespace().next().unwrap().to_string();
+        }
+        assert!(started.elapsed().as_secs() < 120, "the worker never started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// What an interrupted or failed run left in `out`: work folders and temporary files.
+fn leftovers(out: &Path) -> Vec<String> {
+    std::fs::read_dir(out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(".work-") || n.contains(".tmp"))
+        .collect()
+}
+
 /// Signed lateral offsets (ego-left positive) of oncoming vehicles within 40 m ahead.
 fn oncoming_offsets(scenes: &[Scene]) -> Vec<f64> {
     let mut out = Vec::new();
@@ -144,13 +167,7 @@ fn a_killed_worker_stops_its_sumo_tools_cleans_up_and_says_so_in_one_line() {
         .spawn()
         .unwrap();
     // Wait for the first worker to be simulating, then kill it as the out-of-memory killer would.
-    let worker = format!("generate-shard --shard 0 --out {}", out.display());
-    let started = std::time::Instant::now();
-    while !out.join(".work-00000").exists() || processes_mentioning(&worker).is_empty() {
-        assert!(started.elapsed().as_secs() < 120, "the worker never started");
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    let pid = processes_mentioning(&worker)[0].split_whitespace().next().unwrap().to_string();
+    let pid = wait_for_first_worker(&out);
     assert!(std::process::Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
     let o = run.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(2));
@@ -162,12 +179,7 @@ fn a_killed_worker_stops_its_sumo_tools_cleans_up_and_says_so_in_one_line() {
         "{err}"
     );
     assert!(!err.contains("Traceback"), "{err}");
-    let left: Vec<String> = std::fs::read_dir(&out)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(".work-") || n.contains(".tmp"))
-        .collect();
-    assert!(left.is_empty(), "left behind: {left:?}");
+    assert_eq!(leftovers(&out), Vec::<String>::new(), "left behind");
     std::thread::sleep(std::time::Duration::from_millis(200));
     assert_eq!(processes_mentioning(&out.display().to_string()), Vec::<String>::new(), "processes left running");
     // An interrupted run (Ctrl-C, SIGTERM) stops its workers too, though they have their own
@@ -178,11 +190,7 @@ fn a_killed_worker_stops_its_sumo_tools_cleans_up_and_says_so_in_one_line() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let started = std::time::Instant::now();
-    while processes_mentioning(&worker).is_empty() {
-        assert!(started.elapsed().as_secs() < 120, "the worker never started");
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    wait_for_first_worker(&out);
     assert!(std::process::Command::new("kill").args(["-INT", &run.id().to_string()]).status().unwrap().success());
     let o = run.wait_with_output().unwrap();
     // Exit status 130, or ended by the SIGINT itself: a shell reports both as 130. A crash or
@@ -243,6 +251,85 @@ fn output_frame_rates_are_exact_and_horizons_stay_in_seconds() {
         "10",
     ]);
     assert!(o.status.success() && stdout(&o).contains("(12.5 Hz,"), "{}{}", stdout(&o), stderr(&o));
+    every_data_command_refuses_to_pool_rates(&both, dir.path());
+}
+
+/// The subcommand paths (`["data", "split"]`, `["eval"]`) whose help offers `--data`, read
+/// from the help pages themselves, so a new subcommand is walked without being listed here.
+fn commands_taking_data() -> Vec<Vec<String>> {
+    fn walk(path: Vec<String>, found: &mut Vec<Vec<String>>) {
+        let mut args = path.clone();
+        args.push("--help".into());
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let help = stdout(&infer(&args));
+        if help.contains("--data <") {
+            found.push(path.clone());
+        }
+        let Some(list) = help.split("Commands:\n").nth(1) else { return };
+        for line in list.lines().take_while(|l| !l.trim().is_empty()) {
+            // A command's line starts with two spaces and its name; wrapped text has more.
+            let Some(name) = line.strip_prefix("  ").filter(|l| !l.starts_with(' ')) else { continue };
+            let name = name.split_whitespace().next().unwrap_or_default();
+            if name != "help" {
+                let mut sub = path.clone();
+                sub.push(name.to_string());
+                walk(sub, found);
+            }
+        }
+    }
+    let mut found = Vec::new();
+    walk(Vec::new(), &mut found);
+    found
+}
+
+/// Every subcommand that reads `--data` refuses a dataset of two frame rates (it holds each
+/// vehicle once per rate: pooled, a vehicle counts twice and can sit in two folds), except
+/// the two that only describe or draw named scenes.
+fn every_data_command_refuses_to_pool_rates(both: &Path, scratch: &Path) {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/infer-skip-mean-position-w0-kitti-64");
+    let model = model.to_str().unwrap();
+    let results = scratch.join("b.json");
+    let commands = commands_taking_data();
+    assert!(commands.len() >= 12, "{commands:?}");
+    for (i, path) in commands.iter().enumerate() {
+        let name = path.join(" ");
+        // A folder of its own: some commands refuse an --out that exists.
+        let out = scratch.join(format!("out-{i}"));
+        let out = out.to_str().unwrap();
+        // What each needs besides --data to reach its data.
+        let extra: &[&str] = match name.as_str() {
+            "data summary" => &[],
+            "data render" => &["--sequence", "none", "--out", out],
+            "data split" => &["--model", model],
+            "eval" | "track" => &[],
+            "compare" => &["cv", "ctrv"],
+            "train" | "export" => &["--out", out],
+            "benchmark" => &["--no-train", "--out", out, "--results", results.to_str().unwrap()],
+            "ensemble" => &["--blend", "cv", "--out", out, model],
+            "diagnose" => &["--out", out, model],
+            "check transfer" => {
+                &["--model", "cv", "--train-domain", "rht", "--test-domain", "lht", "--max-ratio", "1.1"]
+            }
+            other => panic!("`infer {other}` takes --data: add what it needs here, and make it refuse two rates"),
+        };
+        let mut args: Vec<&str> = path.iter().map(String::as_str).collect();
+        args.extend(["--data", both.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        let o = infer(&args);
+        match name.as_str() {
+            // Describes every rate the dataset holds.
+            "data summary" => {
+                assert!(o.status.success(), "{name}: {}", stderr(&o));
+                assert!(stdout(&o).contains("5hz") && stdout(&o).contains("12.5hz"), "{name}: {}", stdout(&o));
+            }
+            // Draws one scene, named with its rate: refused for the unknown name only.
+            "data render" => assert!(stderr(&o).contains("none"), "{name}: {}", stderr(&o)),
+            _ => {
+                assert_eq!(o.status.code(), Some(2), "{name}: {}{}", stdout(&o), stderr(&o));
+                assert!(stderr(&o).contains("scenes at 5, 12.5 Hz"), "{name}: {}", stderr(&o));
+            }
+        }
+    }
 }
 
 #[test]
@@ -348,4 +435,76 @@ fn a_relative_output_folder_works_from_any_working_directory() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(dir.path().join("data/rel/shard-00000.json.gz").exists());
     assert!(!dir.path().join("data/rel/.work-00000").exists(), "SUMO's scratch files are removed");
+}
+
+#[test]
+fn a_demand_too_thin_for_any_scene_is_an_error_not_an_empty_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let thin = dir.path().join("thin.toml");
+    let text = std::fs::read_to_string(scenario("town-grid-rht")).unwrap();
+    assert!(text.contains("vehicles_per_hour = 6000"));
+    std::fs::write(&thin, text.replace("vehicles_per_hour = 6000", "vehicles_per_hour = 1")).unwrap();
+    let out = dir.path().join("thin");
+    let o = infer(&["generate", thin.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shards", "1"]);
+    assert_eq!(o.status.code(), Some(2), "{}{}", stdout(&o), stderr(&o));
+    assert!(
+        stderr(&o).contains("hold no scene") && stderr(&o).contains("demand.vehicles_per_hour (now 1)"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn sigterm_to_a_generate_started_under_nohup_leaves_no_process_and_no_work_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d");
+    let path = scenario("town-grid-rht");
+    // As `nohup infer generate ... &` from a script: SIGHUP and SIGINT ignored, which once
+    // kept the handler from being installed at all (SIGTERM then orphaned the workers).
+    let run = std::process::Command::new("sh")
+        .args(["-c", "trap '' INT HUP; exec nohup \"$0\" \"$@\""])
+        .arg(env!("CARGO_BIN_EXE_infer"))
+        .args(["generate", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shards", "4", "--jobs", "2"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_first_worker(&out);
+    assert!(std::process::Command::new("kill").args(["-TERM", &run.id().to_string()]).status().unwrap().success());
+    let o = run.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{:?}: {}", o.status, stderr(&o));
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    assert_eq!(processes_mentioning(&out.display().to_string()), Vec::<String>::new(), "processes left running");
+    assert_eq!(leftovers(&out), Vec::<String>::new(), "left behind");
+}
+
+#[test]
+fn a_second_run_on_a_folder_in_use_is_refused_and_the_first_finishes_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d");
+    let path = scenario("town-grid-rht");
+    let first = spawn_infer(&[
+        "generate",
+        path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--shards",
+        "2",
+        "--jobs",
+        "1",
+    ]);
+    let started = std::time::Instant::now();
+    while !out.join(".work-00000").exists() {
+        assert!(started.elapsed().as_secs() < 120, "the first run never started a worker");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let o =
+        infer(&["generate", path.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shards", "2", "--jobs", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains(&format!("in use by PID {} (infer generate)", first.id())), "{}", stderr(&o));
+    let o = first.wait_with_output().unwrap();
+    assert!(o.status.success(), "the first run was disturbed: {}", stderr(&o));
+    let (manifest, _) = load_dataset(&out).unwrap();
+    assert_eq!(manifest.shards.len(), 2);
+    assert!(!out.join(".infer-lock").exists(), "the lock is released");
 }

@@ -76,6 +76,38 @@ impl ExternalPredictions {
     pub fn is_empty(&self) -> bool {
         self.tracks.is_empty()
     }
+
+    /// Refuses a file with a track that is none of `scenes`' (an unknown sequence, or a
+    /// vehicle absent from the track's first frame): such a track would be ignored silently,
+    /// and it usually means the file was made for other data or another frame rate.
+    pub fn check_tracks(&self, scenes: &[infer_sim::Scene]) -> Result<()> {
+        let by_name: HashMap<&str, &infer_sim::Scene> =
+            scenes.iter().map(|s| (s.provenance.sequence.as_str(), s)).collect();
+        let mut unknown: Vec<&Key> = self
+            .tracks
+            .keys()
+            .filter(|k| {
+                let present = by_name
+                    .get(k.0.as_str())
+                    .and_then(|s| s.frames.get(k.2))
+                    .and_then(|f| f.agent(infer_sim::AgentId(k.1)));
+                present.is_none()
+            })
+            .collect();
+        unknown.sort();
+        match unknown.first() {
+            None => Ok(()),
+            Some(first) => Err(EvalError::invalid(
+                &self.path,
+                format!(
+                    "{} of its {} tracks name no vehicle of the data scored (no such sequence, or the vehicle is not in that first frame), e.g. track {}: is it for other data or another frame rate?",
+                    unknown.len(),
+                    self.tracks.len(),
+                    show(first)
+                ),
+            )),
+        }
+    }
 }
 
 fn show(key: &Key) -> String {

@@ -219,6 +219,21 @@ impl Prediction {
                 t.len()
             )));
         }
+        // A position no vehicle can be at would print as a finite, absurd ADE (1e30 gave
+        // 7.07e28 m) or as inf, and pass every gate compared with it: refuse it by name.
+        for (r, t) in self.trajectories.iter().enumerate() {
+            if let Some((k, p)) = t.iter().enumerate().find(|(_, p)| {
+                let d = p.coords.norm();
+                d.is_nan() || d > MAX_DISTANCE_FROM_EGO_M
+            }) {
+                return Err(EvalError::Request(format!(
+                    "predictor {predictor} put rank {r} step {k} at ({}, {}) m in its scoring view, farther than {} km from the ego (or not a number): no vehicle is there (world metres of another frame?)",
+                    p.x,
+                    p.y,
+                    MAX_DISTANCE_FROM_EGO_M / 1000.0
+                )));
+            }
+        }
         if let Some(h) = self.heatmaps.as_ref().filter(|h| h.len() != n) {
             return Err(EvalError::Request(format!(
                 "predictor {predictor} returned {} heatmaps, {n} expected",
@@ -228,6 +243,11 @@ impl Prediction {
         Ok(())
     }
 }
+
+/// How far from the ego of its scoring view a predicted position may be (metres). Grids span
+/// 128 m and a vehicle covers at most a few hundred metres over a horizon; 10 km allows any
+/// wrong but real prediction and refuses numbers that are not positions.
+pub const MAX_DISTANCE_FROM_EGO_M: f64 = 10_000.0;
 
 /// Anything that predicts future positions of a vehicle of interest.
 pub trait Predictor: Sync {
@@ -307,5 +327,22 @@ mod tests {
         let w = Point2::new(60.0, 0.0);
         assert_eq!(strict.to_scoring(9, w), s.frames[19].ego.to_local(w));
         assert_eq!(paper.to_scoring(9, w), s.frames[29].ego.to_local(w));
+    }
+
+    #[test]
+    fn positions_no_vehicle_can_be_at_are_refused_by_name() {
+        let s = scene();
+        let ep = Episode { scene: 0, sequence: "s".into(), voi: AgentId(1), first_frame: 0, observed: 20, future: 10 };
+        let q = Query::new(&s, &ep, Protocol::Paper);
+        let with = |p: Point2<f64>| {
+            let mut t = vec![Point2::new(30.0, 0.0); 10];
+            t[3] = p;
+            Prediction { trajectories: vec![t], heatmaps: None }
+        };
+        assert!(with(Point2::new(9_000.0, 0.0)).validate(&q, "far").is_ok(), "wrong but real");
+        for bad in [1e30, f64::INFINITY, f64::NAN] {
+            let err = with(Point2::new(bad, 0.0)).validate(&q, "broken").unwrap_err().to_string();
+            assert!(err.contains("predictor broken put rank 0 step 3") && err.contains("10 km"), "{err}");
+        }
     }
 }

@@ -8,7 +8,7 @@
 //!
 //! - [`Executor::Local`] starts at most `jobs` processes at a time, each leading its own process
 //!   group (a worker's SUMO tools go with it), streams their stdout lines as they come, and on
-//!   Ctrl-C / SIGTERM stops every group before exiting with 130.
+//!   Ctrl-C / SIGTERM stops every group (and runs the caller's cleanup) before exiting with 130.
 //! - [`Executor::Ray`] runs a small Python driver (`ray_driver.py`, built into the binary) in
 //!   the venv that has the `ray` package: it connects to a cluster (or starts a local one),
 //!   submits one task per command line with one CPU each, and reports each task when it ends.
@@ -132,14 +132,33 @@ impl Executor {
     /// succeeded, or at the first failure (a [`TaskFailure`], downcastable from the error) or
     /// the first error `on_event` returns, after stopping the tasks still running.
     pub fn run(&self, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> anyhow::Result<()>) -> anyhow::Result<()> {
+        self.run_cleaning(tasks, || {}, on_event)
+    }
+
+    /// [`Executor::run`], and when the run is interrupted (SIGINT, SIGTERM, SIGHUP) `cleanup`
+    /// runs after the workers are stopped and before the process exits with 130: it removes
+    /// what the killed workers left half-written (their scratch folders, temporary files), so
+    /// an interrupted run leaves no more behind than a failed one.
+    pub fn run_cleaning(
+        &self,
+        tasks: &[Task],
+        cleanup: impl Fn() + Send + 'static,
+        on_event: &mut dyn FnMut(Event) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
         if tasks.is_empty() {
             return Ok(());
         }
         forward_interrupts();
+        *ON_INTERRUPT.lock().unwrap_or_else(|e| e.into_inner()) = Some(Box::new(cleanup));
         let result = match self {
             Executor::Local { jobs } => run_local(*jobs, tasks, on_event),
             Executor::Ray(cluster) => run_ray(cluster, tasks, on_event),
         };
+        // An interrupt being handled takes the cleanup itself; otherwise the finished run's
+        // cleanup is dropped here, so a later signal never runs it.
+        if !INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst) {
+            ON_INTERRUPT.lock().unwrap_or_else(|e| e.into_inner()).take();
+        }
         // The interrupt handler kills the workers and then exits with 130; their deaths end
         // the run here with an error a moment later. Returning it would race the handler's
         // exit with the caller's (two threads in exit() at once can crash the process, which
@@ -160,19 +179,49 @@ static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBoo
 /// process-wide by nature).
 static WORKER_GROUPS: Mutex<Vec<u32>> = Mutex::new(Vec::new());
 
+/// What the run in progress removes when it is interrupted ([`Executor::run_cleaning`]).
+static ON_INTERRUPT: Mutex<Option<Box<dyn Fn() + Send>>> = Mutex::new(None);
+
 /// Local workers lead their own process groups, so that a failed one can be stopped with the
 /// tools it started; that also keeps the terminal's Ctrl-C from reaching them, so the parent
 /// forwards it (and SIGTERM). A Ray driver sees its stdin close when this process exits, and
-/// cancels its tasks. Either way the exit status is 130; what the workers leave behind is for
-/// the caller's next run to clear.
+/// cancels its tasks. Either way the run's cleanup runs and the exit status is 130.
+///
+/// SIGTERM is always handled. SIGINT and SIGHUP are handled only where they are not ignored:
+/// `nohup` ignores SIGHUP and a script's `&` ignores SIGINT, and a handler would undo that
+/// choice. (Installing all three as one, as ctrlc does, failed as a whole under either, and a
+/// SIGTERM then killed this process and orphaned its workers.)
 fn forward_interrupts() {
-    let _ = ctrlc::try_set_handler(|| {
-        INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
-        for pgid in WORKER_GROUPS.lock().map(|g| g.clone()).unwrap_or_default() {
-            kill_group(pgid);
-        }
-        exit_now(130);
+    static INSTALLED: std::sync::Once = std::sync::Once::new();
+    INSTALLED.call_once(|| {
+        use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+        let wanted: Vec<i32> =
+            [SIGTERM, SIGINT, SIGHUP].into_iter().filter(|s| *s == SIGTERM || !is_ignored(*s)).collect();
+        let Ok(mut signals) = signal_hook::iterator::Signals::new(&wanted) else { return };
+        std::thread::spawn(move || {
+            if signals.forever().next().is_some() {
+                INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst);
+                for pgid in WORKER_GROUPS.lock().map(|g| g.clone()).unwrap_or_default() {
+                    kill_group(pgid);
+                }
+                if let Some(cleanup) = ON_INTERRUPT.lock().unwrap_or_else(|e| e.into_inner()).take() {
+                    cleanup();
+                }
+                exit_now(130);
+            }
+        });
     });
+}
+
+/// Whether `signal`'s disposition is "ignore" (inherited from whoever started this process).
+#[allow(unsafe_code)]
+fn is_ignored(signal: i32) -> bool {
+    // SAFETY: a null new action only reads the current one into `old`, a zeroed sigaction
+    // owned by this frame; sigaction touches nothing else.
+    unsafe {
+        let mut old: libc::sigaction = std::mem::zeroed();
+        libc::sigaction(signal, std::ptr::null(), &mut old) == 0 && old.sa_sigaction == libc::SIG_IGN
+    }
 }
 
 /// Ends the process with `code` at once. `std::process::exit` runs the C exit handlers and

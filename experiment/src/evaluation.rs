@@ -60,8 +60,24 @@ impl DataSource {
         infer_eval::kitti::load(&opts).with_context(|| format!("loading KITTI from {}", root.display()))
     }
 
-    /// The scenes, and a one-line name of the dataset for reports.
+    /// The scenes, and a one-line name of the dataset for reports. A dataset of several frame
+    /// rates is refused: it holds the same vehicles once per rate, and anything that pooled
+    /// them (training, folds, tracking, a transfer gate) would count each vehicle several times
+    /// and leak across folds. `infer eval --frame-rate` scores one rate of such a dataset.
     pub fn load(&self) -> anyhow::Result<(Vec<Scene>, String)> {
+        let (scenes, name) = self.load_all_rates()?;
+        let rates = frame_rates(&scenes);
+        anyhow::ensure!(
+            rates.len() <= 1,
+            "{name} has scenes at {} Hz, the same vehicles at each rate: infer eval and compare score one rate with --frame-rate HZ; for other commands make one dataset per rate",
+            list_rates(&rates)
+        );
+        Ok((scenes, name))
+    }
+
+    /// [`DataSource::load`] without the one-rate rule, for what describes a dataset or
+    /// selects one rate itself ([`TestData`]).
+    pub fn load_all_rates(&self) -> anyhow::Result<(Vec<Scene>, String)> {
         match self {
             DataSource::Kitti { .. } => Ok((self.kitti()?.scenes, "kitti".into())),
             DataSource::Synthetic(dir) => {
@@ -140,7 +156,7 @@ impl TestData {
         self.check()?;
         let (scenes, name, observed) = match self.observation {
             Observation::Labels => {
-                let (scenes, name) = self.source.load()?;
+                let (scenes, name) = self.source.load_all_rates()?;
                 (scenes, name, None)
             }
             Observation::Detections => {
@@ -269,6 +285,19 @@ impl LoadedScenes {
     }
 }
 
+/// The distinct frame rates of `scenes`, ascending.
+fn frame_rates(scenes: &[Scene]) -> Vec<f64> {
+    let mut rates: Vec<f64> = scenes.iter().map(|s| s.frame_rate).collect();
+    rates.sort_by(f64::total_cmp);
+    rates.dedup();
+    rates
+}
+
+/// `5, 10` (Hz).
+fn list_rates(rates: &[f64]) -> String {
+    rates.iter().map(|r| fmt_rate(*r)).collect::<Vec<_>>().join(", ")
+}
+
 /// Keeps the scenes at `rate` (and their observed copies), or refuses a dataset whose scenes
 /// have several rates when none is named: the same vehicles would be pooled once per rate
 /// under one header.
@@ -278,10 +307,8 @@ fn select_frame_rate(
     scenes: &mut Vec<Scene>,
     observed: Option<&mut Vec<Scene>>,
 ) -> anyhow::Result<()> {
-    let mut rates: Vec<f64> = scenes.iter().map(|s| s.frame_rate).collect();
-    rates.sort_by(f64::total_cmp);
-    rates.dedup();
-    let list = rates.iter().map(|r| fmt_rate(*r)).collect::<Vec<_>>().join(", ");
+    let rates = frame_rates(scenes);
+    let list = list_rates(&rates);
     let Some(want) = rate else {
         anyhow::ensure!(
             rates.len() <= 1,

@@ -13,6 +13,8 @@ use infer_exec::{Event, Executor, Task, TaskFailure};
 use infer_sim::synth::shard::{self, Manifest, ShardEntry};
 use infer_sim::synth::{Scenario, SumoInstall};
 
+use crate::lock::FolderLock;
+
 /// A dataset to make (or complete).
 #[derive(Clone, Debug)]
 pub struct Generation {
@@ -38,6 +40,8 @@ pub struct GenerationPlan {
     pub pending: Vec<u32>,
     /// What was done to the folder to get here (`--force` starting over or shrinking it).
     pub notes: Vec<String>,
+    /// The folder is this run's until the plan is run or dropped.
+    lock: FolderLock,
 }
 
 /// What the run reports as it goes.
@@ -77,7 +81,8 @@ impl Generation {
         }
         let install = SumoInstall::locate()?;
         let out = &self.out;
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        // Before anything is cleared: the work folders may be another live run's.
+        let lock = FolderLock::acquire(out, "infer generate")?;
         shard::remove_temporaries(out)?;
         let mut notes = Vec::new();
         let found = match shard::read_manifest(out) {
@@ -129,7 +134,7 @@ impl Generation {
         shard::write_manifest(out, &manifest)?;
         let done: Vec<u32> = manifest.shards.iter().map(|e| e.index).collect();
         let pending = (0..planned).filter(|i| !done.contains(i)).collect();
-        Ok(GenerationPlan { scenario, manifest, pending, notes })
+        Ok(GenerationPlan { scenario, manifest, pending, notes, lock })
     }
 
     /// Makes the pending shards of `plan`, one `worker generate-shard` process each through
@@ -143,7 +148,7 @@ impl Generation {
         worker: &Path,
         on_event: &mut dyn FnMut(GenerationEvent) -> anyhow::Result<()>,
     ) -> anyhow::Result<Manifest> {
-        let GenerationPlan { scenario, mut manifest, pending, .. } = plan;
+        let GenerationPlan { scenario, mut manifest, pending, lock: _held, .. } = plan;
         // Absolute, so a worker on another machine (Ray) writes to the same shared folder.
         let out_dir = std::path::absolute(&self.out).with_context(|| format!("resolving {}", self.out.display()))?;
         let out_arg = out_dir.to_str().with_context(|| format!("{} is not UTF-8", out_dir.display()))?.to_string();
@@ -157,7 +162,18 @@ impl Generation {
         let sim_per_shard = scenario.simulation.warmup_s + scenario.simulation.duration_s;
         // Simulated seconds reported so far, per task.
         let mut simulated = vec![0.0f64; tasks.len()];
-        let result = executor.run(&tasks, &mut |event| {
+        // Interrupted, the killed workers' .work-* folders and temporary files go with them
+        // (a dying SUMO may still write for a moment, so a few tries).
+        let scratch = out_dir.clone();
+        let cleanup = move || {
+            for _ in 0..10 {
+                if shard::remove_temporaries(&scratch).is_ok() {
+                    return;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+        };
+        let result = executor.run_cleaning(&tasks, cleanup, &mut |event| {
             let (k, line) = match event {
                 Event::Ready(what) => return on_event(GenerationEvent::Ready(&what)),
                 Event::Retry(what) => return on_event(GenerationEvent::Retry(&what)),
@@ -196,6 +212,17 @@ impl Generation {
         }
         // What killed attempts that Ray retried left behind.
         shard::remove_temporaries(&self.out)?;
+        // A scene needs a vehicle in view; too thin a demand makes none, and an empty dataset
+        // would only fail later, in whatever reads it, without saying why.
+        if manifest.scenes == 0 {
+            bail!(
+                "{}: its {} shards hold no scene (no vehicle in view of the ego long enough): raise demand.vehicles_per_hour (now {}) in {}",
+                self.out.display(),
+                manifest.shards.len(),
+                scenario.demand.vehicles_per_hour,
+                self.scenario.display()
+            );
+        }
         Ok(manifest)
     }
 }

@@ -7,6 +7,7 @@ pub mod diagnosis;
 pub mod ensemble;
 pub mod evaluation;
 pub mod generation;
+pub mod lock;
 pub mod sweep;
 pub mod tracking;
 pub mod training;

@@ -513,6 +513,24 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
         "`split` = {:?}: trajectories or sequences",
         sweep.split
     );
+    // Rows and columns are keyed by name: two models of one name would be averaged into one row.
+    for (key, names) in [
+        ("model", sweep.models.iter().map(|m| m.name.as_str()).collect::<Vec<_>>()),
+        ("test_set", sweep.test_sets.iter().map(|t| t.name.as_str()).collect()),
+    ] {
+        for (i, name) in names.iter().enumerate() {
+            if let Some(j) = names[..i].iter().position(|n| n == name) {
+                bail!(
+                    "`{key}`: entries {} and {} are both named {name:?}; every {key} needs its own name",
+                    j + 1,
+                    i + 1
+                );
+            }
+        }
+    }
+    for r in &sweep.axes.frame_rate_hz {
+        anyhow::ensure!(r.is_finite() && *r > 0.0, "`axes.frame_rate_hz`: {r} is not a positive frame rate in Hz");
+    }
     let opt = |v: &[String]| if v.is_empty() { vec![None] } else { v.iter().cloned().map(Some).collect() };
     let rates: Vec<Option<String>> = if sweep.axes.frame_rate_hz.is_empty() {
         vec![None]
@@ -739,6 +757,7 @@ impl Sweep {
         on_event: &mut dyn FnMut(SweepEvent),
     ) -> anyhow::Result<SweepOutcome> {
         let cells = plan(&self.file, &self.base, worker)?;
+        let _lock = crate::lock::FolderLock::acquire(out, "infer sweep")?;
         let cache = out.join("cache");
         std::fs::create_dir_all(&cache).with_context(|| format!("creating {}", cache.display()))?;
         let cached_file = |c: &Cell| cache.join(format!("{}.json", c.key));
@@ -1162,6 +1181,29 @@ mod tests {
         let p = dir.join("worker");
         std::fs::write(&p, bytes).unwrap();
         p
+    }
+
+    #[test]
+    fn two_models_or_test_sets_of_one_name_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = sweep(dir.path(), "");
+        s.models[1].name = "cv".into();
+        let err = plan(&s, dir.path(), &worker(dir.path(), b"v1")).unwrap_err().to_string();
+        assert!(err.contains("`model`: entries 1 and 2 are both named \"cv\""), "{err}");
+        let mut s = sweep(dir.path(), "");
+        s.test_sets.push(s.test_sets[0].clone());
+        let err = plan(&s, dir.path(), &worker(dir.path(), b"v1")).unwrap_err().to_string();
+        assert!(err.contains("`test_set`: entries 1 and 2 are both named \"syn\""), "{err}");
+    }
+
+    #[test]
+    fn a_frame_rate_that_is_not_positive_is_refused_before_any_cell_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        for bad in ["-5", "0", "nan"] {
+            let s = sweep(dir.path(), &format!("[axes]\nframe_rate_hz = [10, {bad}]\n"));
+            let err = plan(&s, dir.path(), &worker(dir.path(), b"v1")).unwrap_err().to_string();
+            assert!(err.contains("`axes.frame_rate_hz`") && err.contains("not a positive frame rate"), "{bad}: {err}");
+        }
     }
 
     #[test]

@@ -61,6 +61,20 @@ pub enum ModelError {
         /// What the file holds.
         found: String,
     },
+    /// The training loss stopped being a finite number (too high a learning rate, usually).
+    #[error(
+        "training diverged: loss {loss} at epoch {epoch}, batch {batch} (optimiser step {step}); stopped before saving it (last/ holds the latest finite checkpoint); try a lower learning rate"
+    )]
+    Diverged {
+        /// The epoch (from 0).
+        epoch: usize,
+        /// The batch within the epoch (from 0).
+        batch: usize,
+        /// The optimiser step, counted over the run (from 1).
+        step: usize,
+        /// The loss it reached.
+        loss: f64,
+    },
     /// Anything else that makes a request impossible.
     #[error("{0}")]
     Request(String),

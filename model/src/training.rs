@@ -236,6 +236,18 @@ impl Trainer {
                 )));
             }
         }
+        // A NaN or negative rate trains to a NaN or exploding checkpoint that then fails to load:
+        // refuse it here, where every path (CLI, sweep, benchmark, library) passes.
+        for (name, v, zero_ok) in [
+            ("learning_rate", config.learning_rate, false),
+            ("grad_clip", config.grad_clip, false),
+            ("safety_weight", config.safety_weight, true),
+        ] {
+            if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0))) {
+                let want = if zero_ok { "finite and >= 0" } else { "finite and > 0" };
+                return Err(ModelError::Request(format!("{name} {v} must be {want}")));
+            }
+        }
         if let Some(eps) = config.adam_epsilon.filter(|e| !(e.is_finite() && *e > 0.0)) {
             return Err(ModelError::Request(format!("adam_epsilon {eps} must be positive")));
         }
@@ -585,6 +597,11 @@ impl Trainer {
                     .map(|&i| self.prepare(&data.scenes[data.train[i].scene], &data.train[i], &mut rng))
                     .collect();
                 let (loss, frames) = self.train_batch(&tracks, feedback, &mut self.rng(epoch, batch, 3));
+                if !loss.is_finite() {
+                    // Stop before a checkpoint holds the diverged weights: `last/` keeps the
+                    // latest finite state, which a lower learning rate can fine-tune from.
+                    return Err(ModelError::Diverged { epoch, batch, step: self.progress.steps + 1, loss });
+                }
                 self.progress.epoch_loss_sum += loss;
                 self.progress.epoch_loss_batches += 1;
                 self.progress.batch = batch + 1;

@@ -416,3 +416,35 @@ fn a_batch_split_over_replicas_trains_like_one_device() {
         }
     }
 }
+
+#[test]
+fn a_learning_rate_or_clip_that_is_not_a_positive_number_is_refused() {
+    for lr in [f64::NAN, -1e-3, 0.0, f64::INFINITY] {
+        let cfg = config(Architecture::InferSkip, 1).with_learning_rate(lr);
+        let err = Trainer::new(cfg, None, &Device::flex()).err().expect("refused").to_string();
+        assert!(err.contains("learning_rate") && err.contains("must be finite and > 0"), "{lr}: {err}");
+    }
+    let cfg = config(Architecture::InferSkip, 1).with_grad_clip(f64::NAN);
+    assert!(Trainer::new(cfg, None, &Device::flex()).err().unwrap().to_string().contains("grad_clip"));
+    let cfg = config(Architecture::InferSkip, 1).with_safety_weight(-1.0);
+    assert!(Trainer::new(cfg, None, &Device::flex()).err().unwrap().to_string().contains("safety_weight"));
+}
+
+#[test]
+fn a_run_whose_loss_stops_being_finite_stops_and_says_where() {
+    let (scenes, eps) = scenes();
+    let dir = tempfile::tempdir().unwrap();
+    let data = TrainingData { scenes: &scenes, train: eps.clone(), val: eps[..2].to_vec() };
+    // A rate so high the first update throws the weights to ~1e30 and the next loss overflows.
+    let cfg = config(Architecture::InferSkip, 2).with_learning_rate(1e30);
+    let mut t = Trainer::new(cfg, None, &Device::flex()).unwrap();
+    let err = t.run(&data, dir.path(), &mut |_| {}).expect_err("a diverged run is an error");
+    let message = err.to_string();
+    assert!(matches!(err, infer_model::ModelError::Diverged { .. }), "{message}");
+    assert!(message.contains("epoch 0") && message.contains("lower learning rate"), "{message}");
+    // Nothing non-finite was saved: whatever `last/` holds loads.
+    if dir.path().join("last/config.json").exists() {
+        checkpoint::load_net(&dir.path().join("last"), &Device::flex()).unwrap();
+    }
+    assert!(!dir.path().join("best").exists(), "no epoch finished, so no best checkpoint");
+}

@@ -42,6 +42,22 @@ impl GridSpec {
         Self { rows: size, cols: size, resolution }
     }
 
+    /// The largest side a user-chosen grid may have: 8192 x 8192 cells of five f32 channels
+    /// are 1.3 GB, and a mistyped size (100000: 200 GB) must be an error, not an abort.
+    pub const MAX_SIDE: usize = 8192;
+
+    /// [`GridSpec::square`] for sizes and resolutions given by a user: 1 to
+    /// [`GridSpec::MAX_SIDE`] cells per side, a finite positive cell edge.
+    pub fn checked_square(size: usize, resolution: f64) -> Result<Self, String> {
+        if !(1..=Self::MAX_SIDE).contains(&size) {
+            return Err(format!("a grid of {size} cells per side: it must be 1 to {} cells", Self::MAX_SIDE));
+        }
+        if !(resolution.is_finite() && resolution > 0.0) {
+            return Err(format!("a cell edge of {resolution} m: it must be a positive number of metres"));
+        }
+        Ok(Self::square(size, resolution))
+    }
+
     /// Number of cells.
     pub fn cells(&self) -> usize {
         self.rows * self.cols
@@ -161,6 +177,14 @@ impl Grid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn user_grids_are_bounded_and_their_cells_positive() {
+        assert_eq!(GridSpec::checked_square(512, 0.25), Ok(GridSpec::PAPER));
+        for (size, res) in [(0, 0.25), (100_000, 0.25), (64, 0.0), (64, -1.0), (64, f64::NAN)] {
+            assert!(GridSpec::checked_square(size, res).is_err(), "{size} {res}");
+        }
+    }
 
     #[test]
     fn ego_sits_at_middle_of_left_edge() {

@@ -8,6 +8,7 @@ use clap::Args;
 use infer_eval::{EpisodeFilter, Protocol};
 use infer_experiment::benchmark::{self, BenchmarkConfig, FoldRun};
 use infer_experiment::evaluation::NetworkOptions;
+use infer_experiment::lock::FolderLock;
 
 use super::DataArgs;
 use super::eval::{FilterArg, SplitArg, filter_of, split_of};
@@ -96,6 +97,8 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
     };
     anyhow::ensure!(args.folds >= 3, "--folds must be at least 3 (a test fold, a validation fold, training)");
     let runs = cfg.runs(&args.out);
+    // Scoring alone only reads the networks: it may run beside a training benchmark.
+    let _lock = (!args.no_train).then(|| FolderLock::acquire(&args.out, "infer benchmark")).transpose()?;
     if !args.no_train {
         train_all(&args, &runs)?;
     }

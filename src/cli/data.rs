@@ -147,7 +147,8 @@ fn parse_handedness(s: &str) -> Result<Handedness, String> {
 pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
     match cmd {
         DataCommand::Summary { data, json } if !data.is_kitti() => {
-            let (scenes, name) = data.load()?;
+            // A summary describes every rate a dataset holds.
+            let (scenes, name) = data.source().load_all_rates()?;
             if json {
                 let rows: Vec<_> = scenes.iter().map(scene_row).collect();
                 println!("{}", serde_json::to_string_pretty(&rows)?);
@@ -166,10 +167,10 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
             Ok(0)
         }
         DataCommand::Render { data, sequence, frames, voi, size, resolution, mirror, out } => {
-            anyhow::ensure!(size > 0, "--size must be at least 1");
-            anyhow::ensure!(resolution > 0.0, "--resolution must be positive");
-            let (scenes, _) = data.load()?;
-            let written = render(&scenes, &sequence, &frames, voi, GridSpec::square(size, resolution), mirror, &out)?;
+            let grid =
+                GridSpec::checked_square(size, resolution).map_err(|e| anyhow::anyhow!("--size/--resolution: {e}"))?;
+            let (scenes, _) = data.source().load_all_rates()?; // a scene is named with its rate
+            let written = render(&scenes, &sequence, &frames, voi, grid, mirror, &out)?;
             for p in written {
                 println!("{}", p.display());
             }

@@ -85,7 +85,7 @@ pub struct EvalArgs {
     #[arg(long)]
     pub refine: bool,
     /// Networks: trajectory hypotheses (the plain rollout plus one per further first-step peak).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = super::at_least_one)]
     pub rollouts: usize,
     /// Networks: compute device.
     #[arg(long, value_enum, default_value_t = DeviceArg::Flex)]
@@ -397,6 +397,9 @@ pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
         None => build_predictor(&args)?,
     };
     let loaded = load_scenes(&args)?;
+    if let Some(path) = &args.predictions {
+        infer_eval::external::ExternalPredictions::load(path)?.check_tracks(&loaded.scenes)?;
+    }
     // Predictions are kept only when asked for: the recorder converts and stores every one.
     let recorder = args.save_predictions.as_ref().map(|_| infer_eval::external::Recorder::new(predictor.as_ref()));
     let (report, tracks) =

@@ -239,8 +239,22 @@ pub fn write_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    write_or_remove(&tmp, text, |p, t| std::fs::write(p, t))?;
     std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
+/// `write(tmp, text)`, removing `tmp` if it fails: a full disk leaves a short (often empty)
+/// file behind, and no partial output is the rule.
+fn write_or_remove(
+    tmp: &std::path::Path,
+    text: &str,
+    write: impl Fn(&std::path::Path, &str) -> std::io::Result<()>,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    write(tmp, text).or_else(|e| {
+        let _ = std::fs::remove_file(tmp);
+        Err(e).with_context(|| format!("writing {}", tmp.display()))
+    })
 }
 
 #[cfg(test)]
@@ -264,5 +278,18 @@ mod tests {
             let parsed = super::Cli::try_parse_from(["infer", "train", "--out", "x", "--recipe", recipe]);
             assert!(parsed.is_ok(), "--recipe {recipe}: {}", parsed.err().unwrap());
         }
+    }
+
+    #[test]
+    fn a_write_that_fails_half_way_leaves_no_temporary_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let tmp = dir.path().join("r.tmp");
+        let full_disk = |p: &std::path::Path, t: &str| {
+            std::fs::write(p, &t[..t.len() / 2])?;
+            Err(std::io::Error::from_raw_os_error(28)) // ENOSPC
+        };
+        let err = super::write_or_remove(&tmp, "{\"horizons\": []}", full_disk).unwrap_err();
+        assert!(format!("{err:#}").contains("r.tmp"), "{err:#}");
+        assert!(!tmp.exists());
     }
 }

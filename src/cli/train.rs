@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use infer_experiment::lock::FolderLock;
 use infer_experiment::training::{
     ModelFlag, Recipe as LibRecipe, RecipeDefaults, Split, fine_tune_model, loss_for, mix_training, split,
     split_record, start_fresh,
@@ -454,6 +455,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         );
         return run_one(args);
     }
+    // The ensemble's folder; each network locks its own seed-N folder as it trains.
+    let _lock = FolderLock::acquire(&args.out, "infer train")?;
     // Read before the networks train (hours), so a misspelt baseline is refused at once.
     let blend = match (&args.blend, recipe.blend) {
         (Some(name), _) if name == "none" => None,
@@ -550,6 +553,8 @@ fn run_one(args: TrainArgs) -> anyhow::Result<i32> {
     let mut devices = args.device.devices(args.devices)?;
     let device = devices.remove(0);
     let (scenes, dataset) = args.data.load()?;
+    // Before --force deletes anything, and failing at once on an --out it cannot write.
+    let _lock = FolderLock::acquire(&args.out, "infer train")?;
     if !args.resume {
         start_fresh(&args.out, args.force)?;
     }

@@ -10,8 +10,14 @@ use serde::Deserialize;
 
 use crate::error::{EvalError, Result};
 
+/// A KITTI file's text. An empty one is refused: every file of the layout lists something
+/// (an emptied detection file read as "nothing detected" changed `infer track` silently).
 fn read(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| EvalError::io(path, e))
+    let text = std::fs::read_to_string(path).map_err(|e| EvalError::io(path, e))?;
+    if text.trim().is_empty() {
+        return Err(EvalError::invalid(path, "empty file (no rows): a truncated copy?"));
+    }
+    Ok(text)
 }
 
 fn num(path: &Path, line: usize, col: usize, s: &str) -> Result<f64> {
@@ -50,11 +56,6 @@ pub struct LabelRow {
 /// y2 h w l x y z ry`, 17 columns, an 18th score column allowed).
 pub fn parse_labels(path: &Path) -> Result<Vec<LabelRow>> {
     let text = read(path)?;
-    if text.trim().is_empty() {
-        // Every KITTI tracking sequence labels objects (DontCare rows at least): an empty file is
-        // a truncated copy, and reading it as "no vehicles" would silently drop the sequence.
-        return Err(EvalError::invalid(path, "empty label file (no rows): a truncated copy?"));
-    }
     let mut rows = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let ln = i + 1;
@@ -285,7 +286,10 @@ mod tests {
         assert!(parse_detections(&p).unwrap_err().to_string().contains("det.txt:1: expected 15"));
         let p = write(&d, "0007.txt", "\n");
         let msg = parse_labels(&p).unwrap_err().to_string();
-        assert!(msg.contains("0007.txt") && msg.contains("empty label file"), "{msg}");
+        assert!(msg.contains("0007.txt") && msg.contains("empty file"), "{msg}");
+        // An emptied detection file is no "nothing detected".
+        let p = write(&d, "0008.txt", "");
+        assert!(parse_detections(&p).unwrap_err().to_string().contains("0008.txt: empty file"));
         let missing = d.path().join("nope.txt");
         assert!(
             parse_poses(&missing).unwrap_err().to_string().starts_with(&format!("cannot read {}", missing.display()))

@@ -141,7 +141,7 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
     if !opts.root.is_dir() {
         return Err(EvalError::invalid(&opts.root, "KITTI folder not found (set --kitti-root)"));
     }
-    let sequences = list_sequences(&paths.labels)?;
+    let sequences = list_sequences(&paths)?;
     let drives =
         if paths.trajectories.exists() { files::parse_raw_drives(&paths.trajectories)? } else { RawDrives::new() };
     let mut used_drives = std::collections::BTreeSet::new();
@@ -258,17 +258,57 @@ pub fn load(opts: &KittiOptions) -> Result<KittiDataset> {
     Ok(KittiDataset { scenes, info, detections: all_detections, detection_boxes: all_boxes })
 }
 
-fn list_sequences(dir: &Path) -> Result<Vec<String>> {
+/// The `NNNN` of every `NNNN.txt` in `dir` (none if `dir` is missing).
+fn sequence_files(dir: &Path) -> Result<std::collections::BTreeSet<String>> {
+    if !dir.is_dir() {
+        return Ok(Default::default());
+    }
     let entries = std::fs::read_dir(dir).map_err(|e| EvalError::io(dir, e))?;
-    let mut names: Vec<String> = entries
+    Ok(entries
         .filter_map(|e| e.ok())
         .filter_map(|e| e.file_name().to_str().and_then(|n| n.strip_suffix(".txt")).map(str::to_string))
-        .collect();
-    names.sort();
-    if names.is_empty() {
-        return Err(EvalError::invalid(dir, "no label files (NNNN.txt) found"));
+        .collect())
+}
+
+/// The tracking sequences of the folder: every sequence any of its per-sequence folders
+/// names. Each needs its labels and poses, and its detections where the folder has
+/// detections at all: a sequence missing one would otherwise drop out (or lose its
+/// detections) without a word, and change every result that pools it.
+fn list_sequences(paths: &Paths) -> Result<Vec<String>> {
+    let labels = sequence_files(&paths.labels)?;
+    let poses = sequence_files(&paths.poses)?;
+    let detections = sequence_files(&paths.detections)?;
+    let calib = sequence_files(&paths.labels.with_file_name("calib"))?;
+    let named: std::collections::BTreeSet<&String> =
+        labels.iter().chain(&poses).chain(&detections).chain(&calib).collect();
+    if labels.is_empty() {
+        return Err(EvalError::invalid(&paths.labels, "no label files (NNNN.txt) found"));
     }
-    Ok(names)
+    let mut missing = Vec::new();
+    for name in &named {
+        let mut lacks = Vec::new();
+        for (set, dir) in [(&labels, "label_02"), (&poses, "poses")] {
+            if !set.contains(*name) {
+                lacks.push(format!("{dir}/{name}.txt"));
+            }
+        }
+        if !detections.is_empty() && !detections.contains(*name) {
+            lacks.push(format!("det_02_pointrcnn/{name}.txt"));
+        }
+        if !lacks.is_empty() {
+            missing.push(format!("sequence {name} has no {}", lacks.join(" and no ")));
+        }
+    }
+    if !missing.is_empty() {
+        return Err(EvalError::invalid(
+            paths.labels.parent().unwrap_or(&paths.labels),
+            format!(
+                "incomplete KITTI folder: {} (restore the files, or remove the sequence everywhere)",
+                missing.join("; ")
+            ),
+        ));
+    }
+    Ok(labels.into_iter().collect())
 }
 
 /// Ground-plane pose of a camera-to-world matrix: position `(t_x, t_z)`, heading of the
@@ -437,7 +477,7 @@ pub fn self_registration_shifts(
     let drives =
         if paths.trajectories.exists() { files::parse_raw_drives(&paths.trajectories)? } else { RawDrives::new() };
     let mut out = Vec::new();
-    for name in list_sequences(&paths.labels)? {
+    for name in list_sequences(&paths)? {
         let labels = files::parse_labels(&paths.labels.join(format!("{name}.txt")))?;
         let poses = files::parse_poses(&paths.poses.join(format!("{name}.txt")))?;
         let scene = tracking_scene(&name, &labels, &poses);

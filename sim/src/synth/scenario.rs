@@ -563,6 +563,11 @@ impl Scenario {
         for (i, &r) in o.frame_rates_hz.iter().enumerate() {
             let key = format!("output.frame_rates_hz[{i}]");
             c.range(&key, r, 0.5, 100.0);
+            // Scenes are named by rate: two rates of one name would be two scenes of one name.
+            let name = crate::synth::scenes::fmt_rate(r);
+            if let Some(j) = o.frame_rates_hz[..i].iter().position(|&q| crate::synth::scenes::fmt_rate(q) == name) {
+                c.check(false, &key, &format!("= {r} Hz repeats output.frame_rates_hz[{j}] (each rate once)"));
+            }
             c.check(
                 1.0 / r >= s.step_s - 1e-12,
                 &key,
@@ -782,6 +787,12 @@ shards = 1
         let e = parse(&text).unwrap_err().to_string();
         assert!(e.contains("`network.lanes` = 9 is out of range [1, 6]"), "{e}");
         assert!(e.contains("`output.frame_rates_hz[1]`"), "{e}");
+    }
+
+    #[test]
+    fn a_frame_rate_given_twice_is_an_error() {
+        let e = parse(&MINIMAL.replace("[10, 15]", "[10, 10]")).unwrap_err().to_string();
+        assert!(e.contains("`output.frame_rates_hz[1]` = 10 Hz repeats output.frame_rates_hz[0]"), "{e}");
     }
 
     #[test]

@@ -325,8 +325,22 @@ pub fn load_dataset(dir: &Path) -> Result<(Manifest, Vec<Scene>)> {
         message: "no manifest: not a dataset folder (make one with `infer generate SCENARIO.toml --out DIR`)".into(),
     })?;
     let mut scenes = Vec::with_capacity(manifest.scenes);
+    // Scenes are keyed by name everywhere (folds, per-track results, predictions files): two
+    // of one name would be scored twice under one key.
+    let mut names = std::collections::HashMap::new();
     for e in &manifest.shards {
-        scenes.extend(read_shard(&dir.join(&e.file), Some(&e.sha256))?.scenes);
+        for scene in read_shard(&dir.join(&e.file), Some(&e.sha256))?.scenes {
+            if let Some(first) = names.insert(scene.provenance.sequence.clone(), e.file.clone()) {
+                return Err(SimError::Shard {
+                    path: dir.join(&e.file),
+                    message: format!(
+                        "scene {} is also in {first}: a dataset's scene names must be unique",
+                        scene.provenance.sequence
+                    ),
+                });
+            }
+            scenes.push(scene);
+        }
     }
     Ok((manifest, scenes))
 }
@@ -400,6 +414,34 @@ mod tests {
         std::fs::write(dir.path().join("manifest.tmp77"), b"{").unwrap();
         assert_eq!(remove_temporaries(dir.path()).unwrap().len(), 2);
         assert!(path.exists(), "shards stay");
+    }
+
+    #[test]
+    fn a_dataset_with_two_scenes_of_one_name_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut manifest = Manifest {
+            format: FORMAT,
+            name: "t".into(),
+            scenario_file: SCENARIO_COPY.into(),
+            scenario_sha256: String::new(),
+            seed: 0,
+            handedness: Handedness::Left,
+            frame_rates_hz: vec![10.0, 10.0],
+            sumo_version: "x".into(),
+            generator: "test".into(),
+            shards_planned: 2,
+            shards: Vec::new(),
+            scenes: 0,
+            frames: 0,
+            source: None,
+        };
+        for index in [3, 4] {
+            // Both shards hold a scene named t-0, as two rates of one name once made.
+            manifest.record(write_shard(dir.path(), &ShardFile { shard: index, ..shard() }).unwrap());
+        }
+        write_manifest(dir.path(), &manifest).unwrap();
+        let e = load_dataset(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("shard-00004.json.gz") && e.contains("scene t-0 is also in shard-00003.json.gz"), "{e}");
     }
 
     #[test]
