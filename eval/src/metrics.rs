@@ -137,6 +137,30 @@ pub fn bootstrap_clustered_mean<C: Eq + std::hash::Hash + Clone>(
     Estimate { mean: m, ci_low: q(0.025), ci_high: q(0.975) }
 }
 
+/// The interval a paired comparison states: [`bootstrap_clustered_mean`] over the sequences
+/// the values come from when there are two or more (tracks of one drive are not independent
+/// draws), and the plain [`bootstrap_mean`] over tracks when they all come from one sequence
+/// (the only spread there is then; `clustered` says which). Fewer than two values or no
+/// resamples give (-inf, inf): no certainty is claimed that the data cannot give.
+pub fn bootstrap_paired<C: Eq + std::hash::Hash + Clone>(
+    values: &[f64],
+    clusters: &[C],
+    resamples: usize,
+    rng: &mut ChaCha8Rng,
+) -> (Estimate, bool) {
+    assert_eq!(values.len(), clusters.len(), "one cluster per value");
+    let distinct = clusters.iter().collect::<std::collections::HashSet<_>>().len();
+    let e = if distinct >= 2 {
+        bootstrap_clustered_mean(values, clusters, resamples, rng)
+    } else {
+        bootstrap_mean(values, resamples, rng)
+    };
+    if resamples == 0 || values.len() < 2 {
+        return (Estimate { ci_low: f64::NEG_INFINITY, ci_high: f64::INFINITY, ..e }, distinct >= 2);
+    }
+    (e, distinct >= 2)
+}
+
 /// The mean of `values` (one per training seed) with a 95% Student-t interval, the interval
 /// over seeds a trained model's claim needs beside the one over tracks. Fewer than two values
 /// give (-inf, inf).
@@ -202,6 +226,21 @@ mod tests {
         assert!(track_horizon(&e, 10).is_some());
         assert!(track_horizon(&e, 20).is_none());
         assert!(track_horizon(&e, 0).is_none());
+    }
+
+    #[test]
+    fn paired_intervals_resample_sequences_where_there_are_several() {
+        // Per-track differences that agree within each drive and disagree across drives: the
+        // tracks look like 30 independent draws, the drives are only 3.
+        let values: Vec<f64> = (0..30).map(|i| [-0.3, -0.2, 0.1][i / 10] + 0.001 * (i % 10) as f64).collect();
+        let drives: Vec<usize> = (0..30).map(|i| i / 10).collect();
+        let (tracks, _) = bootstrap_paired(&values, &[0; 30], 2000, &mut ChaCha8Rng::seed_from_u64(1));
+        let (seqs, clustered) = bootstrap_paired(&values, &drives, 2000, &mut ChaCha8Rng::seed_from_u64(1));
+        assert!(clustered);
+        assert!(tracks.ci_high < 0.0, "over tracks it looks clear of zero: {tracks:?}");
+        assert!(seqs.ci_high > 0.0, "over the three drives it is not: {seqs:?}");
+        let (one, clustered) = bootstrap_paired(&values[..1], &drives[..1], 100, &mut ChaCha8Rng::seed_from_u64(1));
+        assert!(!clustered && one.ci_low == f64::NEG_INFINITY);
     }
 
     #[test]

@@ -13,7 +13,7 @@ use infer_sim::Scene;
 
 use crate::episodes::Episode;
 use crate::error::{EvalError, Result};
-use crate::metrics::{Estimate, TrackErrors, bootstrap_mean, track_horizon};
+use crate::metrics::{Estimate, TrackErrors, bootstrap_paired, track_horizon};
 use crate::predictor::{Predictor, Protocol};
 use crate::setup::SuiteConfig;
 use crate::suite::track_errors;
@@ -25,12 +25,17 @@ pub struct PairedRow {
     pub horizon_s: f64,
     /// Tracks scored at this horizon (the same for both).
     pub n_tracks: usize,
+    /// The sequences (drives) those tracks come from.
+    pub n_sequences: usize,
+    /// Whether the interval resamples sequences (two or more) rather than tracks (one).
+    pub clustered: bool,
     /// Mean top-1 ADE of A.
     pub ade_a: f64,
     /// Mean top-1 ADE of B.
     pub ade_b: f64,
-    /// Mean over tracks of `ADE(A) - ADE(B)` with its paired bootstrap 95% interval
-    /// (negative: A is better).
+    /// Mean over tracks of `ADE(A) - ADE(B)` with its paired bootstrap 95% interval, which
+    /// resamples whole sequences when the tracks come from several ([`bootstrap_paired`];
+    /// negative: A is better).
     pub difference: Estimate,
     /// Tracks where A's ADE is lower than B's.
     pub wins_a: usize,
@@ -89,10 +94,12 @@ pub fn paired_rows(
     let mut rows = Vec::new();
     for &h in &cfg.horizons_s {
         let mut pairs = Vec::new();
+        let mut sequences = Vec::new();
         for ((ea, eb), ep) in a.iter().zip(b).zip(episodes) {
             let n = (h * scenes[ep.scene].frame_rate).round() as usize;
             if let (Some(x), Some(y)) = (track_horizon(ea, n), track_horizon(eb, n)) {
                 pairs.push((x.ade, y.ade));
+                sequences.push(ep.sequence.as_str());
             }
         }
         if pairs.is_empty() {
@@ -100,29 +107,21 @@ pub fn paired_rows(
         }
         let n = pairs.len() as f64;
         let diffs: Vec<f64> = pairs.iter().map(|(x, y)| x - y).collect();
+        let (difference, clustered) = bootstrap_paired(&diffs, &sequences, cfg.bootstrap, &mut rng);
         rows.push(PairedRow {
             horizon_s: h,
             n_tracks: pairs.len(),
+            n_sequences: sequences.iter().collect::<std::collections::HashSet<_>>().len(),
+            clustered,
             ade_a: pairs.iter().map(|p| p.0).sum::<f64>() / n,
             ade_b: pairs.iter().map(|p| p.1).sum::<f64>() / n,
-            difference: paired_bootstrap(&diffs, cfg.bootstrap, &mut rng),
+            difference,
             // Differences below a micrometre are ties (the same cell under paper quantisation).
             wins_a: diffs.iter().filter(|d| **d < -1e-6).count(),
             wins_b: diffs.iter().filter(|d| **d > 1e-6).count(),
         });
     }
     Ok(rows)
-}
-
-/// Mean of per-track differences with the suite's percentile bootstrap interval over tracks
-/// ([`bootstrap_mean`]), except that it refuses to claim certainty it does not have: fewer than
-/// two tracks or no resamples give an interval of (-inf, inf), never a zero-width one.
-fn paired_bootstrap(diffs: &[f64], resamples: usize, rng: &mut ChaCha8Rng) -> Estimate {
-    let e = bootstrap_mean(diffs, resamples, rng);
-    if resamples == 0 || diffs.len() < 2 {
-        return Estimate { ci_low: f64::NEG_INFINITY, ci_high: f64::INFINITY, ..e };
-    }
-    e
 }
 
 /// Scores `a` and `b` on the same `episodes` and compares them track by track.
@@ -159,7 +158,7 @@ impl PairedComparison {
     /// wins of each and the verdict.
     pub fn to_table(&self) -> String {
         let mut out = format!(
-            "{} (A) vs {} (B) on {}, protocol {}: top-1 ADE, paired over the same tracks, {} bootstrap resamples\n",
+            "{} (A) vs {} (B) on {}, protocol {}: top-1 ADE, paired over the same tracks; intervals resample the tracks' sequences (all tracks of a drawn sequence together; over tracks where they share one), {} bootstrap resamples\n",
             self.a,
             self.b,
             self.dataset,
@@ -167,8 +166,8 @@ impl PairedComparison {
             self.bootstrap
         );
         out += &format!(
-            "{:>7}  {:>6}  {:>8}  {:>8}  {:>26}  {:>6}  {:>6}  verdict\n",
-            "horizon", "tracks", "A (m)", "B (m)", "A - B (m) [95% CI]", "A wins", "B wins"
+            "{:>7}  {:>6}  {:>9}  {:>8}  {:>8}  {:>26}  {:>6}  {:>6}  verdict\n",
+            "horizon", "tracks", "sequences", "A (m)", "B (m)", "A - B (m) [95% CI]", "A wins", "B wins"
         );
         for r in &self.rows {
             let verdict = match r.verdict() {
@@ -178,8 +177,8 @@ impl PairedComparison {
             };
             let ci = format!("{:+.3} [{:+.3}, {:+.3}]", r.difference.mean, r.difference.ci_low, r.difference.ci_high);
             out += &format!(
-                "{:>6} s  {:>6}  {:>8.3}  {:>8.3}  {:>26}  {:>6}  {:>6}  {verdict}\n",
-                r.horizon_s, r.n_tracks, r.ade_a, r.ade_b, ci, r.wins_a, r.wins_b
+                "{:>6} s  {:>6}  {:>9}  {:>8.3}  {:>8.3}  {:>26}  {:>6}  {:>6}  {verdict}\n",
+                r.horizon_s, r.n_tracks, r.n_sequences, r.ade_a, r.ade_b, ci, r.wins_a, r.wins_b
             );
         }
         out
@@ -188,7 +187,7 @@ impl PairedComparison {
     /// A Markdown table (for model cards and the README).
     pub fn to_markdown(&self) -> String {
         let mut out = format!(
-            "{} (A) vs {} (B), {}, protocol {}, top-1 ADE paired over the same tracks\n\n| horizon | tracks | A (m) | B (m) | A - B (m) [95% CI] | A wins | B wins |\n|---|---|---|---|---|---|---|\n",
+            "{} (A) vs {} (B), {}, protocol {}, top-1 ADE paired over the same tracks, intervals resampling their sequences\n\n| horizon | tracks (sequences) | A (m) | B (m) | A - B (m) [95% CI] | A wins | B wins |\n|---|---|---|---|---|---|---|\n",
             self.a,
             self.b,
             self.dataset,
@@ -196,9 +195,10 @@ impl PairedComparison {
         );
         for r in &self.rows {
             out += &format!(
-                "| {} s | {} | {:.2} | {:.2} | {:+.2} [{:+.2}, {:+.2}] | {} | {} |\n",
+                "| {} s | {} ({}) | {:.2} | {:.2} | {:+.2} [{:+.2}, {:+.2}] | {} | {} |\n",
                 r.horizon_s,
                 r.n_tracks,
+                r.n_sequences,
                 r.ade_a,
                 r.ade_b,
                 r.difference.mean,
@@ -253,6 +253,24 @@ mod tests {
             assert_eq!((r.wins_a, r.wins_b, r.n_tracks), (20, 0, 20));
             assert_eq!(r.verdict(), Some(true));
         }
+    }
+
+    #[test]
+    fn tracks_of_a_few_drives_give_the_interval_of_a_few_drives() {
+        // 20 tracks in 2 sequences: A is 0.1 m better on one drive and 0.05 m worse on the other.
+        let (scenes, mut eps) = setup(20);
+        for (i, e) in eps.iter_mut().enumerate() {
+            e.sequence = if i < 10 { "s1".into() } else { "s2".into() };
+        }
+        let b: Vec<TrackErrors> = (0..20).map(|i| errors(&[1.0 + 0.01 * i as f64; 40])).collect();
+        let a: Vec<TrackErrors> =
+            (0..20).map(|i| errors(&[1.0 + 0.01 * i as f64 + if i < 10 { -0.1 } else { 0.05 }; 40])).collect();
+        let rows = paired_rows(&a, &b, &eps, &scenes, &SuiteConfig::new(Protocol::Paper)).unwrap();
+        let r = &rows[3];
+        assert!((r.n_tracks, r.n_sequences, r.clustered) == (20, 2, true), "{r:?}");
+        // Over 20 tracks -0.025 m would look clear of zero; over two drives it is not.
+        assert!(r.difference.ci_low < 0.0 && r.difference.ci_high > 0.0, "{r:?}");
+        assert_eq!(r.verdict(), None);
     }
 
     #[test]

@@ -1106,7 +1106,7 @@ pub fn to_markdown(r: &SweepResults) -> String {
         md.push('\n');
     }
     if !r.verdicts.is_empty() {
-        md += "## Verdicts (paired over the same vehicles, 95% bootstrap intervals)\n\n";
+        md += "## Verdicts (paired over the same vehicles, 95% bootstrap intervals resampling their sequences)\n\n";
         let few = r.verdicts.iter().filter(|v| v.n_tracks < crate::verdicts::MIN_TRACKS).count();
         for v in r.verdicts.iter().filter(|v| v.n_tracks >= crate::verdicts::MIN_TRACKS) {
             md += &format!("- {}\n", v.line());

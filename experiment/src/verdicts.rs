@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use infer_eval::metrics::bootstrap_mean;
+use infer_eval::metrics::bootstrap_paired;
 
 use crate::sweep::{CellResult, CellTrack, SweepResults};
 
@@ -63,7 +63,8 @@ pub struct Verdict {
     pub n_tracks: usize,
     /// Mean top-1 ADE of the reference and the compared cell over the paired tracks.
     pub ade: (f64, f64),
-    /// Compared minus reference, mean over tracks, and its 95% interval.
+    /// Compared minus reference, mean over tracks, and its 95% interval (resampling the
+    /// tracks' sequences where they come from several, [`bootstrap_paired`]).
     pub difference: (f64, f64, f64),
     /// Where either model has several training seeds: compared minus reference over the
     /// seeds' own mean ADEs, with its 95% Welch interval (a model of one seed or a baseline
@@ -419,6 +420,7 @@ fn paired(
         by_vehicle.entry((t.sequence.as_str(), t.vehicle)).or_default().push(t);
     }
     let mut pairs = Vec::new();
+    let mut sequences = Vec::new();
     for t in &a.tracks {
         let Some(candidates) = by_vehicle.get(&(t.sequence.as_str(), t.vehicle)) else { continue };
         // The same run: the nearest start, within a 5 Hz frame.
@@ -428,6 +430,7 @@ fn paired(
             && let (Some(Some(x)), Some(Some(y))) = (t.ade_m.get(h), u.ade_m.get(h))
         {
             pairs.push((*x, *y));
+            sequences.push(t.sequence.as_str());
         }
     }
     if pairs.len() < 2 {
@@ -435,7 +438,8 @@ fn paired(
     }
     let n = pairs.len() as f64;
     let diffs: Vec<f64> = pairs.iter().map(|(x, y)| y - x).collect();
-    let e = bootstrap_mean(&diffs, bootstrap, rng);
+    // Resampling the tracks' sequences where there are several: tracks of one drive share it.
+    let (e, _) = bootstrap_paired(&diffs, &sequences, bootstrap, rng);
     // A baseline or a single network is one fixed value: its ADE, no spread of its own.
     let seeds = |c: &CellResult| {
         let x = &c.horizons[h];

@@ -626,7 +626,7 @@ fn standings_table(r: &SweepResults, id: &str) -> String {
         return String::new();
     }
     let mut html = format!(
-        "<h2>Best on each test set</h2>\n<p>The models of each test set and setting ranked by top-1 ADE at the longest horizon all of them reach; the lead is the best minus the next, paired over the same vehicles with its 95% bootstrap interval.</p>\n<table id=\"{id}\" class=\"text\">\n<tr><th>test set</th><th>setting</th><th>horizon</th><th>best</th><th>verdict</th><th>lead (m) [95% CI]</th><th>ranking (ADE, m)</th></tr>\n"
+        "<h2>Best on each test set</h2>\n<p>The models of each test set and setting ranked by top-1 ADE at the longest horizon all of them reach; the lead is the best minus the next, paired over the same vehicles with its 95% bootstrap interval (resampling their sequences where they come from several).</p>\n<table id=\"{id}\" class=\"text\">\n<tr><th>test set</th><th>setting</th><th>horizon</th><th>best</th><th>verdict</th><th>lead (m) [95% CI]</th><th>ranking (ADE, m)</th></tr>\n"
     );
     for s in &r.standings {
         let lead = s.best_vs_next.as_ref().map_or("".to_string(), |v| {
@@ -654,7 +654,7 @@ fn verdicts_table(r: &SweepResults, id: &str) -> String {
         return String::new();
     }
     let mut html = format!(
-        "<h2>Verdicts</h2>\n<p>Each row a paired comparison over the same vehicles, of one model in two settings (handedness, rate, channels: at the longest horizon both cells reach) or of two models in one (the sweep's <code>[[compare]]</code> entries: at every horizon): both ADEs, their ratio, and the mean per-track difference (compared minus reference) with its 95% bootstrap interval; the verdict is what the interval says. A model of several training seeds enters as their per-track average, and the difference of the seeds' own ADEs gets a Welch interval beside it (a baseline or a single network counts as fixed): a verdict is clear only where both intervals exclude zero, so run-to-run variation is not called an effect.</p>\n<table id=\"{id}\" class=\"text\">\n<tr><th>model</th><th>compared</th><th>on</th><th>verdict</th><th>horizon</th><th>ADE (m)</th><th>ratio</th><th>difference (m) [95% CI]</th><th>tracks</th><th>over training seeds (m) [95% CI]</th></tr>\n"
+        "<h2>Verdicts</h2>\n<p>Each row a paired comparison over the same vehicles, of one model in two settings (handedness, rate, channels: at the longest horizon both cells reach) or of two models in one (the sweep's <code>[[compare]]</code> entries: at every horizon): both ADEs, their ratio, and the mean per-track difference (compared minus reference) with its 95% bootstrap interval, which resamples the vehicles' sequences where they come from several (tracks of one drive are not independent); the verdict is what the interval says. A model of several training seeds enters as their per-track average, and the difference of the seeds' own ADEs gets a Welch interval beside it (a baseline or a single network counts as fixed): a verdict is clear only where both intervals exclude zero, so run-to-run variation is not called an effect.</p>\n<table id=\"{id}\" class=\"text\">\n<tr><th>model</th><th>compared</th><th>on</th><th>verdict</th><th>horizon</th><th>ADE (m)</th><th>ratio</th><th>difference (m) [95% CI]</th><th>tracks</th><th>over training seeds (m) [95% CI]</th></tr>\n"
     );
     let (shown, few): (Vec<_>, Vec<_>) =
         r.verdicts.iter().partition(|v| v.n_tracks >= infer_experiment::verdicts::MIN_TRACKS);
