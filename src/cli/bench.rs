@@ -37,12 +37,17 @@ pub struct NetBenchArgs {
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
     /// INFER-Skip training step (forward, backward, clip, Adam) in ms per frame-sample.
+    #[command(
+        after_help = "Examples:\n  infer bench train --shapes 256x1,128x4\n  infer bench train --torch ~/.cache/torch-ref/bin/python   # PyTorch's step beside burn's, as a ratio"
+    )]
     Train(NetBenchArgs),
     /// INFER-Skip inference in ms per frame-sample.
+    #[command(after_help = "Examples:\n  infer bench infer --shapes 128x4")]
     Infer(NetBenchArgs),
     /// Synthetic generation of one shard: scenes/s and rasterised frames/s, each stage's
     /// time, and libsumo's raw stepping rate on the same simulation (the harness's overhead
     /// over SUMO itself as a ratio).
+    #[command(after_help = "Examples:\n  infer bench generate scenarios/town-grid-rht.toml")]
     Generate {
         /// Scenario file.
         #[arg(value_name = "SCENARIO.toml", default_value = "scenarios/town-grid-rht.toml")]
@@ -53,6 +58,7 @@ pub enum BenchCommand {
     },
     /// Rasterised frames per second at 512 x 512 (0.25 m) and 256 x 256 (0.5 m) on real
     /// KITTI scenes with maps: every channel, one VoI per frame, one thread.
+    #[command(after_help = "Examples:\n  infer bench raster")]
     Raster {
         #[command(flatten)]
         kitti: KittiArgs,

@@ -26,6 +26,9 @@ pub enum CheckCommand {
     /// Example for CI: `infer check transfer --model runs/a/best --train-domain rht
     /// --test-domain lht --max-ratio 1.2 --max-gap-m 0.5` exits 1 and prints the failing horizons
     /// when left-hand ADE exceeds either bound.
+    #[command(
+        after_help = "Examples:\n  infer check transfer --model cv --train-domain rht --test-domain lht --max-ratio 1.05 --max-gap-m 0.05\n  infer check transfer --model models/infer-skip-mean-position-kitti-64 --only-fold 0 --train-domain 10hz --test-domain 5hz --max-ratio 1.10\n  infer check transfer --model runs/a/best --data out/rht --test-data out/lht --train-domain rht --test-domain lht --max-gap-m 0.1"
+    )]
     Transfer(TransferArgs),
 }
 

@@ -16,6 +16,9 @@ use super::DataArgs;
 pub enum DataCommand {
     /// Per sequence: frames, vehicle tracks, trajectories kept by each filter, map and
     /// registration residual.
+    #[command(
+        after_help = "Examples:\n  infer data summary                                # the KITTI folder, one line per sequence\n  infer data summary --data out/lht --json"
+    )]
     Summary {
         #[command(flatten)]
         data: DataArgs,
@@ -25,6 +28,9 @@ pub enum DataCommand {
     },
     /// Write PNGs of chosen frames (road teal, obstacles magenta, lanes grey, vehicles blue,
     /// target orange, ego white at the left middle).
+    #[command(
+        after_help = "Examples:\n  infer data render --sequence 0005 --frames 0,50,100 --voi 3 --out out/png\n  infer data render --data out/lht --sequence town-grid-lht-s00000-c00-10hz --size 256 --resolution 0.5 --out out/png"
+    )]
     Render {
         #[command(flatten)]
         data: DataArgs,
@@ -63,6 +69,9 @@ pub enum DataCommand {
     ///
     /// Example: `infer data import --format tracks-csv tests/fixtures/import/left-hand.csv
     /// --map tests/fixtures/import/left-hand.geojson --frame-rate 10 --handedness left --out out/mine`
+    #[command(
+        after_help = "Examples:\n  infer data import --format tracks-csv tests/fixtures/import/left-hand.csv --map tests/fixtures/import/left-hand.geojson --frame-rate 10 --handedness left --out out/mine"
+    )]
     Import {
         /// What the input is (`tracks-csv`: the table above).
         #[arg(long, value_enum)]
@@ -96,17 +105,24 @@ pub enum DataCommand {
     ///
     /// Each PATH is a scene as JSON (`.json`), a shard (`.json.gz`) or a dataset folder
     /// (manifest and every shard, hash-checked).
+    #[command(
+        after_help = "Examples:\n  infer data validate out/mine                       # a dataset folder\n  infer data validate scene.json out/lht/shard-00000.json.gz"
+    )]
     Validate {
         /// Files or dataset folders.
         #[arg(value_name = "PATH", required = true)]
         paths: Vec<PathBuf>,
     },
     /// Print the JSON Schema of a scene document (the committed `schemas/scene.schema.json`).
+    #[command(after_help = "Examples:\n  infer data schema > scene.schema.json")]
     Schema,
     /// How much each scored vehicle's own track moves the KITTI map under its future
     /// positions: the registration fitted with and without that track, per episode. A
     /// vehicle's grids use the map registered without its track, so this is the leak of the
     /// target's future into its map that those registrations remove.
+    #[command(
+        after_help = "Examples:\n  infer data registration\n  infer data registration --per-track     # every episode, not only the summary"
+    )]
     Registration {
         #[command(flatten)]
         kitti: super::KittiArgs,
@@ -120,6 +136,9 @@ pub enum DataCommand {
     /// paths its config records.
     ///
     /// Example: `infer data split --model models/infer-skip-mean-position-w0-kitti-64`
+    #[command(
+        after_help = "Examples:\n  infer data split --model models/infer-skip-mean-position-kitti-64\n  infer data split --model runs/mixed/best --data kitti"
+    )]
     Split {
         #[command(flatten)]
         data: DataArgs,

@@ -42,45 +42,80 @@ enum Command {
     #[command(subcommand)]
     Data(data::DataCommand),
     /// Score a predictor with the ADE suite and print the table.
+    #[command(
+        after_help = "Examples:\n  infer eval --predictor cv                          # constant velocity on the KITTI folder, every fold\n  infer eval --model models/infer-skip-mean-position-kitti-64 --only-fold 0\n  infer eval --model kalman --data out/tour/lht --protocol strict --json out/kalman.json\n  infer eval --predictions my-model.json --per-track out/tracks.csv   # score predictions made elsewhere"
+    )]
     Eval(eval::EvalArgs),
     /// Score two models on the same tracks: per horizon both ADEs, the mean per-track
     /// difference with a paired bootstrap 95% interval, and how many tracks each wins.
     ///
     /// Each model is a baseline (cv, ctrv, kalman, stationary, markov, frozen) or a checkpoint folder, e.g.
     /// `infer compare models/infer-skip-cv-prior-kitti-64 cv --only-fold 0`.
+    #[command(
+        after_help = "Examples:\n  infer compare ctrv cv\n  infer compare models/infer-skip-mean-position-kitti-64 cv --only-fold 0 --markdown out/vs-cv.md"
+    )]
     Compare(compare::CompareArgs),
     /// Train an INFER network (the paper's curriculum, TBPTT, checkpoints, resume, fine-tune).
+    #[command(
+        after_help = "Examples:\n  infer train --out runs/default                     # the default recipe (an ensemble of seeds)\n  infer train --recipe mean-position-64 --seeds 1 --epochs 2 --out runs/small\n  infer train --out runs/ft --init models/infer-skip-mean-position-kitti-64 --data out/tour/lht --epochs 1\n  infer train --out runs/small --resume --epochs 4       # continue an interrupted or finished run"
+    )]
     Train(train::TrainArgs),
     /// Evaluate a training recipe by nested cross-validation against every baseline: per
     /// split kind and outer fold, networks trained and validated inside the other folds, the
     /// outer fold scored once, pooled over every track with sequence-clustered intervals.
+    #[command(
+        after_help = "Examples:\n  infer benchmark --recipe mean-position-64 --seeds 3 --out out/benchmark\n  infer benchmark --out out/benchmark --no-train --results out/benchmark/benchmark.json"
+    )]
     Benchmark(benchmark::BenchmarkArgs),
     /// Make one model of several trained networks (e.g. training seeds): their positions
     /// averaged at every step, optionally each with its mirror image. Read like a checkpoint.
+    #[command(
+        after_help = "Examples:\n  infer ensemble --out runs/ens --mirror-average runs/a/seed-0/best runs/a/seed-1/best\n  infer ensemble --out runs/blend --blend cv runs/a/seed-0/best runs/a/seed-1/best"
+    )]
     Ensemble(ensemble::EnsembleArgs),
     /// Generate a synthetic dataset from a scenario file: SUMO traffic, rapier2d layouts,
     /// the sensor model, written as hash-checked shards with a manifest (resumable).
+    #[command(
+        after_help = "Examples:\n  infer generate scenarios/town-grid-lht.toml --out out/lht\n  infer generate scenarios/highway-rht.toml --out out/hw --shards 8 --jobs 2   # resumes if interrupted\n  infer generate scenarios/town-grid-rht.toml --out out/big --executor ray --ray-address auto"
+    )]
     Generate(generate::GenerateArgs),
     #[command(hide = true)]
     GenerateShard(generate::ShardArgs),
     /// Evaluate every model on every test set under every perturbation (cached cells in
     /// parallel processes): results.json, results.md and a transfer matrix.
+    #[command(
+        after_help = "Examples:\n  infer sweep sweeps/frame-rate.toml --out out/frame-rate --jobs 2\n  infer report out/frame-rate/results.json --out out/frame-rate/report   # its HTML page"
+    )]
     Sweep(sweep::SweepArgs),
     /// Multi-object-tracking use (paper Table V): associate each VoI's predicted position with
     /// the real detections of the next frames, scored against label_02, beside constant velocity.
+    #[command(
+        after_help = "Examples:\n  infer track --model ctrv\n  infer track --model models/infer-skip-mean-position-kitti-64 --detections labels --horizon-s 2 --protocol paper"
+    )]
     Track(track::TrackArgs),
     /// Look at a trained network: per-step error curves against constant velocity and the copy
     /// solution (`frozen`), and strips of rolled-out maps of a few tracks (PNG).
+    #[command(
+        after_help = "Examples:\n  infer diagnose --out out/diag models/infer-skip-mean-position-kitti-64 --only-fold 0"
+    )]
     Diagnose(diagnose::DiagnoseArgs),
     /// Import official PyTorch INFER / INFER-Skip weights (safetensors) as a checkpoint that
     /// `eval`, `compare`, `diagnose` and `train --init` read.
+    #[command(
+        after_help = "Examples:\n  infer import-weights ../shared/data/parity/infer_skip_64x64_3frames.safetensors --out runs/official --grid-size 64"
+    )]
     ImportWeights(import_weights::ImportWeightsArgs),
     /// Seal checkpoints saved before checkpoints were sealed (every command refuses an unsealed one).
+    #[command(after_help = "Examples:\n  infer seal runs/old-run/best runs/old-run/last")]
     Seal(seal::SealArgs),
     /// Write the scored episodes of a dataset as tensors for PyTorch (safetensors) with an
     /// index of their keys, metric states and scoring poses.
+    #[command(after_help = "Examples:\n  infer export --out out/episodes --only-fold 0 --grid-size 128 --resolution 1")]
     Export(export::ExportArgs),
     /// Write an HTML page with PNG plots of a sweep's results.json.
+    #[command(
+        after_help = "Examples:\n  infer report out/sweep/results.json --out out/sweep/report\n  infer report out/sweep/results.json --benchmark experiments/results/benchmark.json --out out/report"
+    )]
     Report(report::ReportArgs),
     /// Gates for CI: exit 1 with the reason when a bound is exceeded.
     #[command(subcommand)]
@@ -91,6 +126,9 @@ enum Command {
     /// Run the main job end to end: KITTI summary, renderings and baseline tables, small
     /// left- and right-hand synthetic sets, the transfer gate, a sweep with its HTML report,
     /// and a brief fine-tune of the committed checkpoint; prints where the report is.
+    #[command(
+        after_help = "Examples:\n  infer demo                                        # everything, into out/demo\n  infer demo --out out/demo2 --bootstrap 200"
+    )]
     Demo(demo::DemoArgs),
 }
 
@@ -277,6 +315,30 @@ mod tests {
         for recipe in ["mean-position", "mean-position-64", "cv-prior", "paper-network", "paper"] {
             let parsed = super::Cli::try_parse_from(["infer", "train", "--out", "x", "--recipe", recipe]);
             assert!(parsed.is_ok(), "--recipe {recipe}: {}", parsed.err().unwrap());
+        }
+    }
+
+    /// Every example in a subcommand's help parses: a renamed or removed flag fails here, not
+    /// in the hands of a user who copied it.
+    #[test]
+    fn every_help_example_parses() {
+        use clap::Parser;
+        fn walk(cmd: &clap::Command, found: &mut Vec<String>) {
+            if let Some(help) = cmd.get_after_help() {
+                let text = help.to_string();
+                let examples = text.split("Examples:").nth(1).unwrap_or_default();
+                found.extend(examples.lines().map(str::trim).filter(|l| l.starts_with("infer ")).map(String::from));
+            }
+            cmd.get_subcommands().for_each(|c| walk(c, found));
+        }
+        let mut examples = Vec::new();
+        walk(&super::Cli::command(), &mut examples);
+        assert!(examples.len() >= 30, "{examples:?}");
+        for line in examples {
+            let words: Vec<&str> = line.split_whitespace().take_while(|w| !w.starts_with('#') && *w != ">").collect();
+            if let Err(e) = super::Cli::try_parse_from(&words) {
+                panic!("{line}: {e}");
+            }
         }
     }
 
