@@ -709,6 +709,25 @@ impl BenchmarkResults {
                 out += &format!("| {} - {} | {} |\n", d.model, d.against, cells.join(" | "));
             }
         }
+        // What the nested folds chose, so every fitted number is on the page with its fold.
+        out += "\n## What each fold fitted\n\n| split | outer fold | training windows / validation / test | kalman accel. density (m²/s³) | ridge strength | network training (s, per seed) |\n|---|---|---|---|---|---|\n";
+        for f in &self.fits {
+            let training = if f.training_s.is_empty() {
+                "-".to_string()
+            } else {
+                f.training_s.iter().map(|t| format!("{t:.0}")).collect::<Vec<_>>().join(", ")
+            };
+            out += &format!(
+                "| {} | {} | {} / {} / {} | {} | {} | {training} |\n",
+                split_name(f.split),
+                f.test_fold,
+                f.windows.0,
+                f.windows.1,
+                f.windows.2,
+                f.kalman.accel_psd,
+                f.ridge_lambda
+            );
+        }
         out
     }
 }
@@ -869,6 +888,10 @@ mod tests {
         );
         let md = r.to_markdown();
         assert!(md.contains("## sequences split, paper protocol") && md.contains("| kalman |"), "{md}");
+        assert_eq!(
+            md.split("## What each fold fitted").nth(1).unwrap().lines().filter(|l| l.starts_with("| ")).count(),
+            4
+        );
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("b.json");
         r.write(&path).unwrap();
