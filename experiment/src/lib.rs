@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod benchmark;
+pub mod cells;
 pub mod diagnosis;
 pub mod ensemble;
 pub mod evaluation;

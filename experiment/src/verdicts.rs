@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use infer_eval::metrics::bootstrap_paired;
 
-use crate::sweep::{CellResult, CellTrack, SweepResults};
+use crate::cells::{CellResult, CellTrack};
 
 /// Fewer paired tracks than this give a verdict of "too few tracks": a bootstrap over a
 /// handful of tracks gives intervals far narrower than the truth.
@@ -181,14 +181,14 @@ impl Verdict {
 }
 
 /// Every verdict a sweep's cells support (cells need their per-track results), in cell order.
-pub fn verdicts(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Verdict> {
+pub fn verdicts(cells: &[CellResult], bootstrap: usize, seed: u64) -> Vec<Verdict> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::new();
     for question in [Question::Handedness, Question::FrameRate, Question::Channel] {
         // Cells that agree on everything but the compared setting, in cell order.
         let mut groups: BTreeMap<(usize, [String; 5]), Vec<&CellResult>> = BTreeMap::new();
         let mut first_seen: BTreeMap<[String; 5], usize> = BTreeMap::new();
-        for c in &results.cells {
+        for c in cells {
             let x = &c.cell;
             let key = match question {
                 Question::Handedness => [&x.model, &x.test_set, &x.frame_rate, &x.channels, &x.inputs],
@@ -243,7 +243,7 @@ pub fn verdicts(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Verd
 /// test set, handedness, rate, channels and inputs) and horizon, in cell order; a name that is no
 /// model of the sweep is an error naming the entry.
 pub fn comparisons(
-    results: &SweepResults,
+    cells: &[CellResult],
     entries: &[Comparison],
     bootstrap: usize,
     seed: u64,
@@ -254,17 +254,17 @@ pub fn comparisons(
     for (i, e) in entries.iter().enumerate() {
         for name in [&e.model, &e.against] {
             anyhow::ensure!(
-                results.cells.iter().any(|c| &c.cell.model == name),
+                cells.iter().any(|c| &c.cell.model == name),
                 "`compare` {}: {name:?} is not a model of the sweep",
                 i + 1
             );
         }
-        for b in results.cells.iter().filter(|c| c.cell.model == e.model) {
+        for b in cells.iter().filter(|c| c.cell.model == e.model) {
             let settings = |c: &CellResult| {
                 let x = &c.cell;
                 [x.test_set.clone(), x.handedness.clone(), x.frame_rate.clone(), x.channels.clone(), x.inputs.clone()]
             };
-            let Some(a) = results.cells.iter().find(|c| c.cell.model == e.against && settings(c) == settings(b)) else {
+            let Some(a) = cells.iter().find(|c| c.cell.model == e.against && settings(c) == settings(b)) else {
                 continue;
             };
             let [t, h, r, c, inputs] = settings(b);
@@ -349,11 +349,11 @@ impl Standing {
 }
 
 /// One [`Standing`] per test set and setting with at least one scored model, in cell order.
-pub fn standings(results: &SweepResults, bootstrap: usize, seed: u64) -> Vec<Standing> {
+pub fn standings(cells: &[CellResult], bootstrap: usize, seed: u64) -> Vec<Standing> {
     // Seeded apart from the verdicts, so adding a model to a sweep leaves their intervals alone.
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7374_616e);
     let mut groups: Vec<([String; 5], Vec<&CellResult>)> = Vec::new();
-    for c in &results.cells {
+    for c in cells {
         let x = &c.cell;
         let key = [&x.test_set, &x.handedness, &x.frame_rate, &x.channels, &x.inputs].map(String::clone);
         match groups.iter_mut().find(|(k, _)| *k == key) {
@@ -505,7 +505,7 @@ fn t975(df: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sweep::{Cell, CellHorizon, TransferMatrix};
+    use crate::cells::{Cell, CellHorizon};
 
     /// A cell of model `m` on `kitti` whose track `i` (of 20) has ADE `ade(i)` at 1 and 2 s.
     fn cell(handedness: &str, rate: &str, channels: &str, start_s: f64, ade: impl Fn(u32) -> f64) -> CellResult {
@@ -541,17 +541,9 @@ mod tests {
         }
     }
 
-    fn results(cells: Vec<CellResult>) -> SweepResults {
-        let transfer_matrix = TransferMatrix { horizon_s: 2.0, rows: vec![], columns: vec![], values: vec![] };
-        SweepResults {
-            name: "t".into(),
-            protocol: "paper".into(),
-            cells,
-            transfer_matrix,
-            verdicts: vec![],
-            standings: vec![],
-            meta: None,
-        }
+    /// The cells a sweep's results would hold (what the verdicts read).
+    fn results(cells: Vec<CellResult>) -> Vec<CellResult> {
+        cells
     }
 
     #[test]
@@ -713,7 +705,7 @@ mod tests {
         // Two tracks are no evidence either way.
         let mut few =
             results(vec![cell("rht", "10hz", "all", 3.0, base), cell("lht", "10hz", "all", 3.0, |i| base(i) + 1.0)]);
-        few.cells.iter_mut().for_each(|c| c.tracks.truncate(2));
+        few.iter_mut().for_each(|c| c.tracks.truncate(2));
         let v = verdicts(&few, 100, 0);
         assert_eq!((v[0].n_tracks, v[0].worse()), (2, None));
         assert!(v[0].line().contains("too few tracks to tell"), "{}", v[0].line());
@@ -723,7 +715,7 @@ mod tests {
             cell("lht", "10hz", "all", 3.0, base),
             cell("rht", "10hz", "all", 3.0, |i| base(i) + 0.2),
         ]);
-        own.cells.iter_mut().for_each(|c| c.cell.model_domain = "lht 10hz".into());
+        own.iter_mut().for_each(|c| c.cell.model_domain = "lht 10hz".into());
         let v = verdicts(&own, 200, 0);
         let subjects: Vec<String> = v.iter().map(|v| v.subject()).collect();
         assert_eq!(subjects, ["lht to rht transfer", "10hz to 5hz"], "{v:?}");

@@ -16,6 +16,14 @@ use crate::config::TrainingConfig;
 use crate::error::{ModelError, Result};
 use crate::network::InferNet;
 
+/// The file that makes a folder an ensemble (`crate::ensemble`) rather than one network.
+pub const ENSEMBLE_FILE: &str = "ensemble.json";
+
+/// Whether `dir` is an ensemble folder.
+pub fn is_ensemble(dir: &Path) -> bool {
+    dir.join(ENSEMBLE_FILE).is_file()
+}
+
 /// One epoch's record in `progress.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpochRecord {
@@ -118,11 +126,11 @@ fn seal(config: &TrainingConfig, weights: &[u8]) -> String {
 /// Reads `config.json` of a checkpoint folder.
 pub fn load_config(dir: &Path) -> Result<TrainingConfig> {
     let path = dir.join("config.json");
-    if !path.exists() && crate::ensemble::is_ensemble(dir) {
+    if !path.exists() && is_ensemble(dir) {
         return Err(ModelError::Request(format!(
             "{} is an ensemble ({}), not one network: this needs one of its members (its sub-folders)",
             dir.display(),
-            crate::ensemble::FILE
+            ENSEMBLE_FILE
         )));
     }
     let text = std::fs::read_to_string(&path).map_err(io(&path))?;

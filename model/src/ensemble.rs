@@ -21,8 +21,9 @@ use crate::checkpoint;
 use crate::config::{DataRecord, TrainingConfig};
 use crate::error::{ModelError, Result};
 
-/// The file that makes a folder an ensemble.
-pub const FILE: &str = "ensemble.json";
+// What makes a folder an ensemble is a question about model folders, answered where a
+// checkpoint folder is read (which refuses an ensemble's by name).
+pub use crate::checkpoint::{ENSEMBLE_FILE as FILE, is_ensemble};
 
 /// The contents of `ensemble.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -48,11 +49,6 @@ pub struct BlendConfig {
     pub weights_per_s: Vec<f64>,
     /// Where the weights were fitted (the members' validation fold), for the record.
     pub fitted_on: String,
-}
-
-/// Whether `dir` is an ensemble folder.
-pub fn is_ensemble(dir: &Path) -> bool {
-    dir.join(FILE).is_file()
 }
 
 fn corrupt(path: &Path, message: String) -> ModelError {

@@ -36,7 +36,6 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use nalgebra::Point2;
-use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::error::{Result, SimError, io_err};
@@ -60,23 +59,8 @@ pub struct TracksCsvOptions {
     pub handedness: Handedness,
 }
 
-/// A source file of an imported dataset, as its manifest lists it.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct SourceFile {
-    /// The copy's name inside the dataset folder.
-    pub file: String,
-    /// SHA-256 of its bytes, hex.
-    pub sha256: String,
-}
-
-/// Where an imported dataset came from (absent on generated datasets).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ImportSource {
-    /// The importer (`tracks-csv`).
-    pub format: String,
-    /// The tracks table and the map files, copied into the folder.
-    pub files: Vec<SourceFile>,
-}
+// The manifest's record of the sources, defined with the manifest it is part of.
+pub use crate::synth::shard::{ImportSource, SourceFile};
 
 fn bad(path: &Path, message: impl Into<String>) -> SimError {
     SimError::Input { path: path.to_path_buf(), message: message.into() }

@@ -49,7 +49,7 @@ pub struct DiagnoseArgs {
 
 pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     anyhow::ensure!(args.eval.checkpoint.is_none(), "infer diagnose takes the checkpoint as its argument");
-    super::report::register_font(args.font.as_deref())?;
+    super::plot::register_font(args.font.as_deref())?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let net = load_network(&args.network, &args.eval.device)?;
     let loaded = load_scenes(&args.eval)?;
@@ -98,14 +98,13 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     let title = format!("Mean top-1 error per future step ({} tracks, {})", episodes.len(), suite.protocol.name());
     let ymax = curves.iter().flat_map(|(_, c)| c.iter().copied()).fold(0.5, f64::max) * 1.1;
     let xmax = curves.iter().map(|(_, c)| c.len()).max().unwrap_or(1) as f64 / fps;
-    super::report::save(&args.out.join("per-step.png"), |root| {
-        let mut chart =
-            super::report::xy_chart(root, &title, 0.0..xmax + 0.1, 0.0..ymax, "time ahead (s)", "error (m)")?;
+    super::plot::save(&args.out.join("per-step.png"), |root| {
+        let mut chart = super::plot::xy_chart(root, &title, 0.0..xmax + 0.1, 0.0..ymax, "time ahead (s)", "error (m)")?;
         for (i, (name, c)) in curves.iter().enumerate() {
             let pts = c.iter().enumerate().map(|(k, v)| ((k + 1) as f64 / fps, *v)).collect();
-            super::report::add_line(&mut chart, i, name.clone(), pts)?;
+            super::plot::add_line(&mut chart, i, name.clone(), pts)?;
         }
-        super::report::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)
+        super::plot::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)
     })?;
     println!("per-step errors: {}", args.out.join("per-step.png").display());
 

@@ -13,6 +13,7 @@ mod eval;
 mod export;
 mod generate;
 mod import_weights;
+mod plot;
 mod report;
 mod seal;
 mod sweep;

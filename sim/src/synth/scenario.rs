@@ -564,8 +564,8 @@ impl Scenario {
             let key = format!("output.frame_rates_hz[{i}]");
             c.range(&key, r, 0.5, 100.0);
             // Scenes are named by rate: two rates of one name would be two scenes of one name.
-            let name = crate::synth::scenes::fmt_rate(r);
-            if let Some(j) = o.frame_rates_hz[..i].iter().position(|&q| crate::synth::scenes::fmt_rate(q) == name) {
+            let name = fmt_rate(r);
+            if let Some(j) = o.frame_rates_hz[..i].iter().position(|&q| fmt_rate(q) == name) {
                 c.check(false, &key, &format!("= {r} Hz repeats output.frame_rates_hz[{j}] (each rate once)"));
             }
             c.check(
@@ -705,6 +705,13 @@ impl Checker {
     fn finish(self) -> std::result::Result<(), String> {
         if self.problems.is_empty() { Ok(()) } else { Err(self.problems.join("; ")) }
     }
+}
+
+/// Rate as used in scene and domain names: `10`, `12.5` (three decimals at most, so two rates
+/// that print alike are one rate to every name built from them).
+pub fn fmt_rate(fps: f64) -> String {
+    let s = format!("{fps:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 #[cfg(test)]

@@ -215,11 +215,8 @@ impl SceneSource<'_> {
     }
 }
 
-/// Rate as used in names: `10`, `12.5`.
-pub fn fmt_rate(fps: f64) -> String {
-    let s = format!("{fps:.3}");
-    s.trim_end_matches('0').trim_end_matches('.').to_string()
-}
+/// Rate as used in names (defined beside the scenario's `frame_rates_hz`, which it names).
+pub use super::scenario::fmt_rate;
 
 /// The part of the road geometry with a point inside.
 fn crop_roads(mut roads: RoadGeometry, inside: &impl Fn(&Point2<f64>) -> bool) -> RoadGeometry {

@@ -77,6 +77,24 @@ pub struct ShardEntry {
     pub sha256: String,
 }
 
+/// A source file of an imported dataset, as its manifest lists it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SourceFile {
+    /// The copy's name inside the dataset folder.
+    pub file: String,
+    /// SHA-256 of its bytes, hex.
+    pub sha256: String,
+}
+
+/// Where an imported dataset came from (`infer data import`; absent on generated datasets).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ImportSource {
+    /// The importer (`tracks-csv`).
+    pub format: String,
+    /// The tracks table and the map files, copied into the folder.
+    pub files: Vec<SourceFile>,
+}
+
 /// The manifest of a dataset folder.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
@@ -108,7 +126,7 @@ pub struct Manifest {
     pub frames: usize,
     /// Where an imported dataset came from (`infer data import`); absent on generated ones.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub source: Option<crate::import::ImportSource>,
+    pub source: Option<ImportSource>,
 }
 
 impl Manifest {
