@@ -117,10 +117,21 @@ fn the_same_seed_gives_the_same_bytes() {
 fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
-    let o = infer(&["demo", "--kitti-root", KITTI, "--out", out.to_str().unwrap(), "--bootstrap", "20"]);
+    // --full: the long parts too (the committed networks in the sweep, the fine-tune).
+    let o = infer(&["demo", "--full", "--kitti-root", KITTI, "--out", out.to_str().unwrap(), "--bootstrap", "20"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stdout(&o).contains(&format!("report: {}", out.join("report").join("index.html").display())));
-    assert!(stdout(&o).contains("PASS: within the bounds at every horizon"), "the transfer gate ran");
+    let console = stdout(&o);
+    assert!(console.contains(&format!("report: {}", out.join("report").join("index.html").display())));
+    assert!(console.contains("PASS: within the bounds at every horizon"), "the transfer gate ran");
+    // A numbered plan, a header and a time per step, and a summary that answers.
+    assert!(console.starts_with("infer demo: 7 steps"), "{console}");
+    for k in 1..=7 {
+        assert!(console.contains(&format!("\n[{k}/7] ")), "no header of step {k}: {console}");
+    }
+    let summary = console.split("\nSummary (").nth(1).expect("no summary");
+    assert!(summary.contains("benchmark (committed, nested cross-validation): ") && summary.contains(" at 4 s: "));
+    assert!(summary.contains("sequences split, paper protocol") && summary.contains("transfer gate"), "{summary}");
+    assert!(!console.contains("| --- |") && !console.contains("|---|"), "Markdown tables on the console: {console}");
     assert!(out.join("sweep").join("results.json").exists());
     // The committed checkpoint, fine-tuned on the synthetic set and scored on KITTI's fold 0.
     assert!(out.join("finetune").join("best").join("model.bpk").exists());
@@ -197,7 +208,8 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
         assert!(tables.contains(&format!("cv on synthetic {name}")), "{name} missing from baselines.md");
         assert!(out.join("synthetic").join(name).join("manifest.json").exists());
     }
-    assert!(std::fs::read_to_string(out.join("summary.txt")).unwrap().contains("Lane channel: empty"));
+    assert!(std::fs::read_to_string(out.join("data.txt")).unwrap().contains("Lane channel: empty"));
+    assert!(std::fs::read_to_string(out.join("summary.txt")).unwrap().starts_with("Summary ("));
 }
 
 #[test]

@@ -25,7 +25,7 @@ fn generate(name: &str, out: &Path, extra: &[&str]) -> String {
 /// Waits until shard 0's worker of the run into `out` simulates (its process and its work
 /// folder exist); returns its `pgrep -af` line's first word, the PID.
 fn wait_for_first_worker(out: &Path) -> String {
-    let worker = format!("generate-shard --shard 0 --out {}", out.display());
+    let worker = format!("worker generate shard 0 of {}", out.display());
     let started = std::time::Instant::now();
     loop {
         if let Some(line) = processes_mentioning(&worker).first().filter(|_| out.join(".work-00000").exists()) {

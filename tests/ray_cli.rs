@@ -163,7 +163,7 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
     // A worker killed as the out-of-memory killer would: Ray runs its shard again.
     let killed = dir.path().join("killed");
     let child = head.spawn(&generate_args(&killed, &ray));
-    let pid = wait_for_process(&format!("generate-shard --shard 1 --out {}", killed.display()));
+    let pid = wait_for_process(&format!("worker generate shard 1 of {}", killed.display()));
     assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
@@ -172,11 +172,11 @@ fn ray_runs_give_the_bytes_of_local_runs_retry_killed_workers_and_resume() {
     // A run stopped as a whole (SIGTERM) stops its tasks; the rerun makes what is missing.
     let stopped = dir.path().join("stopped");
     let child = head.spawn(&generate_args(&stopped, &ray));
-    wait_for_process(&format!("generate-shard --shard 0 --out {}", stopped.display()));
+    wait_for_process(&format!("worker generate shard 0 of {}", stopped.display()));
     assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130));
-    wait_until_gone(&format!("--out {}", stopped.display()));
+    wait_until_gone(&stopped.display().to_string());
     assert!(std::fs::read_dir(&stopped).unwrap().count() > 0, "the stopped run had started");
     let log = head.run(&generate_args(&stopped, &ray));
     assert!(log.contains("3 shards ("), "{log}");

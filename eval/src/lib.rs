@@ -31,5 +31,5 @@ pub use paired::{PairedComparison, PairedRow, compare};
 pub use predictor::{Prediction, Predictor, Protocol, Query};
 pub use report::AdeReport;
 pub use setup::{DataDescription, SuiteConfig};
-pub use suite::{TrackResult, evaluate, evaluate_observed, track_errors, tracks_csv};
+pub use suite::{TrackResult, TrackResults, evaluate, evaluate_observed, track_errors, tracks_csv};
 pub use transfer::{TransferBounds, TransferCheck};

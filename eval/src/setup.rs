@@ -3,12 +3,13 @@
 //! live apart from both.
 
 use infer_sim::GridSpec;
+use serde::{Deserialize, Serialize};
 
 use crate::episodes::{EpisodeFilter, SplitKind};
 use crate::predictor::Protocol;
 
 /// How a run of the suite is set up.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SuiteConfig {
     /// Future-information protocol.
     pub protocol: Protocol,

@@ -146,6 +146,25 @@ pub fn evaluate_observed(
     Ok((report, tracks))
 }
 
+/// Every scored track's results and what scored them: the JSON form of `infer eval
+/// --per-track`, which the sweeps' workers write and their verdicts read.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackResults {
+    /// The predictor's name, as its report gives it.
+    pub predictor: String,
+    /// The horizons of `ade_m` and `fde_m`, seconds.
+    pub horizons_s: Vec<f64>,
+    /// The tracks, in the order they were scored.
+    pub tracks: Vec<TrackResult>,
+}
+
+impl TrackResults {
+    /// The file's text (pretty JSON).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("track results serialise")
+    }
+}
+
 /// Per-track results as CSV: one row per track, its ADE and FDE at each horizon (empty where
 /// the track does not reach it); per-step errors are in the JSON form only.
 pub fn tracks_csv(tracks: &[TrackResult], horizons_s: &[f64]) -> String {

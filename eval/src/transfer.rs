@@ -3,15 +3,16 @@
 //! [`Domain`]s data is brought to.
 
 use infer_sim::{Handedness, Scene};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{EvalError, Result};
 use crate::report::AdeReport;
 
 /// A domain data can be brought to: a traffic side (scenes of the other side are mirrored) or a
 /// frame rate (scenes resampled). Spelled `rht` / `lht` (or `right` / `left`) and `RATEhz`
-/// (`5hz`, `7.5hz`) on every command that takes one.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// (`5hz`, `7.5hz`) on every command that takes one, and in serialised requests.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(into = "String", try_from = "String")]
 pub enum Domain {
     /// Traffic keeps to this side.
     Traffic(Handedness),
@@ -32,6 +33,19 @@ impl std::str::FromStr for Domain {
                 .map(Domain::Rate)
                 .ok_or_else(|| format!("'{s}' is not a domain: use rht, lht or a rate such as 5hz")),
         }
+    }
+}
+
+impl From<Domain> for String {
+    fn from(d: Domain) -> String {
+        d.name()
+    }
+}
+
+impl TryFrom<String> for Domain {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
     }
 }
 

@@ -1,7 +1,7 @@
 //! Runs `infer`'s worker processes, on this machine or as tasks on a Ray cluster.
 //!
-//! `infer generate` (one `generate-shard` worker per shard) and `infer sweep` (one `infer eval`
-//! per cell) hand their work to an [`Executor`] as a list of [`Task`]s, command lines whose
+//! `infer generate` (one worker per shard) and `infer sweep` (one per cell) hand their work to
+//! an [`Executor`] as a list of [`Task`]s, command lines with a request on their stdin whose
 //! results land in files, and read what each worker prints through [`Event`]s. Which engine
 //! runs them does not change what a worker computes, so a dataset or sweep made through Ray is
 //! the same bytes as one made with local processes.
@@ -36,7 +36,7 @@ const RAY_DRIVER: &str = include_str!("ray_driver.py");
 /// Lines of a worker's stderr kept for its failure message.
 const STDERR_TAIL_LINES: usize = 20;
 
-/// One worker command line.
+/// One worker command line, and what it reads on stdin.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct Task {
     /// The program (an absolute path: Ray workers run it on other machines' file systems).
@@ -45,13 +45,20 @@ pub struct Task {
     pub args: Vec<String>,
     /// The working directory it runs in (relative paths in `args` resolve against it).
     pub cwd: PathBuf,
+    /// The worker's whole stdin (a serialised request); without it stdin is empty.
+    pub input: Option<String>,
 }
 
 impl Task {
     /// `program args...` run in the current working directory.
     pub fn new(program: impl Into<PathBuf>, args: Vec<String>) -> anyhow::Result<Self> {
         let cwd = std::env::current_dir().context("reading the working directory")?;
-        Ok(Task { program: program.into(), args, cwd })
+        Ok(Task { program: program.into(), args, cwd, input: None })
+    }
+
+    /// The same task reading `input` on its stdin.
+    pub fn with_input(self, input: String) -> Self {
+        Task { input: Some(input), ..self }
     }
 }
 
@@ -310,7 +317,7 @@ fn run_local(jobs: usize, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> any
             let spawned = Command::new(&t.program)
                 .args(&t.args)
                 .current_dir(&t.cwd)
-                .stdin(Stdio::null())
+                .stdin(if t.input.is_some() { Stdio::piped() } else { Stdio::null() })
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())
                 .process_group(0)
@@ -327,6 +334,13 @@ fn run_local(jobs: usize, tasks: &[Task], on_event: &mut dyn FnMut(Event) -> any
                     return Err(e);
                 }
             };
+            // The request is written from its own thread, so a worker that does not read it
+            // all cannot block this loop; a worker that exits early just ends the write.
+            if let (Some(input), Some(mut stdin)) = (t.input.clone(), child.stdin.take()) {
+                std::thread::spawn(move || {
+                    let _ = stdin.write_all(input.as_bytes());
+                });
+            }
             let out = child.stdout.take().expect("piped");
             let stderr = drain(child.stderr.take().expect("piped"));
             let tx = tx.clone();
@@ -383,6 +397,8 @@ struct DriverSpec<'a> {
 struct DriverTask<'a> {
     argv: Vec<&'a str>,
     cwd: &'a str,
+    /// The worker's stdin.
+    input: Option<&'a str>,
 }
 
 /// What the driver prints, one JSON object per line.
@@ -462,7 +478,7 @@ fn run_ray(
         anyhow::ensure!(t.program.is_absolute(), "{}: Ray tasks need an absolute program path", t.program.display());
         let mut argv = vec![utf8(&t.program, "program")?];
         argv.extend(t.args.iter().map(String::as_str));
-        specs.push(DriverTask { argv, cwd: utf8(&t.cwd, "working directory")? });
+        specs.push(DriverTask { argv, cwd: utf8(&t.cwd, "working directory")?, input: t.input.as_deref() });
     }
     let spec = DriverSpec {
         address: &cluster.address,

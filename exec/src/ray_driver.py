@@ -4,7 +4,7 @@ Built into the `infer` binary and run as `python -c` in the venv that has the `r
 Reads one JSON line on stdin:
 
     {"address": "host:port" | "auto" | "local", "local_cpus": 2, "max_retries": 3,
-     "env": [["INFER_VENV", "..."]], "tasks": [{"argv": ["/path/infer", ...], "cwd": "/data"}]}
+     "env": [["INFER_VENV", "..."]], "tasks": [{"argv": ["/path/infer", ...], "cwd": "/data", "input": "..." | null}]}
 
 and prints one JSON object per line on stdout: `started` once connected, then `done` (with the
 worker's stdout) or `failed` (how it ended, its stderr tail) for each task as it ends, or one
@@ -32,8 +32,9 @@ def emit(**message):
     sys.stdout.flush()
 
 
-def run_worker(argv, cwd, env):
-    """One worker process; its stdout, or ChildProcessError when a signal killed it."""
+def run_worker(argv, cwd, env, input=None):
+    """One worker process (`input` on its stdin); its stdout, or ChildProcessError when a
+    signal killed it."""
     import ctypes
     import signal
     import subprocess
@@ -49,7 +50,7 @@ def run_worker(argv, cwd, env):
         argv,
         cwd=cwd,
         env={**os.environ, **dict(env)},
-        stdin=subprocess.DEVNULL,
+        input=(input or "").encode("utf-8"),
         capture_output=True,
         preexec_fn=die_with_this_task,
     )
@@ -112,7 +113,7 @@ def main():
     remote = ray.remote(run_worker).options(
         num_cpus=1, max_retries=spec["max_retries"], retry_exceptions=[ChildProcessError]
     )
-    refs = {remote.remote(t["argv"], t["cwd"], spec["env"]): i for i, t in enumerate(spec["tasks"])}
+    refs = {remote.remote(t["argv"], t["cwd"], spec["env"], t.get("input")): i for i, t in enumerate(spec["tasks"])}
     address = ray.get_runtime_context().gcs_address
     emit(kind="started", address=address, cpus=float(ray.cluster_resources().get("CPU", 0.0)))
 

@@ -369,7 +369,8 @@ pub fn score(
                 let suite = SuiteConfig { horizons_s: cfg.horizons_s.clone(), ..SuiteConfig::new(protocol) };
                 let label = format!("{} split, fold {fold}, {}", split_name(split_kind), protocol.name());
                 let mut models: Vec<(String, ModelKind, Box<dyn Predictor>)> = Baseline::ALL
-                    .into_iter()
+                    .iter()
+                    .copied()
                     .filter(|b| *b != Baseline::Kalman)
                     .map(|b| (b.name().to_string(), ModelKind::Baseline, b.predictor()))
                     .collect();
@@ -732,6 +733,86 @@ impl BenchmarkResults {
     }
 }
 
+/// The benchmark's answer in one line: the best learned model at the longest horizon against
+/// the strongest baseline on the same tracks, under the sequence split and the paper protocol
+/// (the headline section).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Headline {
+    /// Split kind of the section.
+    pub split: SplitKind,
+    /// Its protocol.
+    pub protocol: Protocol,
+    /// The learned model.
+    pub model: String,
+    /// The strongest baseline against it (the largest difference).
+    pub against: String,
+    /// The difference at the longest horizon.
+    pub row: DifferenceRow,
+}
+
+impl Headline {
+    /// `network - cv at 4 s: -0.06 [-0.28, +0.14] m, seeds [...]: no difference shown (80 tracks
+    /// of 19 sequences, sequences split, paper protocol)`.
+    pub fn sentence(&self) -> String {
+        let r = &self.row;
+        let e = r.difference;
+        let seeds =
+            r.over_seeds.map_or(String::new(), |s| format!(", over seeds [{:+.2}, {:+.2}]", s.ci_low, s.ci_high));
+        format!(
+            "{} - {} at {} s: {:+.2} [{:+.2}, {:+.2}] m{seeds}: {} ({} tracks of {} sequences, {} split, {} protocol)",
+            self.model,
+            self.against,
+            r.horizon_s,
+            e.mean,
+            e.ci_low,
+            e.ci_high,
+            r.verdict(),
+            r.tracks,
+            r.sequences,
+            split_name(self.split),
+            self.protocol.name()
+        )
+    }
+}
+
+impl BenchmarkResults {
+    /// The headline (see [`Headline`]); `None` before any network has been scored.
+    pub fn headline(&self) -> Option<Headline> {
+        let section =
+            self.sections.iter().min_by_key(|s| (s.split != SplitKind::Sequences, s.protocol != Protocol::Paper))?;
+        let h = self.config.horizons_s.len().checked_sub(1)?;
+        // Each learned model's strongest baseline: the one it trails most (or leads least).
+        let mut best: Option<(&Difference, &DifferenceRow)> = None;
+        let learned: Vec<&str> = section
+            .models
+            .iter()
+            .filter(|m| matches!(m.kind, ModelKind::Network | ModelKind::Ensemble | ModelKind::Blend))
+            .map(|m| m.name.as_str())
+            .collect();
+        for name in learned {
+            let strongest = section
+                .differences
+                .iter()
+                .filter(|d| d.model == name && d.against != "frozen")
+                .filter_map(|d| d.rows.get(h).map(|r| (d, r)))
+                .max_by(|a, b| a.1.difference.mean.total_cmp(&b.1.difference.mean));
+            if let Some((d, r)) = strongest
+                && best.is_none_or(|(_, b)| r.difference.mean < b.difference.mean)
+            {
+                best = Some((d, r));
+            }
+        }
+        let (d, r) = best?;
+        Some(Headline {
+            split: section.split,
+            protocol: section.protocol,
+            model: d.model.clone(),
+            against: d.against.clone(),
+            row: r.clone(),
+        })
+    }
+}
+
 fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
@@ -758,6 +839,12 @@ impl BenchmarkResults {
             self.config.folds,
             self.config.seeds
         );
+        if let Some(h) = self.headline() {
+            html += &format!(
+                "<p id=\"headline\"><strong>The answer:</strong> {} (the best learned model against the strongest baseline on the same tracks, at the longest horizon).</p>\n",
+                escape(&h.sentence())
+            );
+        }
         for (i, s) in order.iter().enumerate() {
             html += &format!(
                 "<h3>{} split, {} protocol</h3>\n<p>{} tracks from {} sequences; {}; networks on folds {:?} of {}.</p>\n<table id=\"benchmark-{i}\" class=\"benchmark\">\n<tr><th>model</th>{}</tr>\n",

@@ -1,4 +1,4 @@
-//! A sweep's cells and their results: what one `infer eval` of the sweep ran and what it
+//! A sweep's cells and their results: what one scoring worker of the sweep ran and what it
 //! measured, track by track. The sweep (`crate::sweep`) plans and runs them; the verdicts
 //! (`crate::verdicts`) compare them; both read these types, which depend on neither.
 
@@ -26,8 +26,8 @@ pub struct Cell {
     /// network, and for the seed average the results report.
     #[serde(default)]
     pub seed: Option<usize>,
-    /// The `infer eval` arguments (of the first seed, for a seed average).
-    pub args: Vec<String>,
+    /// What the cell's worker was asked (of the first seed, for a seed average).
+    pub request: crate::evaluation::EvalRequest,
     /// Hash of everything the result depends on.
     pub key: String,
 }

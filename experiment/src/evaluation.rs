@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use serde::{Deserialize, Serialize};
 
 use infer_eval::baselines::{ConstantTurnRate, ConstantVelocity, Frozen, KalmanFilter, MarkovFilter, Stationary};
 use infer_eval::kitti::KittiDataset;
@@ -17,10 +18,11 @@ use infer_eval::{
 };
 use infer_model::Architecture;
 use infer_sim::synth::scenes::fmt_rate;
-use infer_sim::{GridSpec, Handedness, MapLayer, Scene, StaticChannel};
+use infer_sim::{GridSpec, Handedness, MapLayer, Named, Scene, StaticChannel};
 
 /// Where the scenes come from.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum DataSource {
     /// The KITTI folder (`infer_eval::kitti` layout).
     Kitti {
@@ -101,7 +103,8 @@ pub fn dataset_name(m: &infer_sim::synth::Manifest, scenes: usize) -> String {
 }
 
 /// What the predictor observes (it is always scored against the labels).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Observation {
     /// The labelled boxes.
     #[default]
@@ -114,7 +117,8 @@ pub enum Observation {
 /// noise in what the predictor observes, one frame rate, mirroring, domain shifts, removed
 /// static layers. Every transform is applied to the observed copy too, so both stay frame for
 /// frame.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TestData {
     /// Where the scenes come from.
     pub source: DataSource,
@@ -330,7 +334,8 @@ fn select_frame_rate(
 }
 
 /// Which tracks are scored, in which folds, with which suite settings.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Scoring {
     /// Which trajectories are scored.
     pub filter: EpisodeFilter,
@@ -351,6 +356,20 @@ pub struct Scoring {
 }
 
 impl Scoring {
+    /// `infer eval`'s defaults under `protocol`: the paper's filter, five folds by trajectory
+    /// with fold seed 0, every fold and scene, the suite's own defaults.
+    pub fn new(protocol: infer_eval::Protocol) -> Self {
+        Self {
+            filter: EpisodeFilter::PAPER,
+            split: SplitKind::Trajectories,
+            folds: 5,
+            fold_seed: 0,
+            only_fold: None,
+            mapped_only: false,
+            suite: SuiteConfig::new(protocol),
+        }
+    }
+
     /// The episodes scored on `loaded` and their folds (carried from its fold reference when
     /// the scenes were shifted to another domain), restricted to the one fold if asked.
     pub fn episodes(&self, loaded: &LoadedScenes) -> anyhow::Result<(Vec<Episode>, Vec<usize>)> {
@@ -430,65 +449,118 @@ impl Scoring {
     }
 }
 
-/// A baseline predictor.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Baseline {
-    /// Constant velocity from the last 0.5 s.
-    Cv,
-    /// Constant turn rate and velocity.
-    Ctrv,
-    /// The copy solution: the target stays in its last observed cell of each future view.
-    Frozen,
-    /// Grid Bayes filter with a constant-velocity motion model (the paper's Markov baseline).
-    Markov,
-    /// Constant velocity from a Kalman filter over the whole observed track.
-    Kalman,
-    /// The target stays at its last observed world position.
-    Stationary,
+/// Declares the baselines from one table: each line is a variant, its name, what it is, and
+/// how its predictor is made. The enum, its list, names, help lines and predictors all come from
+/// the table, so adding a baseline is its file in `eval/src/baselines/` and one line here.
+macro_rules! baselines {
+    ($($variant:ident = $name:literal, $about:literal, $make:expr;)+) => {
+        /// A baseline predictor (serialised, and named on every command line, by its name).
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+        pub enum Baseline {
+            $(#[doc = $about] #[serde(rename = $name)] $variant,)+
+        }
+
+        impl Named for Baseline {
+            const ALL: &'static [Self] = &[$(Baseline::$variant),+];
+            fn name(self) -> &'static str {
+                match self { $(Baseline::$variant => $name,)+ }
+            }
+            fn about(self) -> &'static str {
+                match self { $(Baseline::$variant => $about,)+ }
+            }
+        }
+
+        impl Baseline {
+            /// The predictor, with its default settings.
+            pub fn predictor(self) -> Box<dyn Predictor> {
+                match self { $(Baseline::$variant => Box::new($make),)+ }
+            }
+        }
+    };
+}
+
+// The registry of baselines, in the order tables list them.
+baselines! {
+    Cv = "cv", "Constant velocity from the last 0.5 s.", ConstantVelocity::default();
+    Ctrv = "ctrv", "Constant turn rate and velocity.", ConstantTurnRate::default();
+    Kalman = "kalman", "Constant velocity from a Kalman filter over the whole observed track (smoothed velocity).", KalmanFilter::default();
+    Stationary = "stationary", "The target stays at its last observed world position (drawn in each future view).", Stationary;
+    Markov = "markov", "Grid Bayes filter with a constant-velocity motion model (the paper's Markov baseline).", MarkovFilter::default();
+    Frozen = "frozen", "The copy solution: the target stays in its last observed cell of each future view (a diagnostic: a network that copies its input scores this).", Frozen;
 }
 
 impl Baseline {
-    /// Every baseline.
-    pub const ALL: [Baseline; 6] =
-        [Baseline::Cv, Baseline::Ctrv, Baseline::Kalman, Baseline::Stationary, Baseline::Markov, Baseline::Frozen];
+    /// Every baseline, in the table's order.
+    pub const ALL: &'static [Baseline] = <Baseline as Named>::ALL;
 
     /// Its name on the command line and in reports.
     pub fn name(self) -> &'static str {
-        match self {
-            Baseline::Cv => "cv",
-            Baseline::Ctrv => "ctrv",
-            Baseline::Frozen => "frozen",
-            Baseline::Markov => "markov",
-            Baseline::Kalman => "kalman",
-            Baseline::Stationary => "stationary",
-        }
+        Named::name(self)
     }
 
     /// Every baseline's name, comma-separated (for messages and help).
     pub fn names() -> String {
-        Self::ALL.map(Baseline::name).join(", ")
+        <Self as Named>::names()
     }
 
     /// The baseline called `name`, if one is.
     pub fn named(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|b| b.name() == name)
+        <Self as Named>::named(name)
+    }
+}
+
+/// A predictor named without a file: a baseline, or a network architecture (whose weights a
+/// checkpoint holds): what `--predictor` takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PredictorName {
+    /// A baseline.
+    Baseline(Baseline),
+    /// A network of this architecture, from a checkpoint.
+    Network(Architecture),
+}
+
+impl PredictorName {
+    /// Every predictor name: the baselines, then the architectures.
+    pub fn all() -> Vec<Self> {
+        let baselines = Baseline::ALL.iter().map(|b| PredictorName::Baseline(*b));
+        baselines.chain(<Architecture as Named>::ALL.iter().map(|a| PredictorName::Network(*a))).collect()
     }
 
-    /// The predictor, with its default settings.
-    pub fn predictor(self) -> Box<dyn Predictor> {
+    /// Its spelling.
+    pub fn name(self) -> &'static str {
         match self {
-            Baseline::Cv => Box::new(ConstantVelocity::default()),
-            Baseline::Ctrv => Box::new(ConstantTurnRate::default()),
-            Baseline::Frozen => Box::new(Frozen),
-            Baseline::Markov => Box::new(MarkovFilter::default()),
-            Baseline::Kalman => Box::new(KalmanFilter::default()),
-            Baseline::Stationary => Box::new(Stationary),
+            PredictorName::Baseline(b) => Named::name(b),
+            PredictorName::Network(a) => Named::name(a),
+        }
+    }
+
+    /// One line for help texts.
+    pub fn about(self) -> &'static str {
+        match self {
+            PredictorName::Baseline(b) => b.about(),
+            PredictorName::Network(a) => a.about(),
+        }
+    }
+
+    /// The predictor spelled `name`, if one is.
+    pub fn named(name: &str) -> Option<Self> {
+        Self::all().into_iter().find(|p| p.name() == name)
+    }
+
+    /// The name of a model spec's predictor: its baseline, or the architecture of a
+    /// checkpoint (`arch`); `None` for a predictions file.
+    pub fn of(spec: &ModelSpec, arch: Option<Architecture>) -> Option<Self> {
+        match (spec, arch) {
+            (ModelSpec::Baseline(b), _) => Some(PredictorName::Baseline(*b)),
+            (ModelSpec::Checkpoint(_), Some(a)) => Some(PredictorName::Network(a)),
+            _ => None,
         }
     }
 }
 
 /// A model, named the one way every command names one.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ModelSpec {
     /// A baseline.
     Baseline(Baseline),
@@ -515,6 +587,78 @@ pub struct NetworkOptions {
 impl Default for NetworkOptions {
     fn default() -> Self {
         Self { refine: false, rollouts: 5, device: burn::tensor::Device::flex() }
+    }
+}
+
+/// One scoring job: a model, the scenes and how they are scored. `infer eval` is this request
+/// made from its arguments, and a sweep hands one per cell to a worker process serialised
+/// (`crate::worker`), so what a sweep asks is checked by the compiler, not spelled as flags.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalRequest {
+    /// The model.
+    pub model: ModelSpec,
+    /// The architecture the caller named for a checkpoint (checked against the checkpoint's
+    /// own); `None` takes what the checkpoint holds.
+    pub architecture: Option<Architecture>,
+    /// The scenes and what is done to them.
+    pub data: TestData,
+    /// Which tracks are scored and how.
+    pub scoring: Scoring,
+    /// Networks: refine each argmax below the cell size.
+    pub refine: bool,
+    /// Networks: trajectory hypotheses (at least one).
+    pub rollouts: usize,
+}
+
+impl EvalRequest {
+    /// `model` on `data`, scored as `scoring` says, networks decoded with the defaults.
+    pub fn new(model: ModelSpec, data: TestData, scoring: Scoring) -> Self {
+        let net = NetworkOptions::default();
+        Self { model, architecture: None, data, scoring, refine: net.refine, rollouts: net.rollouts }
+    }
+
+    /// How its networks run, on `device`.
+    pub fn network_options(&self, device: burn::tensor::Device) -> NetworkOptions {
+        NetworkOptions { refine: self.refine, rollouts: self.rollouts, device }
+    }
+
+    /// Loads the predictor, networks on `device`.
+    pub fn predictor(&self, device: burn::tensor::Device) -> anyhow::Result<Box<dyn Predictor>> {
+        anyhow::ensure!(self.rollouts >= 1, "rollouts must be at least 1");
+        self.model.load(self.architecture, &self.network_options(device))
+    }
+
+    /// Loads the scenes, and checks that a predictions file predicts tracks of them.
+    pub fn scenes(&self) -> anyhow::Result<LoadedScenes> {
+        let loaded = self.data.load()?;
+        if let ModelSpec::Predictions(path) = &self.model {
+            infer_eval::external::ExternalPredictions::load(path)?.check_tracks(&loaded.scenes)?;
+        }
+        Ok(loaded)
+    }
+
+    /// The whole job: loads the model (networks on `device`) and the scenes and scores them,
+    /// calling `progress` once per track. Returns the report and every track's results.
+    pub fn run(
+        &self,
+        device: burn::tensor::Device,
+        progress: &(dyn Fn() + Sync),
+    ) -> anyhow::Result<(AdeReport, infer_eval::TrackResults)> {
+        let predictor = self.predictor(device)?;
+        let loaded = self.scenes()?;
+        let (report, tracks) = self.scoring.score(&loaded, predictor.as_ref(), progress)?;
+        let tracks = self.track_results(&report, tracks);
+        Ok((report, tracks))
+    }
+
+    /// The per-track results of a run, with what scored them.
+    pub fn track_results(&self, report: &AdeReport, tracks: Vec<TrackResult>) -> infer_eval::TrackResults {
+        infer_eval::TrackResults {
+            predictor: report.predictor.clone(),
+            horizons_s: self.scoring.suite.horizons_s.clone(),
+            tracks,
+        }
     }
 }
 
@@ -752,7 +896,7 @@ mod tests {
 
     #[test]
     fn models_are_named_one_way() {
-        for b in Baseline::ALL {
+        for &b in Baseline::ALL {
             assert_eq!(ModelSpec::parse(b.name()).unwrap(), ModelSpec::Baseline(b));
             assert_eq!(b.predictor().name(), b.name());
         }

@@ -7,13 +7,13 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use serde::{Deserialize, Serialize};
 
-use infer_exec::{Event, Executor, Task, TaskFailure};
+use infer_exec::{Event, Executor, TaskFailure};
 use infer_sim::synth::shard::{self, Manifest, ShardEntry};
 use infer_sim::synth::{Scenario, SumoInstall};
 
 use crate::lock::FolderLock;
+use crate::worker::{Job, WorkerMessage, WorkerRequest};
 
 /// A dataset to make (or complete).
 #[derive(Clone, Debug)]
@@ -55,15 +55,6 @@ pub enum GenerationEvent<'a> {
     Simulated(f64),
     /// A shard landed and is in the manifest.
     Shard(&'a ShardEntry),
-}
-
-/// What a worker prints, one JSON object per line.
-#[derive(Serialize, Deserialize)]
-enum WorkerMessage {
-    /// Simulated seconds so far.
-    Progress(f64),
-    /// The shard is written.
-    Done(ShardEntry, String),
 }
 
 impl Generation {
@@ -151,13 +142,9 @@ impl Generation {
         let GenerationPlan { scenario, mut manifest, pending, lock: _held, .. } = plan;
         // Absolute, so a worker on another machine (Ray) writes to the same shared folder.
         let out_dir = std::path::absolute(&self.out).with_context(|| format!("resolving {}", self.out.display()))?;
-        let out_arg = out_dir.to_str().with_context(|| format!("{} is not UTF-8", out_dir.display()))?.to_string();
         let tasks = pending
             .iter()
-            .map(|i| {
-                let args = ["generate-shard", "--shard", &i.to_string(), "--out", &out_arg].map(String::from).to_vec();
-                Task::new(worker, args)
-            })
+            .map(|i| WorkerRequest::new(Job::GenerateShard { out: out_dir.clone(), shard: *i }).task(worker))
             .collect::<anyhow::Result<Vec<_>>>()?;
         let sim_per_shard = scenario.simulation.warmup_s + scenario.simulation.duration_s;
         // Simulated seconds reported so far, per task.
@@ -225,22 +212,6 @@ impl Generation {
         }
         Ok(manifest)
     }
-}
-
-/// The worker: simulates shard `index` of the dataset in `out` (reading its scenario copy),
-/// writes it atomically, and prints its progress and entry as JSON lines on stdout for
-/// [`Generation::run`].
-pub fn run_shard(out: &Path, index: u32) -> anyhow::Result<()> {
-    let scenario = Scenario::load(&out.join(shard::SCENARIO_COPY))?;
-    let install = SumoInstall::locate()?;
-    let work = out.join(format!(".work-{index:05}"));
-    let emit = |m: &WorkerMessage| println!("{}", serde_json::to_string(m).expect("serialisable"));
-    let result = shard::generate_shard(&install, &scenario, index, &work, &mut |t| emit(&WorkerMessage::Progress(t)));
-    let _ = std::fs::remove_dir_all(&work);
-    let file = result?;
-    let entry = shard::write_shard(out, &file)?;
-    emit(&WorkerMessage::Done(entry, format!("{} (eclipse-sumo {})", file.sumo_version, install.version())));
-    Ok(())
 }
 
 /// Shard `1, 3` or `2-9`: a list of indices, ranges collapsed.

@@ -9,18 +9,32 @@ pub mod ensemble;
 pub mod evaluation;
 pub mod generation;
 pub mod lock;
+pub mod report;
 pub mod sweep;
 pub mod tracking;
 pub mod training;
 pub mod verdicts;
+pub mod worker;
 
 pub use evaluation::{
-    Baseline, DataSource, LoadedScenes, ModelSpec, NetworkOptions, Observation, Scoring, TestData, dataset_name,
+    Baseline, DataSource, EvalRequest, LoadedScenes, ModelSpec, NetworkOptions, Observation, PredictorName, Scoring,
+    TestData, dataset_name,
 };
 pub use sweep::{Sweep, SweepEvent, SweepFile, SweepOutcome, SweepResults};
 
 #[cfg(test)]
 pub(crate) mod testing {
+    /// Constant velocity on a dataset folder `d`, scored with the defaults: a cell's request
+    /// where the test does not read it.
+    pub fn cv_request() -> crate::EvalRequest {
+        let data = crate::TestData::new(crate::DataSource::Synthetic("d".into()));
+        crate::EvalRequest::new(
+            crate::ModelSpec::Baseline(crate::Baseline::Cv),
+            data,
+            crate::Scoring::new(infer_eval::Protocol::Paper),
+        )
+    }
+
     use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance, Scene};
     use nalgebra::Point2;
 

@@ -1,7 +1,7 @@
-//! Sweeps: every model on every test set under every perturbation, one `infer eval` worker
-//! per cell run through an [`Executor`] (local processes, a work queue, or Ray tasks), each
-//! cell cached by the hash of what it depends on (the worker binary, the cell's arguments, the
-//! data's and the checkpoint's content), so a rerun computes only what changed. Writes
+//! Sweeps: every model on every test set under every perturbation, one scoring worker per cell
+//! (an [`EvalRequest`] in a [`WorkerRequest`]) run through an [`Executor`] (local processes or
+//! Ray tasks), each cell cached by the hash of what it depends on (the worker binary, the
+//! cell's request, the data's and the checkpoint's content), so a rerun computes only what changed. Writes
 //! `results.json` and `results.md` with ADE per horizon, 95% intervals and N for every cell,
 //! and a transfer matrix of training domain against test data.
 
@@ -11,8 +11,14 @@ use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 
 pub use crate::cells::{Cell, CellHorizon, CellResult, CellTrack, StepCurve};
-use infer_exec::{Event, Executor, Task, TaskFailure};
+use infer_eval::transfer::Domain;
+use infer_eval::{EpisodeFilter, Protocol, SplitKind, SuiteConfig};
+use infer_exec::{Event, Executor, TaskFailure};
+use infer_sim::StaticChannel;
 use infer_sim::synth::shard::{sha256_hex, write_atomic};
+
+use crate::evaluation::{DataSource, EvalRequest, ModelSpec, Observation, Scoring, TestData};
+use crate::worker::{Job, WorkerRequest};
 
 /// A sweep file.
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -136,21 +142,59 @@ pub struct Axes {
     pub inputs: Vec<String>,
 }
 
-/// The `infer eval` flags of one `axes.inputs` value.
-fn inputs_args(value: &str) -> anyhow::Result<Vec<String>> {
-    let mut args = Vec::new();
+/// What the predictor observes for one `axes.inputs` value: labels or detections, and the
+/// position noise on them (metres).
+fn observation_of(value: &str) -> anyhow::Result<(Observation, f64)> {
+    let mut seen = (Observation::Labels, 0.0);
     for part in value.split('+') {
         if part == "labels" {
             continue;
         } else if part == "detections" {
-            args.extend(["--inputs".to_string(), "detections".to_string()]);
+            seen.0 = Observation::Detections;
         } else if let Some(m) = part.strip_prefix("noise-").and_then(|m| m.parse::<f64>().ok()).filter(|m| *m >= 0.0) {
-            args.extend(["--position-noise".to_string(), m.to_string()]);
+            seen.1 = m;
         } else {
             bail!("`axes.inputs`: {value:?} is not labels, detections, noise-<metres> or detections+noise-<metres>");
         }
     }
-    Ok(args)
+    Ok(seen)
+}
+
+/// The layer a `axes.channels` value removes (`None` for `all`).
+fn dropped_layer(channels: &str) -> anyhow::Result<Option<StaticChannel>> {
+    Ok(match channels {
+        "all" => None,
+        "no-road" => Some(StaticChannel::Road),
+        "no-lane" => Some(StaticChannel::Lane),
+        "no-obstacles" => Some(StaticChannel::Obstacles),
+        other => bail!("`axes.channels`: {other:?} is not all, no-road, no-lane or no-obstacles"),
+    })
+}
+
+/// How every cell of the sweep is scored (the test set adds whether only mapped scenes are).
+fn scoring_of(sweep: &SweepFile) -> anyhow::Result<Scoring> {
+    let protocol = match sweep.protocol.as_str() {
+        "paper" => Protocol::Paper,
+        "strict" => Protocol::Strict,
+        other => bail!("`protocol` = {other:?}: paper or strict"),
+    };
+    let mut scoring = Scoring::new(protocol);
+    scoring.filter = match sweep.filter.as_str() {
+        "paper" => EpisodeFilter::PAPER,
+        "loose" => EpisodeFilter::LOOSE,
+        other => bail!("`filter` = {other:?}: paper or loose"),
+    };
+    scoring.split = match sweep.split.as_str() {
+        "trajectories" => SplitKind::Trajectories,
+        "sequences" => SplitKind::Sequences,
+        other => bail!("`split` = {other:?}: trajectories or sequences"),
+    };
+    scoring.folds = sweep.folds;
+    scoring.fold_seed = sweep.fold_seed;
+    scoring.only_fold = sweep.only_fold;
+    scoring.suite =
+        SuiteConfig { bootstrap: sweep.bootstrap, seed: sweep.bootstrap_seed, ..SuiteConfig::new(protocol) };
+    Ok(scoring)
 }
 
 impl SweepResults {
@@ -360,31 +404,17 @@ fn data_folder(t: &TestSet, sweep: &SweepFile, base: &Path) -> PathBuf {
     if Path::new(path).is_absolute() { PathBuf::from(path) } else { base.join(path) }
 }
 
-/// One network (or baseline) of a model: its `infer eval` arguments, the hash of what it is,
-/// and which of the model's seeds it is.
-type Member = (Vec<String>, String, Option<usize>);
+/// One network (or baseline) of a model: what it is, the hash of its content, and which of the
+/// model's seeds it is.
+type Member = (ModelSpec, String, Option<usize>);
 
-/// Every cell of the sweep with its `infer eval` arguments and cache key; relative paths are
+/// Every cell of the sweep with its scoring request and cache key; relative paths are
 /// read from `base`, and `worker` (the binary that scores the cells) is part of every key.
 pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec<Cell>> {
     anyhow::ensure!(!sweep.models.is_empty(), "`model`: a sweep needs at least one [[model]]");
     anyhow::ensure!(sweep.bootstrap >= 1, "`bootstrap`: must be at least 1 (zero resamples give zero-width intervals)");
     anyhow::ensure!(!sweep.test_sets.is_empty(), "`test_set`: a sweep needs at least one [[test_set]]");
-    anyhow::ensure!(
-        ["paper", "strict"].contains(&sweep.protocol.as_str()),
-        "`protocol` = {:?}: paper or strict",
-        sweep.protocol
-    );
-    anyhow::ensure!(
-        ["paper", "loose"].contains(&sweep.filter.as_str()),
-        "`filter` = {:?}: paper or loose",
-        sweep.filter
-    );
-    anyhow::ensure!(
-        ["trajectories", "sequences"].contains(&sweep.split.as_str()),
-        "`split` = {:?}: trajectories or sequences",
-        sweep.split
-    );
+    let scoring = scoring_of(sweep)?;
     // Rows and columns are keyed by name: two models of one name would be averaged into one row.
     for (key, names) in [
         ("model", sweep.models.iter().map(|m| m.name.as_str()).collect::<Vec<_>>()),
@@ -414,58 +444,44 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
     }
     let channels = if sweep.axes.channels.is_empty() { vec!["all".to_string()] } else { sweep.axes.channels.clone() };
     for c in &channels {
-        anyhow::ensure!(
-            ["all", "no-road", "no-lane", "no-obstacles"].contains(&c.as_str()),
-            "`axes.channels`: {c:?} is not all, no-road, no-lane or no-obstacles"
-        );
+        dropped_layer(c)?;
     }
     let inputs = if sweep.axes.inputs.is_empty() { vec!["labels".to_string()] } else { sweep.axes.inputs.clone() };
-    let inputs: Vec<(String, Vec<String>)> =
-        inputs.into_iter().map(|v| inputs_args(&v).map(|a| (v, a))).collect::<anyhow::Result<_>>()?;
+    let inputs: Vec<(String, (Observation, f64))> =
+        inputs.into_iter().map(|v| observation_of(&v).map(|o| (v, o))).collect::<anyhow::Result<_>>()?;
     let build = build_hash(worker)?;
-    // Each model's arguments and content hash, checked before any test set.
+    // Each model and its content hash, checked before any test set.
     let models = sweep
         .models
         .iter()
         .map(|m| -> anyhow::Result<(&ModelEntry, Vec<Member>)> {
-            let checkpoint = |c: &PathBuf| -> anyhow::Result<(Vec<String>, String)> {
+            let checkpoint = |c: &PathBuf| -> anyhow::Result<(ModelSpec, String)> {
                 let dir = if c.is_absolute() { c.clone() } else { base.join(c) };
-                // The architecture the checkpoint's (or an ensemble's members') typed config
-                // names (an unreadable or unknown one is an error naming the model, never a
-                // default).
-                let arch = crate::evaluation::network_config(&dir)
-                    .with_context(|| format!("model {}", m.name))?
-                    .model
-                    .net
-                    .architecture
-                    .name()
-                    .to_string();
+                // The checkpoint's (or an ensemble's members') typed config is read now, so an
+                // unreadable one is an error naming the model before anything runs.
+                crate::evaluation::network_config(&dir).with_context(|| format!("model {}", m.name))?;
                 let mut bytes = Vec::new();
                 for f in infer_model::ensemble::defining_files(&dir).with_context(|| format!("model {}", m.name))? {
                     bytes.extend(std::fs::read(&f).with_context(|| format!("model {}: {}", m.name, f.display()))?);
                 }
-                let args = vec!["--predictor".into(), arch, "--checkpoint".into(), dir.display().to_string()];
-                Ok((args, sha256_hex(&bytes)))
+                Ok((ModelSpec::Checkpoint(dir), sha256_hex(&bytes)))
             };
             let members = match (&m.baseline, &m.checkpoint, m.checkpoints.as_slice()) {
                 (Some(b), None, []) => {
-                    anyhow::ensure!(
-                        crate::evaluation::Baseline::named(b).is_some(),
-                        "model {}: baseline {b:?} is none of {}",
-                        m.name,
-                        crate::evaluation::Baseline::names()
-                    );
-                    vec![(vec!["--predictor".to_string(), b.clone()], b.clone(), None)]
+                    let baseline = crate::evaluation::Baseline::named(b).with_context(|| {
+                        format!("model {}: baseline {b:?} is none of {}", m.name, crate::evaluation::Baseline::names())
+                    })?;
+                    vec![(ModelSpec::Baseline(baseline), b.clone(), None)]
                 }
                 (None, Some(c), []) => {
-                    let (args, hash) = checkpoint(c)?;
-                    vec![(args, hash, None)]
+                    let (spec, hash) = checkpoint(c)?;
+                    vec![(spec, hash, None)]
                 }
                 (None, None, seeds) if !seeds.is_empty() => {
                     let members: Vec<_> = seeds
                         .iter()
                         .enumerate()
-                        .map(|(i, c)| checkpoint(c).map(|(args, hash)| (args, hash, Some(i))))
+                        .map(|(i, c)| checkpoint(c).map(|(spec, hash)| (spec, hash, Some(i))))
                         .collect::<anyhow::Result<_>>()?;
                     // The same weights twice would count one network as two seeds.
                     for (i, (_, hash, _)) in members.iter().enumerate() {
@@ -487,67 +503,42 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
             Ok((m, members))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    // Each test set's data arguments and content hash, once (the KITTI folder is read whole).
+    // Each test set's scenes and content hash, once (the KITTI folder is read whole).
     let test_sets = sweep
         .test_sets
         .iter()
-        .map(|t| -> anyhow::Result<(&TestSet, Vec<String>, String)> {
-            let (args, hash) = if t.data == "kitti" {
-                let root = data_folder(t, sweep, base);
+        .map(|t| -> anyhow::Result<(&TestSet, DataSource, String)> {
+            let dir = data_folder(t, sweep, base);
+            Ok(if t.data == "kitti" {
                 let hash =
-                    tree_hash(&root).with_context(|| format!("test set {}: hashing {}", t.name, root.display()))?;
-                let root = root.display().to_string();
-                (vec!["--data".into(), "kitti".into(), "--kitti-root".into(), root], format!("kitti:{hash}"))
+                    tree_hash(&dir).with_context(|| format!("test set {}: hashing {}", t.name, dir.display()))?;
+                // The raw drives too, as `infer eval --data kitti` reads the folder.
+                (t, DataSource::Kitti { root: dir, raw_drives: true }, format!("kitti:{hash}"))
             } else {
-                let dir = data_folder(t, sweep, base);
                 let manifest = std::fs::read(dir.join("manifest.json"))
                     .with_context(|| format!("test set {}: {} is not a dataset folder", t.name, dir.display()))?;
-                (vec!["--data".into(), dir.display().to_string()], sha256_hex(&manifest))
-            };
-            let mut args = args;
-            if t.mapped_only {
-                args.push("--mapped-only".into());
-            }
-            Ok((t, args, hash))
+                (t, DataSource::Synthetic(dir), sha256_hex(&manifest))
+            })
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
+    let domain = |d: &str| d.parse::<Domain>().map_err(anyhow::Error::msg);
     let mut cells = Vec::new();
-    for (m, model_args, model_hash, seed) in
+    for (m, model, model_hash, seed) in
         models.iter().flat_map(|(m, members)| members.iter().map(move |(a, h, s)| (m, a, h, *s)))
     {
-        for (t, data_args, data_hash) in &test_sets {
+        for (t, source, data_hash) in &test_sets {
             for h in opt(&sweep.axes.handedness) {
                 for r in &rates {
-                    for (c, (input, input_args)) in channels.iter().flat_map(|c| inputs.iter().map(move |i| (c, i))) {
-                        let mut args = model_args.clone();
-                        args.extend(data_args.clone());
-                        for (k, v) in [
-                            ("--protocol", sweep.protocol.clone()),
-                            ("--filter", sweep.filter.clone()),
-                            ("--folds", sweep.folds.to_string()),
-                            ("--split", sweep.split.clone()),
-                            ("--fold-seed", sweep.fold_seed.to_string()),
-                            ("--bootstrap-seed", sweep.bootstrap_seed.to_string()),
-                            ("--bootstrap", sweep.bootstrap.to_string()),
-                        ] {
-                            args.extend([k.to_string(), v]);
-                        }
-                        if let Some(f) = sweep.only_fold {
-                            args.extend(["--only-fold".into(), f.to_string()]);
-                        }
-                        if let Some(h) = &h {
-                            args.extend(["--domain".into(), h.clone()]);
-                        }
-                        if let Some(r) = r {
-                            args.extend(["--domain".into(), r.clone()]);
-                        }
-                        if let Some(layer) = c.strip_prefix("no-") {
-                            args.extend(["--drop".into(), layer.to_string()]);
-                        }
-                        args.extend(input_args.iter().cloned());
-                        let key = sha256_hex(format!("{build}|{model_hash}|{data_hash}|{}", args.join(" ")).as_bytes())
-                            [..24]
-                            .to_string();
+                    for (c, (input, seen)) in channels.iter().flat_map(|c| inputs.iter().map(move |i| (c, i))) {
+                        let mut data = TestData::new(source.clone());
+                        (data.observation, data.position_noise_m) = *seen;
+                        data.domains = h.iter().chain(r).map(|d| domain(d)).collect::<anyhow::Result<_>>()?;
+                        data.drop = dropped_layer(c)?.into_iter().collect();
+                        let scoring = Scoring { mapped_only: t.mapped_only, ..scoring.clone() };
+                        let request = EvalRequest::new(model.clone(), data, scoring);
+                        let what = serde_json::to_string(&request).context("a path of the sweep is not UTF-8")?;
+                        let key =
+                            sha256_hex(format!("{build}|{model_hash}|{data_hash}|{what}").as_bytes())[..24].to_string();
                         cells.push(Cell {
                             model: m.name.clone(),
                             model_domain: m.domain.clone(),
@@ -557,7 +548,7 @@ pub fn plan(sweep: &SweepFile, base: &Path, worker: &Path) -> anyhow::Result<Vec
                             channels: c.clone(),
                             inputs: input.clone(),
                             seed,
-                            args,
+                            request,
                             key,
                         });
                     }
@@ -616,8 +607,8 @@ impl Sweep {
         Ok(Sweep { file, base: path.parent().unwrap_or(Path::new(".")).to_path_buf() })
     }
 
-    /// Scores every cell not in `out/cache` (every cell with `recompute`) by running `worker
-    /// eval ...` through `executor`, then writes `out/results.json` and `out/results.md`. A
+    /// Scores every cell not in `out/cache` (every cell with `recompute`) by running a `worker`
+    /// process on its request through `executor`, then writes `out/results.json` and `out/results.md`. A
     /// failed cell stops the sweep with an error naming the cell, its arguments and the
     /// worker's stderr; the cells finished before it stay cached.
     pub fn run(
@@ -643,17 +634,8 @@ impl Sweep {
         let tasks = todo
             .iter()
             .map(|c| {
-                let utf8 = |p: PathBuf| -> anyhow::Result<String> {
-                    p.to_str().map(str::to_string).with_context(|| format!("{} is not UTF-8", p.display()))
-                };
-                let (tmp, tracks) = (utf8(tmp_of(c))?, utf8(tracks_tmp(c))?);
-                let args = std::iter::once("eval".to_string()).chain(c.args.iter().cloned()).chain([
-                    "--json".into(),
-                    tmp,
-                    "--per-track".into(),
-                    tracks,
-                ]);
-                Task::new(worker, args.collect())
+                WorkerRequest::new(Job::Eval { request: c.request.clone(), report: tmp_of(c), tracks: tracks_tmp(c) })
+                    .task(worker)
             })
             .collect::<anyhow::Result<Vec<_>>>()?;
         let result = executor.run(&tasks, &mut |event| {
@@ -680,14 +662,14 @@ impl Sweep {
             let Some(f) = e.downcast_ref::<TaskFailure>() else { return Err(e) };
             let c = todo[f.task];
             bail!(
-                "cell {} on {} ({}, {}, {}) failed ({}): infer eval {}\n{}",
+                "cell {} on {} ({}, {}, {}) failed ({}): {}\n{}",
                 c.model,
                 c.test_set,
                 c.handedness,
                 c.frame_rate,
                 c.channels,
                 f.exit,
-                c.args.join(" "),
+                c.request.model.label(),
                 f.stderr.trim_end()
             );
         }
@@ -701,7 +683,7 @@ impl Sweep {
             let mut result = CellResult::from_report(c.clone(), !computed.contains(c.key.as_str()), report);
             let path = tracks_file(c);
             let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-            let tracks: PerTrackFile = serde_json::from_str(&text)
+            let tracks: infer_eval::TrackResults = serde_json::from_str(&text)
                 .with_context(|| format!("reading {} (per-track results)", path.display()))?;
             result.step_curve = StepCurve::of(&tracks.tracks);
             result.tracks = tracks.tracks.into_iter().map(CellTrack::from).collect();
@@ -732,12 +714,6 @@ impl Sweep {
         write_atomic(&out.join("results.md"), markdown.as_bytes())?;
         Ok(SweepOutcome { results, markdown, cells: cells.len(), computed: todo.len() })
     }
-}
-
-/// What `infer eval --per-track FILE.json` writes.
-#[derive(Deserialize)]
-struct PerTrackFile {
-    tracks: Vec<infer_eval::TrackResult>,
 }
 
 /// One result per model and setting, in the planned order: the cells of a model's seeds
@@ -1013,6 +989,10 @@ mod tests {
         toml::from_str(&text).unwrap()
     }
 
+    fn domain(d: &str) -> Domain {
+        d.parse().unwrap()
+    }
+
     fn worker(dir: &Path, bytes: &[u8]) -> PathBuf {
         let p = dir.join("worker");
         std::fs::write(&p, bytes).unwrap();
@@ -1043,7 +1023,7 @@ mod tests {
     }
 
     #[test]
-    fn every_combination_is_a_cell_with_the_eval_flags_that_make_it() {
+    fn every_combination_is_a_cell_with_the_request_that_makes_it() {
         let dir = tempfile::tempdir().unwrap();
         let s = sweep(
             dir.path(),
@@ -1055,12 +1035,11 @@ mod tests {
             .iter()
             .find(|c| c.model == "cv" && c.handedness == "lht" && c.frame_rate == "5hz" && c.channels == "no-road")
             .unwrap();
-        let args = c.args.join(" ");
-        for flag in
-            ["--predictor cv", "--domain lht", "--domain 5hz", "--drop road", "--protocol paper", "--bootstrap 200"]
-        {
-            assert!(args.contains(flag), "{flag} in {args}");
-        }
+        let r = &c.request;
+        assert_eq!(r.model, ModelSpec::Baseline(crate::evaluation::Baseline::Cv));
+        assert_eq!(r.data.domains, vec![domain("lht"), domain("5hz")]);
+        assert_eq!(r.data.drop, vec![StaticChannel::Road]);
+        assert_eq!((r.scoring.suite.protocol, r.scoring.suite.bootstrap), (Protocol::Paper, 200));
         assert_eq!(cells.iter().filter(|c| c.model_domain == "-").count(), 8, "frozen has no domain: `-`");
         let keys: std::collections::HashSet<&str> = cells.iter().map(|c| c.key.as_str()).collect();
         assert_eq!(keys.len(), cells.len(), "one key per cell");
@@ -1131,7 +1110,7 @@ mod tests {
                 channels: channels.into(),
                 inputs: "labels".into(),
                 seed: None,
-                args: vec![],
+                request: crate::testing::cv_request(),
                 key: format!("{model}{test_set}{handedness}{channels}"),
             },
             cached: false,

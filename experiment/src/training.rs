@@ -84,7 +84,39 @@ pub struct RecipeDefaults {
     pub blend: Option<crate::evaluation::Baseline>,
 }
 
+impl infer_sim::Named for Recipe {
+    const ALL: &'static [Self] =
+        &[Recipe::MeanPosition, Recipe::MeanPosition64, Recipe::PaperNetwork, Recipe::CvPrior, Recipe::Paper];
+
+    fn name(self) -> &'static str {
+        match self {
+            Recipe::MeanPosition => "mean-position",
+            Recipe::MeanPosition64 => "mean-position-64",
+            Recipe::PaperNetwork => "paper-network",
+            Recipe::CvPrior => "cv-prior",
+            Recipe::Paper => "paper",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            Recipe::MeanPosition => {
+                "the default: seven 128 x 128 INFER-Skip networks averaged with their mirror images and blended with cv (--seeds 1: one)"
+            }
+            Recipe::MeanPosition64 => "one mean-position network at 64 x 64 cells of 2 m, 3 epochs of about 10 minutes",
+            Recipe::PaperNetwork => "the paper's network and five channels, trained as mean-position, 9 epochs",
+            Recipe::CvPrior => "prior channels and the constant-velocity log-prior on the output (it ties cv)",
+            Recipe::Paper => "the official training as its saved arguments show it (MSE on likelihood maps, 60 epochs)",
+        }
+    }
+}
+
 impl Recipe {
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        infer_sim::Named::name(self)
+    }
+
     /// The recipe's settings.
     pub fn defaults(self) -> RecipeDefaults {
         match self {

@@ -528,7 +528,7 @@ mod tests {
                 channels: channels.into(),
                 inputs: "labels".into(),
                 seed: None,
-                args: vec![],
+                request: crate::testing::cv_request(),
                 key: format!("{handedness}{rate}{channels}"),
             },
             cached: false,

@@ -34,10 +34,26 @@ pub enum Architecture {
 impl Architecture {
     /// Lower-case, dash-separated name (`infer-skip`).
     pub fn name(self) -> &'static str {
+        infer_sim::Named::name(self)
+    }
+}
+
+impl infer_sim::Named for Architecture {
+    const ALL: &'static [Self] = &[Architecture::InferSkip, Architecture::Infer, Architecture::EncoderDecoder];
+
+    fn name(self) -> &'static str {
         match self {
             Architecture::Infer => "infer",
             Architecture::InferSkip => "infer-skip",
             Architecture::EncoderDecoder => "encoder-decoder",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            Architecture::Infer => "INFER: one ConvLSTM between encoder and decoder, 1x1 convolution skips",
+            Architecture::InferSkip => "INFER-Skip: ConvLSTMs on the skip paths too (the paper's best)",
+            Architecture::EncoderDecoder => "the encoder-decoder without any LSTM",
         }
     }
 }

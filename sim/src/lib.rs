@@ -26,6 +26,7 @@ pub mod error;
 pub mod geometry;
 pub mod grid;
 pub mod import;
+pub mod named;
 pub mod raster;
 pub mod render;
 pub mod scene;
@@ -35,6 +36,7 @@ pub mod validate;
 pub use error::{Result, SimError};
 pub use geometry::{Affine2, Pose2, wrap_angle};
 pub use grid::{Channel, Grid, GridSpec};
+pub use named::Named;
 pub use raster::{RasterParameters, Rasterizer};
 pub use scene::{
     AgentClass, AgentId, AgentState, ClassRaster, Frame, Georef, Handedness, Interpolation, MapLayer, Polygon,

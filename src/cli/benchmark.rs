@@ -12,7 +12,8 @@ use infer_experiment::lock::FolderLock;
 
 use super::DataArgs;
 use super::eval::{FilterArg, SplitArg, filter_of, split_of};
-use super::train::{self, Recipe};
+use super::train;
+use infer_experiment::training::Recipe;
 
 /// Evaluate a training recipe the way a paper would (nested cross-validation).
 ///
@@ -41,7 +42,7 @@ pub struct BenchmarkArgs {
     #[command(flatten)]
     data: DataArgs,
     /// The recipe whose networks are benchmarked (`infer train --recipe`).
-    #[arg(long, value_enum, default_value_t = Recipe::MeanPosition64)]
+    #[arg(long, default_value = "mean-position-64", value_parser = super::named::<Recipe>())]
     recipe: Recipe,
     /// Networks per outer fold (training seeds --seed onwards); with more than one, their
     /// ensemble and its blend with constant velocity are scored too.

@@ -84,7 +84,47 @@ pub fn run(cmd: CheckCommand) -> anyhow::Result<i32> {
     }
 }
 
+impl TransferArgs {
+    /// The gate of `model` on the KITTI folder, right- against left-hand traffic, with these
+    /// bounds and every other setting at its default (what the demo runs).
+    pub fn on_kitti(
+        model: &str,
+        kitti: &super::KittiArgs,
+        only_fold: Option<usize>,
+        max_ratio: Option<f64>,
+        max_gap_m: Option<f64>,
+    ) -> Self {
+        use infer_sim::Handedness;
+        TransferArgs {
+            model: model.to_string(),
+            data: DataArgs { data: "kitti".into(), kitti: kitti.clone() },
+            test_data: None,
+            train_domain: Domain::Traffic(Handedness::Right),
+            test_domain: Domain::Traffic(Handedness::Left),
+            max_ratio,
+            max_gap_m,
+            protocol: ProtocolArg::Paper,
+            filter: FilterArg::Paper,
+            folds: 5,
+            only_fold,
+            fold_seed: 0,
+            bootstrap_seed: 0,
+            json: None,
+        }
+    }
+}
+
 fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
+    let check = gate(&args)?;
+    print!("{}", check.to_table());
+    if let Some(p) = &args.json {
+        super::write_atomic(p, &serde_json::to_string_pretty(&check)?)?;
+    }
+    Ok(if check.passed() { 0 } else { 1 })
+}
+
+/// Measures the gate the arguments describe.
+pub fn gate(args: &TransferArgs) -> anyhow::Result<TransferCheck> {
     // Checked before any data is read: a bound that cannot be measured against is a usage error.
     let bounds = TransferBounds::new(args.max_ratio, args.max_gap_m)?;
     let (scenes, name) = args.data.load()?;
@@ -120,10 +160,5 @@ fn transfer(args: TransferArgs) -> anyhow::Result<i32> {
     };
     let a = score(&eval, &reference, predictor.as_ref())?.0;
     let b = score(&eval, &shifted, predictor.as_ref())?.0;
-    let check = TransferCheck::new(&a, &b, &ref_name, &shift_name, bounds);
-    print!("{}", check.to_table());
-    if let Some(p) = &args.json {
-        super::write_atomic(p, &serde_json::to_string_pretty(&check)?)?;
-    }
-    Ok(if check.passed() { 0 } else { 1 })
+    Ok(TransferCheck::new(&a, &b, &ref_name, &shift_name, bounds))
 }

@@ -7,7 +7,9 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_eval::{AdeReport, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig};
-use infer_experiment::{Baseline, LoadedScenes, ModelSpec, NetworkOptions, Observation, Scoring, TestData};
+use infer_experiment::{
+    EvalRequest, LoadedScenes, ModelSpec, NetworkOptions, Observation, PredictorName, Scoring, TestData,
+};
 use infer_model::Architecture;
 
 use super::device::DeviceArg;
@@ -24,7 +26,7 @@ pub struct EvalArgs {
     pub model: Option<String>,
     /// Which predictor (the long form of --model: a baseline, or an architecture with
     /// --checkpoint, checked against the checkpoint's own).
-    #[arg(long, value_enum, default_value_t = PredictorName::Cv)]
+    #[arg(long, default_value = "cv", value_parser = super::predictor_names())]
     pub predictor: PredictorName,
     /// What the predictor may see of the future (see `infer eval --help`).
     ///
@@ -157,29 +159,6 @@ impl DropLayer {
 }
 
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PredictorName {
-    /// Constant velocity from the last 0.5 s.
-    Cv,
-    /// Constant turn rate and velocity.
-    Ctrv,
-    /// The copy solution: the target stays in its last observed cell of each future view (a
-    /// network that copies its target channel scores this).
-    Frozen,
-    /// Grid Bayes filter with a constant-velocity motion model (the paper's Markov baseline).
-    Markov,
-    /// Constant velocity from a Kalman filter over the whole observed track (smoothed velocity).
-    Kalman,
-    /// The target stays at its last observed world position (drawn in each future view).
-    Stationary,
-    /// INFER from --checkpoint.
-    Infer,
-    /// INFER-Skip from --checkpoint.
-    InferSkip,
-    /// The encoder-decoder without LSTM from --checkpoint.
-    EncoderDecoder,
-}
-
-#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ProtocolArg {
     /// Future ego poses and static layers known; per-frame scoring (official code).
     Paper,
@@ -223,50 +202,6 @@ impl EvalArgs {
     }
 }
 
-impl PredictorName {
-    /// The baseline this names, if it names one.
-    pub fn baseline(self) -> Option<Baseline> {
-        Some(match self {
-            PredictorName::Cv => Baseline::Cv,
-            PredictorName::Ctrv => Baseline::Ctrv,
-            PredictorName::Frozen => Baseline::Frozen,
-            PredictorName::Markov => Baseline::Markov,
-            PredictorName::Kalman => Baseline::Kalman,
-            PredictorName::Stationary => Baseline::Stationary,
-            _ => return None,
-        })
-    }
-
-    /// The architecture this names, if it names a network.
-    fn architecture(self) -> Option<Architecture> {
-        match self {
-            PredictorName::Infer => Some(Architecture::Infer),
-            PredictorName::InferSkip => Some(Architecture::InferSkip),
-            PredictorName::EncoderDecoder => Some(Architecture::EncoderDecoder),
-            _ => None,
-        }
-    }
-
-    /// The name of a baseline, or of the architecture a checkpoint holds (`None` for a
-    /// predictions file, which no predictor name describes).
-    fn of(spec: &ModelSpec, arch: Option<Architecture>) -> Option<Self> {
-        Some(match (spec, arch) {
-            (ModelSpec::Baseline(b), _) => match b {
-                Baseline::Cv => PredictorName::Cv,
-                Baseline::Ctrv => PredictorName::Ctrv,
-                Baseline::Frozen => PredictorName::Frozen,
-                Baseline::Markov => PredictorName::Markov,
-                Baseline::Kalman => PredictorName::Kalman,
-                Baseline::Stationary => PredictorName::Stationary,
-            },
-            (ModelSpec::Predictions(_), _) | (_, None) => return None,
-            (_, Some(Architecture::Infer)) => PredictorName::Infer,
-            (_, Some(Architecture::InferSkip)) => PredictorName::InferSkip,
-            (_, Some(Architecture::EncoderDecoder)) => PredictorName::EncoderDecoder,
-        })
-    }
-}
-
 impl EvalArgs {
     /// The model the arguments name (`--model`, `--predictions`, a baseline `--predictor`, or
     /// a network `--predictor` with `--checkpoint`), and the architecture the caller named.
@@ -277,7 +212,7 @@ impl EvalArgs {
         if let Some(path) = &self.predictions {
             return Ok((ModelSpec::Predictions(path.clone()), None));
         }
-        if let Some(b) = self.predictor.baseline() {
+        if let PredictorName::Baseline(b) = self.predictor {
             anyhow::ensure!(self.checkpoint.is_none(), "--checkpoint is for networks, not the {} baseline", b.name());
             return Ok((ModelSpec::Baseline(b), None));
         }
@@ -285,7 +220,24 @@ impl EvalArgs {
             .checkpoint
             .as_ref()
             .context("networks need --checkpoint DIR (a folder with config.json and model.bpk)")?;
-        Ok((ModelSpec::Checkpoint(dir.clone()), self.predictor.architecture()))
+        let arch = match self.predictor {
+            PredictorName::Network(a) => Some(a),
+            PredictorName::Baseline(_) => None,
+        };
+        Ok((ModelSpec::Checkpoint(dir.clone()), arch))
+    }
+
+    /// The scoring job the arguments ask for (what a sweep's worker is handed too).
+    pub fn request(&self) -> anyhow::Result<EvalRequest> {
+        let (model, architecture) = self.model_spec()?;
+        Ok(EvalRequest {
+            model,
+            architecture,
+            data: self.test_data(),
+            scoring: self.scoring(),
+            refine: self.refine,
+            rollouts: self.rollouts,
+        })
     }
 
     /// How networks are run.
@@ -381,7 +333,7 @@ impl From<ProtocolArg> for Protocol {
     }
 }
 
-pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
+pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     // The file name is checked before scoring, so a typo costs nothing.
     let per_track = match &args.per_track {
         None => None,
@@ -390,16 +342,9 @@ pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
             _ => anyhow::bail!("--per-track {}: name a .csv or .json file", p.display()),
         },
     };
-    // `--model` resolves into --predictor / --checkpoint here, so what follows (the report's
-    // description, the checkpoint's fold) reads the architecture the checkpoint holds.
-    let predictor = match args.model.take() {
-        Some(m) => predictor_from_spec(&m, &mut args)?,
-        None => build_predictor(&args)?,
-    };
-    let loaded = load_scenes(&args)?;
-    if let Some(path) = &args.predictions {
-        infer_eval::external::ExternalPredictions::load(path)?.check_tracks(&loaded.scenes)?;
-    }
+    let request = args.request()?;
+    let predictor = request.predictor(args.device.device()?)?;
+    let loaded = request.scenes()?;
     // Predictions are kept only when asked for: the recorder converts and stores every one.
     let recorder = args.save_predictions.as_ref().map(|_| infer_eval::external::Recorder::new(predictor.as_ref()));
     let (report, tracks) =
@@ -410,15 +355,10 @@ pub fn run(mut args: EvalArgs) -> anyhow::Result<i32> {
         write_atomic(path, &r.to_json())?;
     }
     if let Some((path, csv)) = per_track {
-        let horizons = args.scoring().suite.horizons_s;
         let text = if csv {
-            infer_eval::tracks_csv(&tracks, &horizons)
+            infer_eval::tracks_csv(&tracks, &request.scoring.suite.horizons_s)
         } else {
-            serde_json::to_string_pretty(&serde_json::json!({
-                "predictor": report.predictor,
-                "horizons_s": horizons,
-                "tracks": tracks,
-            }))?
+            request.track_results(&report, tracks).to_json()
         };
         write_atomic(&path, &text)?;
     }

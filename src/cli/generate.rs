@@ -2,7 +2,7 @@
 //! (the logic is `infer_experiment::generation`; this is its arguments and progress bar).
 //!
 //! libsumo runs one simulation per process, so the parent never embeds Python: it runs
-//! `infer generate-shard` workers through an executor (local processes, at most `--jobs` at a
+//! `infer worker` processes through an executor (local processes, at most `--jobs` at a
 //! time, or Ray tasks), each simulating one shard and writing it atomically into the output
 //! folder, and records each finished shard in the manifest. Shard `i` depends only on the
 //! scenario and `i`, so the dataset is the same bytes whatever `--jobs` or the executor is, and
@@ -41,17 +41,6 @@ pub struct GenerateArgs {
 
 pub fn default_jobs() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
-/// The hidden worker: one shard.
-#[derive(Args, Debug)]
-pub struct ShardArgs {
-    /// Dataset folder holding scenario.toml.
-    #[arg(long)]
-    out: PathBuf,
-    /// Shard index.
-    #[arg(long)]
-    shard: u32,
 }
 
 pub fn run(args: GenerateArgs) -> anyhow::Result<i32> {
@@ -137,9 +126,4 @@ fn generate(args: &GenerateArgs) -> anyhow::Result<()> {
         new_frames as f64 / secs.max(1e-9)
     );
     Ok(())
-}
-
-pub fn run_shard(args: ShardArgs) -> anyhow::Result<i32> {
-    infer_experiment::generation::run_shard(&args.out, args.shard)?;
-    Ok(0)
 }

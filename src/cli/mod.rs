@@ -13,12 +13,12 @@ mod eval;
 mod export;
 mod generate;
 mod import_weights;
-mod plot;
 mod report;
 mod seal;
 mod sweep;
 mod track;
 mod train;
+mod worker;
 
 use std::path::PathBuf;
 
@@ -80,8 +80,10 @@ enum Command {
         after_help = "Examples:\n  infer generate scenarios/town-grid-lht.toml --out out/lht\n  infer generate scenarios/highway-rht.toml --out out/hw --shards 8 --jobs 2   # resumes if interrupted\n  infer generate scenarios/town-grid-rht.toml --out out/big --executor ray --ray-address auto"
     )]
     Generate(generate::GenerateArgs),
+    /// The worker process of `generate` and `sweep`: one job (a shard, a sweep cell), read as
+    /// JSON from stdin. Started by those commands, locally or as Ray tasks; not for hand use.
     #[command(hide = true)]
-    GenerateShard(generate::ShardArgs),
+    Worker(worker::WorkerArgs),
     /// Evaluate every model on every test set under every perturbation (cached cells in
     /// parallel processes): results.json, results.md and a transfer matrix.
     #[command(
@@ -237,6 +239,24 @@ impl KittiArgs {
     }
 }
 
+/// `--predictor`'s choices, read from the registries (the baselines, then the architectures),
+/// each listed with its line in `--help`.
+pub fn predictor_names() -> impl clap::builder::TypedValueParser<Value = infer_experiment::PredictorName> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    let names =
+        infer_experiment::PredictorName::all().into_iter().map(|p| PossibleValue::new(p.name()).help(p.about()));
+    PossibleValuesParser::new(names)
+        .map(|name: String| infer_experiment::PredictorName::named(&name).expect("a name the parser offered"))
+}
+
+/// A `--flag NAME` over a registry ([`infer_sim::Named`]): its names, each with its line in
+/// `--help`, are the choices.
+pub fn named<T: infer_sim::Named + std::fmt::Debug>() -> impl clap::builder::TypedValueParser<Value = T> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(T::ALL.iter().map(|v| PossibleValue::new(v.name()).help(v.about())))
+        .map(|name: String| T::named(&name).expect("a name the parser offered"))
+}
+
 /// Runs a parsed command; returns the exit code.
 pub fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
@@ -247,7 +267,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Benchmark(a) => benchmark::run(a),
         Command::Ensemble(a) => ensemble::run(a),
         Command::Generate(a) => generate::run(a),
-        Command::GenerateShard(a) => generate::run_shard(a),
+        Command::Worker(a) => worker::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Track(a) => track::run(a),
         Command::Report(a) => report::run(a),

@@ -28,16 +28,41 @@ pub struct SweepArgs {
 
 pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
     let sweep = Sweep::load(&args.sweep)?;
+    let outcome = score(&sweep, &args.out, &args.exec.executor()?, args.recompute, "")
+        .with_context(|| args.sweep.display().to_string())?;
+    print!("{}", outcome.markdown);
+    let (rows, cells) = (outcome.results.cells.len(), outcome.cells);
+    // Seeds of one model are cells of their own, averaged into one row.
+    let rows = if rows == cells { String::new() } else { format!("{rows} rows from ") };
+    println!(
+        "\n{rows}{cells} cells ({} computed, {} cached); results: {}",
+        outcome.computed,
+        cells - outcome.computed,
+        args.out.join("results.json").display()
+    );
+    Ok(0)
+}
+
+/// Runs `sweep` into `out` through `executor` (every cell again with `recompute`) with a
+/// progress bar over its cells, indented by `indent`.
+pub fn score(
+    sweep: &Sweep,
+    out: &std::path::Path,
+    executor: &infer_exec::Executor,
+    recompute: bool,
+    indent: &str,
+) -> anyhow::Result<infer_experiment::SweepOutcome> {
     let worker = std::env::current_exe().context("locating the infer executable")?;
-    let executor = args.exec.executor()?;
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("cells [{bar:30}] {pos}/{len} {msg} eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(&format!(
+            "{indent}cells [{{bar:30}}] {{pos}}/{{len}} {{msg}} eta {{eta}}"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     let outcome = sweep
-        .run(&args.out, &worker, &executor, args.recompute, &mut |event| match event {
+        .run(out, &worker, executor, recompute, &mut |event| match event {
             SweepEvent::Planned { cells, cached } => {
                 bar.set_length(cells as u64);
                 bar.inc(cached as u64);
@@ -52,18 +77,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
             SweepEvent::Retry(what) => bar.suspend(|| eprintln!("Ray: {what}")),
             SweepEvent::Scored(_) => bar.inc(1),
         })
-        .inspect_err(|_| bar.abandon())
-        .with_context(|| args.sweep.display().to_string())?;
+        .inspect_err(|_| bar.abandon())?;
     bar.finish_and_clear();
-    print!("{}", outcome.markdown);
-    let (rows, cells) = (outcome.results.cells.len(), outcome.cells);
-    // Seeds of one model are cells of their own, averaged into one row.
-    let rows = if rows == cells { String::new() } else { format!("{rows} rows from ") };
-    println!(
-        "\n{rows}{cells} cells ({} computed, {} cached); results: {}",
-        outcome.computed,
-        cells - outcome.computed,
-        args.out.join("results.json").display()
-    );
-    Ok(0)
+    Ok(outcome)
 }

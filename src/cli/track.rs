@@ -10,8 +10,9 @@ use infer_eval::tracking::AssociationConfig;
 use infer_experiment::ModelSpec;
 use infer_experiment::tracking::{Detections, FoldChoice, TrackingData};
 
-use super::eval::{EvalArgs, FilterArg, PredictorName, ProtocolArg, build_predictor, filter_of};
+use super::eval::{EvalArgs, FilterArg, ProtocolArg, build_predictor, filter_of};
 use super::{DataArgs, write_atomic};
+use infer_experiment::{Baseline, PredictorName};
 
 /// Where the detections come from.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,7 +44,7 @@ pub struct TrackArgs {
     #[arg(long, value_name = "BASELINE|CHECKPOINT", conflicts_with_all = ["predictor", "checkpoint"])]
     model: Option<String>,
     /// The predictor to associate with (the long form of --model).
-    #[arg(long, value_enum, default_value_t = PredictorName::Cv)]
+    #[arg(long, default_value = "cv", value_parser = super::predictor_names())]
     predictor: PredictorName,
     /// Checkpoint folder for a network predictor.
     #[arg(long, value_name = "DIR")]
@@ -113,8 +114,9 @@ pub fn run(mut args: TrackArgs) -> anyhow::Result<i32> {
         ..Default::default()
     };
     // Constant velocity always runs beside the model.
-    let mut names = vec![PredictorName::Cv];
-    if args.predictor != PredictorName::Cv {
+    let cv = PredictorName::Baseline(Baseline::Cv);
+    let mut names = vec![cv];
+    if args.predictor != cv {
         names.push(args.predictor);
     }
     let predictors = names

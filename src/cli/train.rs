@@ -8,8 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_experiment::lock::FolderLock;
 use infer_experiment::training::{
-    ModelFlag, Recipe as LibRecipe, RecipeDefaults, Split, fine_tune_model, loss_for, mix_training, split,
-    split_record, start_fresh,
+    ModelFlag, Recipe, Split, fine_tune_model, loss_for, mix_training, split, split_record, start_fresh,
 };
 use infer_model::checkpoint;
 use infer_model::config::ChannelSet;
@@ -23,103 +22,6 @@ use infer_sim::Channel;
 use super::DataArgs;
 use super::device::DeviceArg;
 use super::eval::{FilterArg, ProtocolArg, SplitArg, filter_of, split_of};
-
-/// The networks `infer train` builds.
-#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ArchArg {
-    /// INFER: one ConvLSTM, 1x1 convolution skips.
-    Infer,
-    /// INFER-Skip: ConvLSTMs on the skips too (the paper's best).
-    InferSkip,
-    /// Encoder-decoder without LSTM.
-    EncoderDecoder,
-}
-
-impl From<ArchArg> for infer_model::Architecture {
-    fn from(a: ArchArg) -> Self {
-        match a {
-            ArchArg::Infer => Self::Infer,
-            ArchArg::InferSkip => Self::InferSkip,
-            ArchArg::EncoderDecoder => Self::EncoderDecoder,
-        }
-    }
-}
-
-/// A named set of defaults: every option below that says "recipe" takes its value from it
-/// unless given.
-#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Recipe {
-    /// The default (`models/infer-skip-mean-position-w0-ensemble7-kitti-128`): seven
-    /// networks (seeds --seed to --seed + 6, each in OUT/seed-S) averaged, each with its
-    /// mirror image, blended with constant velocity by weights fitted on their validation fold
-    /// (`--blend cv`), OUT their ensemble; each network is INFER-Skip reading
-    /// the constant-velocity and constant-turn-rate positions and the observed track as three
-    /// extra channels drawn in each output's own view (no log-prior on the output), a decoder
-    /// that upsamples by nearest-neighbour doubling then a 3x3 convolution (aligned with the
-    /// input grid), the spatial softmax's expected position as the prediction, trained by its
-    /// distance to the truth plus 0.1 times the cross-entropy, a clean Gaussian at it fed back,
-    /// rollout from the first epoch, every run of at least 3 s of the training folds (windows
-    /// every 4 s), mirror augmentation; 128 x 128 cells of 1 m (Gaussians of 1 m), batch 4,
-    /// lr 1e-3, 2 epochs (24-39 minutes each on one core: two networks train at once on 2
-    /// cores, the seven in four rounds of about an hour, estimated from those epochs), every
-    /// observed step trained. `--seeds 1`: one
-    /// network (`models/infer-skip-mean-position-w0-kitti-128`).
-    MeanPosition,
-    /// One network of mean-position at 64 x 64 cells of 2 m (Gaussians of 2 m), 3 epochs of
-    /// about 10 minutes
-    /// (`models/infer-skip-mean-position-kitti-64`, the network CI gates and the demo shows,
-    /// was trained with `--warmup-steps 15`).
-    #[value(name = "mean-position-64")]
-    MeanPosition64,
-    /// INFER-Skip reading the constant-velocity and constant-turn-rate
-    /// positions and the observed track as three extra channels (drawn in each output's own
-    /// view), the constant-velocity log-prior added to its output (zero-initialised
-    /// classifier: untrained, it is constant velocity), spatial-softmax logits trained by
-    /// cross-entropy and decoded below the cell size, a clean Gaussian at the decoded peak fed
-    /// back, rollout from the first epoch (no one-step curriculum: teacher forcing taught it to
-    /// trust the target channel over the prior), the scored training tracks (one window each),
-    /// mirror augmentation; batch 4, lr 3e-4, 3 epochs, the first 15 observed steps warm-up
-    /// only (`models/infer-skip-cv-prior-kitti-64`; it ties constant velocity).
-    CvPrior,
-    /// The paper's network and inputs trained the way that works here
-    /// (`models/infer-skip-paper-network-kitti-64`): INFER-Skip with the official transposed
-    /// decoder reading only the paper's five channels (no prior channels), trained as
-    /// mean-position (the spatial softmax's expected position by its distance to the truth
-    /// plus 0.1 times the cross-entropy, a clean Gaussian fed back, Adam epsilon 1e-8), every
-    /// run of at least 3 s, mirror augmentation; batch 4, lr 1e-3, 9 epochs.
-    PaperNetwork,
-    /// The official INFER-Skip training, as its saved args show it (at 64 x 64 x 2 m on CPU):
-    /// the paper's five channels, MSE on likelihood maps with labels scaled by H x W, the
-    /// official init, the min-max normalised output fed back, Adam epsilon 1e-8, lr 1e-4,
-    /// batch 1, 60 epochs of which 10 one-step, every run of at least 3 s (windows every 4 s),
-    /// no safety loss, no augmentation.
-    Paper,
-}
-
-impl Recipe {
-    /// Its name on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Recipe::MeanPosition => "mean-position",
-            Recipe::MeanPosition64 => "mean-position-64",
-            Recipe::PaperNetwork => "paper-network",
-            Recipe::CvPrior => "cv-prior",
-            Recipe::Paper => "paper",
-        }
-    }
-
-    /// Its settings.
-    pub fn defaults(self) -> RecipeDefaults {
-        match self {
-            Recipe::MeanPosition => LibRecipe::MeanPosition,
-            Recipe::MeanPosition64 => LibRecipe::MeanPosition64,
-            Recipe::PaperNetwork => LibRecipe::PaperNetwork,
-            Recipe::CvPrior => LibRecipe::CvPrior,
-            Recipe::Paper => LibRecipe::Paper,
-        }
-        .defaults()
-    }
-}
 
 impl From<UpsamplingArg> for Upsampling {
     fn from(u: UpsamplingArg) -> Self {
@@ -218,11 +120,11 @@ pub struct TrainArgs {
     #[arg(long, value_name = "WEIGHT", default_value_t = 1.0)]
     data_weight: f64,
     /// The set of defaults for the options marked "recipe".
-    #[arg(long, value_enum, default_value_t = Recipe::MeanPosition)]
+    #[arg(long, default_value = "mean-position", value_parser = super::named::<Recipe>())]
     recipe: Recipe,
     /// Network [default: infer-skip].
-    #[arg(long, value_enum)]
-    architecture: Option<ArchArg>,
+    #[arg(long, value_parser = super::named::<infer_model::Architecture>())]
+    architecture: Option<infer_model::Architecture>,
     /// Recipe: input grid cells per side (multiple of 8). 256 is the paper's (x 0.5 m);
     /// mean-position uses 128 x 1 m, the others 64 x 2 m: the same 128 m x 128 m view.
     #[arg(long)]
@@ -417,11 +319,7 @@ pub fn fold_run(
     label: &str,
     quiet: bool,
 ) -> anyhow::Result<()> {
-    use clap::{Args, FromArgMatches};
-    let out = run.dir.display().to_string();
-    let matches =
-        TrainArgs::augment_args(clap::Command::new("train")).try_get_matches_from(["train", "--out", &out])?;
-    let defaults = TrainArgs::from_arg_matches(&matches)?;
+    let defaults = TrainArgs::defaults(&run.dir)?;
     let split = match run.split {
         infer_eval::SplitKind::Trajectories => SplitArg::Trajectories,
         infer_eval::SplitKind::Sequences => SplitArg::Sequences,
@@ -440,6 +338,46 @@ pub fn fold_run(
         ..defaults
     };
     run_one(args).map(|_| ())
+}
+
+impl TrainArgs {
+    /// `infer train --out OUT` with every other option at its default.
+    fn defaults(out: &std::path::Path) -> anyhow::Result<Self> {
+        use clap::{Args, FromArgMatches};
+        let command = TrainArgs::augment_args(clap::Command::new("train"));
+        let out = std::ffi::OsString::from(out);
+        let matches = command.try_get_matches_from([std::ffi::OsString::from("train"), "--out".into(), out])?;
+        Ok(TrainArgs::from_arg_matches(&matches)?)
+    }
+}
+
+/// The demo's fine-tune: `init` (a committed checkpoint) trained one short epoch on `data` (a
+/// synthetic set, one window per run) into `out`, afresh, on the checkpoint's own grid, with
+/// folds 3 (validation fold 1, fold 0 held out). Returns the best checkpoint's folder.
+pub fn demo_fine_tune(init: &std::path::Path, data: DataArgs, out: &std::path::Path) -> anyhow::Result<PathBuf> {
+    let cfg = checkpoint::load_config(init)
+        .with_context(|| format!("reading the committed checkpoint {}", init.display()))?;
+    let m = &cfg.model;
+    let args = TrainArgs {
+        init: Some(init.to_path_buf()),
+        data,
+        force: true,
+        epochs: Some(1),
+        curriculum_epochs: Some(0),
+        grid_size: Some(m.grid_size),
+        resolution: Some(m.resolution),
+        target_sigma: Some(m.target_sigma),
+        batch_size: Some(4),
+        lr: Some(1e-4),
+        filter: FilterArg::Loose,
+        window_stride_s: Some(0.0),
+        folds: 3,
+        val_fold: 1,
+        test_fold: 0,
+        ..TrainArgs::defaults(out)?
+    };
+    run(args)?;
+    Ok(checkpoint::best(out))
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
@@ -735,7 +673,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
             .with_turn_channel(Some(args.turn_channel.unwrap_or(recipe.turn_channel)))
     });
     let extra = prior.as_ref().map_or(0, PriorConfig::extra_channels);
-    let net = InferNetConfig::new(args.architecture.unwrap_or(ArchArg::InferSkip).into())
+    let net = InferNetConfig::new(args.architecture.unwrap_or(infer_model::Architecture::InferSkip))
         .with_in_channels(channels.len() + extra)
         .with_zero_classifier(Some(args.zero_classifier.unwrap_or(recipe.zero_classifier)))
         .with_upsampling(Some(args.upsampling.map_or(recipe.upsampling, Into::into)));

@@ -7,10 +7,10 @@ use anyhow::Context;
 use plotters::prelude::*;
 
 /// DejaVu Sans (assets/, with its licence), so plots look the same on every machine.
-const EMBEDDED_FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+const EMBEDDED_FONT: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
 
 /// Makes `font` (or the embedded DejaVu Sans) the plots' "sans-serif".
-pub(super) fn register_font(font: Option<&Path>) -> anyhow::Result<()> {
+pub fn register_font(font: Option<&Path>) -> anyhow::Result<()> {
     let bytes: &'static [u8] = match font {
         None => EMBEDDED_FONT,
         Some(f) => {
@@ -23,10 +23,12 @@ pub(super) fn register_font(font: Option<&Path>) -> anyhow::Result<()> {
         .map_err(|_| anyhow::anyhow!("{name}: not a TrueType font"))
 }
 
-pub(super) const W: u32 = 760;
-pub(super) const H: u32 = 440;
+/// A plot's default width in pixels.
+pub const W: u32 = 760;
+/// A plot's default height in pixels.
+pub const H: u32 = 440;
 /// Tableau's ten; series past the tenth repeat a colour with a dashed line (and legend sample).
-pub(super) const PALETTE: [RGBColor; 10] = [
+pub const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -41,7 +43,7 @@ pub(super) const PALETTE: [RGBColor; 10] = [
 
 /// Series `i` as a line with a legend entry: solid in its palette colour, dashed (legend sample
 /// too) once the palette has been used up.
-pub(super) fn add_line<'a, 'b: 'a>(
+pub fn add_line<'a, 'b: 'a>(
     chart: &mut Chart<'a, 'b>,
     i: usize,
     name: String,
@@ -68,7 +70,7 @@ pub(super) fn add_line<'a, 'b: 'a>(
 }
 
 /// Renders into an RGB buffer with plotters and writes it as PNG.
-pub(super) fn save(
+pub fn save(
     path: &Path,
     draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
@@ -76,7 +78,7 @@ pub(super) fn save(
 }
 
 /// [`save`] at another size, pixels.
-pub(super) fn save_sized(
+pub fn save_sized(
     path: &Path,
     (w, h): (u32, u32),
     draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> anyhow::Result<()>,
@@ -92,18 +94,20 @@ pub(super) fn save_sized(
     infer_sim::render::save_png(&img, path).with_context(|| format!("writing {}", path.display()))
 }
 
-pub(super) type Chart<'a, 'b> = ChartContext<
+/// A chart with metre-valued axes on a bitmap.
+pub type Chart<'a, 'b> = ChartContext<
     'a,
     BitMapBackend<'b>,
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
 >;
 
-pub(super) fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+/// A plotting error as an `anyhow` error.
+pub fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow::anyhow!("{e}")
 }
 
 /// A titled x/y chart with a mesh and axis descriptions.
-pub(super) fn xy_chart<'a, 'b>(
+pub fn xy_chart<'a, 'b>(
     root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
     title: &str,
     x: std::ops::Range<f64>,
@@ -122,7 +126,8 @@ pub(super) fn xy_chart<'a, 'b>(
     Ok(chart)
 }
 
-pub(super) fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, position: SeriesLabelPosition) -> anyhow::Result<()> {
+/// The legend, boxed, at `position`.
+pub fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, position: SeriesLabelPosition) -> anyhow::Result<()> {
     chart
         .configure_series_labels()
         .position(position)
