@@ -180,6 +180,10 @@ fn the_demo_writes_summary_renders_synthetic_sets_and_every_baseline_table() {
     // the paper protocol leads, with every baseline in it.
     let at = |needle: &str| page.find(needle).unwrap_or_else(|| panic!("no {needle} in the report"));
     assert!(at("<section id=\"benchmark\">") < at("<table id=\"standings\""), "the benchmark is not first");
+    // Its answer first: the best learned model against its strongest baseline, with the interval
+    // and the tracks it rests on, above every table.
+    assert!(at("<p id=\"headline\"><strong>The answer:</strong>") < at("<table"), "no answer on the first screen");
+    assert!(page[at("<p id=\"headline\">")..].split("</p>").next().unwrap().contains(" tracks of "), "no track set");
     assert!(at("<h3>sequences split, paper protocol</h3>") < at("<h3>trajectories split, paper protocol</h3>"));
     let bench = page.split("<table id=\"benchmark-0\"").nth(1).unwrap().split("</table>").next().unwrap();
     for m in ["cv", "ctrv", "kalman", "stationary", "markov", "ridge"] {

@@ -1002,4 +1002,35 @@ mod tests {
         assert_eq!(row(e(0.1, 0.3), Some(e(0.05, 0.5))).verdict(), "worse");
         assert_eq!(row(e(0.1, 0.3), None).few(), ", 3 sequences only");
     }
+
+    #[test]
+    fn the_headline_is_the_best_learned_model_against_its_strongest_baseline_and_opens_the_page() {
+        // The committed results: the sequence split under `paper`, at the longest horizon.
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../experiments/results/benchmark.json");
+        let r: BenchmarkResults = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let h = r.headline().expect("the committed benchmark has networks");
+        assert_eq!((h.split, h.protocol), (SplitKind::Sequences, Protocol::Paper));
+        assert_eq!(h.row.horizon_s, *r.config.horizons_s.last().unwrap());
+        let section =
+            &r.sections.iter().find(|s| s.split == SplitKind::Sequences && s.protocol == Protocol::Paper).unwrap();
+        let learned = |name: &str| {
+            section.models.iter().any(|m| m.name == name && !matches!(m.kind, ModelKind::Baseline | ModelKind::Fitted))
+        };
+        assert!(learned(&h.model) && h.against != "frozen", "{h:?}");
+        // No learned model trails its own strongest baseline by less than the headline's.
+        let last = r.config.horizons_s.len() - 1;
+        for d in section.differences.iter().filter(|d| learned(&d.model) && d.against != "frozen") {
+            let strongest = section
+                .differences
+                .iter()
+                .filter(|e| e.model == d.model && e.against != "frozen")
+                .map(|e| e.rows[last].difference.mean)
+                .fold(f64::NEG_INFINITY, f64::max);
+            assert!(strongest >= h.row.difference.mean, "{} beats the headline", d.model);
+        }
+        let html = r.to_html();
+        let answer = html.find("<p id=\"headline\">").expect("no headline on the page");
+        assert!(answer < html.find("<table").unwrap(), "the answer comes before the first table");
+        assert!(html.contains(&h.sentence()) && h.sentence().contains("99 tracks of 23 sequences"), "{}", h.sentence());
+    }
 }

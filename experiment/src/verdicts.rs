@@ -130,16 +130,16 @@ impl Verdict {
         }
         let d = self.difference.0;
         match (self.question, self.worse()) {
-            (Question::Handedness, None) => "holds (no clear difference)".to_string(),
+            (Question::Handedness, None) => "holds (no difference shown)".to_string(),
             (Question::Handedness, Some(true)) => format!("fails: {} is worse", self.compared),
             (Question::Handedness, Some(false)) => format!("holds: {} is better", self.compared),
-            (Question::FrameRate, None) => "no clear difference".to_string(),
+            (Question::FrameRate, None) => "no difference shown".to_string(),
             (Question::FrameRate, Some(true)) => format!("worse at {}", self.compared),
             (Question::FrameRate, Some(false)) => format!("better at {}", self.compared),
             (Question::Channel, None) => "the channel's worth is not distinguishable from zero".to_string(),
             (Question::Channel, Some(true)) => format!("the channel is worth {d:.2} m"),
             (Question::Channel, Some(false)) => format!("removing it helps by {:.2} m", -d),
-            (Question::Models, None) => "no clear difference".to_string(),
+            (Question::Models, None) => "no difference shown".to_string(),
             (Question::Models, Some(true)) => format!("worse by {d:.2} m"),
             (Question::Models, Some(false)) => format!("better by {:.2} m", -d),
         }
@@ -324,7 +324,7 @@ impl Standing {
             Some(v) if v.worse() == Some(false) => {
                 format!("best, ahead of {} by {:.2} m", v.reference, -v.difference.0)
             }
-            Some(v) => format!("level with {} (no clear difference)", v.reference),
+            Some(v) => format!("no difference shown from {}", v.reference),
         }
     }
 
@@ -558,7 +558,7 @@ mod tests {
         assert!((v[0].difference.0 - 0.2).abs() < 1e-9 && v[0].difference.1 > 0.0, "{:?}", v[0]);
         assert_eq!(v[0].worse(), Some(true));
         assert!(v[0].line().contains("rht to lht transfer on kitti") && v[0].line().contains("fails: lht is worse"));
-        // Half the vehicles better, half worse by the same amount: no clear difference.
+        // Half the vehicles better, half worse by the same amount: no difference shown.
         let mixed = |i: u32| base(i) + if i.is_multiple_of(2) { 0.3 } else { -0.3 };
         let v = verdicts(
             &results(vec![cell("rht", "10hz", "all", 3.0, base), cell("lht", "10hz", "all", 3.0, mixed)]),
@@ -566,7 +566,7 @@ mod tests {
             0,
         );
         assert_eq!(v[0].worse(), None);
-        assert!(v[0].line().contains("holds (no clear difference)"), "{}", v[0].line());
+        assert!(v[0].line().contains("holds (no difference shown)"), "{}", v[0].line());
     }
 
     #[test]
@@ -673,7 +673,7 @@ mod tests {
         ]);
         let s = standings(&r, 300, 0);
         assert_eq!(s[0].best(), "net");
-        assert!(s[0].answer().starts_with("level with cv"), "{}", s[0].answer());
+        assert!(s[0].answer().starts_with("no difference shown from cv"), "{}", s[0].answer());
         // Each setting has its own standing: the mirrored cells rank apart.
         let mut mirrored = named("cv", |i| 2.0 + 0.1 * i as f64);
         mirrored.cell.handedness = "lht".into();

@@ -31,7 +31,7 @@ pub struct DemoArgs {
     /// Skip the synthetic part (no SUMO needed).
     #[arg(long)]
     no_synthetic: bool,
-    /// Also the long parts (about 10 more minutes on 2 cores): the committed networks
+    /// Also the long parts (5-10 more minutes on 2 cores): the committed networks
     /// (--learned) in the sweep and its report, and a one-epoch fine-tune of --checkpoint on
     /// the right-hand synthetic set, scored on KITTI and gated.
     #[arg(long)]
@@ -70,7 +70,7 @@ struct Steps {
 impl Steps {
     /// Prints the plan.
     fn plan(titles: Vec<String>, full: bool) -> Self {
-        let estimate = if full { "about 12 minutes" } else { "about 3 minutes" };
+        let estimate = if full { "about 10 minutes" } else { "about a minute" };
         println!("infer demo: {} steps, {estimate} on a 2-core machine after the build", titles.len());
         for (i, t) in titles.iter().enumerate() {
             println!("  {}. {t}", i + 1);
@@ -95,7 +95,8 @@ impl Steps {
 }
 
 fn fmt_secs(s: f64) -> String {
-    if s < 60.0 { format!("{s:.1} s") } else { format!("{} min {:02.0} s", (s / 60.0).floor(), s % 60.0) }
+    let whole = s.round() as u64;
+    if s < 60.0 { format!("{s:.1} s") } else { format!("{} min {:02} s", whole / 60, whole % 60) }
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
@@ -161,7 +162,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
             all.push('\n');
             reports.push(report);
         }
-        println!("  {} protocol: {}", protocol.name(), reports[0].future_information);
+        println!("  {}", reports[0].future_information);
         print!("{}", ade_table(&reports));
         if protocol == Protocol::Paper {
             paper_reports = reports;
@@ -459,4 +460,16 @@ fn finetune(args: &DemoArgs) -> anyhow::Result<String> {
         h.n_tracks,
         if check.passed() { "passes" } else { "fails" }
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_times_read_as_seconds_then_minutes() {
+        assert_eq!(fmt_secs(51.14), "51.1 s");
+        assert_eq!(fmt_secs(119.6), "2 min 00 s");
+        assert_eq!(fmt_secs(754.2), "12 min 34 s");
+    }
 }

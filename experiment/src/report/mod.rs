@@ -66,25 +66,31 @@ pub fn write(results: &[PathBuf], out: &Path, benchmark: Option<&Path>, font: Op
 fn plots(results: &SweepResults, prefix: &str, out: &Path, detail: bool) -> anyhow::Result<Vec<(String, String)>> {
     let mut sections = Vec::new();
     let mut test_sets: Vec<&str> = Vec::new();
+    // One colour per model on every plot of the sweep: its place in the sweep's model order.
+    let mut models: Vec<&str> = Vec::new();
     for c in &results.cells {
         if !test_sets.contains(&c.cell.test_set.as_str()) {
             test_sets.push(&c.cell.test_set);
         }
+        if !models.contains(&c.cell.model.as_str()) {
+            models.push(&c.cell.model);
+        }
     }
+    let colour = ModelColours(models);
     for (i, t) in test_sets.iter().enumerate() {
         // The sweep's own plots take the cells with all channels (the per-step curve reads one
         // setting); an experiment's ADE plot has a panel per channel set it blanked too.
         let cells: Vec<&CellResult> =
             results.cells.iter().filter(|c| c.cell.test_set == *t && (!detail || c.cell.channels == "all")).collect();
         let file = format!("{prefix}ade_{i}.png");
-        ade_plot(&cells, &format!("ADE vs horizon on {t}"), &out.join(&file))?;
+        ade_plot(&cells, &colour, &format!("ADE vs horizon on {t}"), &out.join(&file))?;
         sections.push((format!("ADE versus horizon: {t}"), file));
         if detail {
             let file = format!("{prefix}per_step_{i}.png");
-            let setting = step_curve_plot(&cells, t, &out.join(&file))?;
+            let setting = step_curve_plot(&cells, &colour, t, &out.join(&file))?;
             sections.push((format!("Per-step error: {t} ({setting})"), file));
             let file = format!("{prefix}errors_{i}.png");
-            histogram_plot(&cells, &format!("Per-step error on {t} (all horizons)"), &out.join(&file))?;
+            histogram_plot(&cells, &colour, &format!("Per-step error on {t} (all horizons)"), &out.join(&file))?;
             sections.push((format!("Per-step error histogram: {t}"), file));
         }
     }
@@ -92,6 +98,16 @@ fn plots(results: &SweepResults, prefix: &str, out: &Path, detail: bool) -> anyh
     matrix_plot(results, &out.join(&file))?;
     sections.push(("Transfer matrix".into(), file));
     Ok(sections)
+}
+
+/// The models of a sweep in order: a model's index is its colour on every plot.
+struct ModelColours<'a>(Vec<&'a str>);
+
+impl ModelColours<'_> {
+    /// The palette index of `model`.
+    fn of(&self, model: &str) -> usize {
+        self.0.iter().position(|m| *m == model).unwrap_or(self.0.len())
+    }
 }
 
 /// Series label of a cell within one test set.
@@ -117,7 +133,7 @@ fn facet(c: &CellResult) -> String {
 
 /// ADE versus horizon, one panel per setting (handedness, rate, channels, inputs), one colour
 /// per model across all panels (dashed after the palette's ten), with the 95% intervals.
-fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<()> {
+fn ade_plot(cells: &[&CellResult], colour: &ModelColours, title: &str, path: &Path) -> anyhow::Result<()> {
     let mut facets: Vec<String> = Vec::new();
     let mut models: Vec<&str> = Vec::new();
     for c in cells {
@@ -148,7 +164,7 @@ fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<(
                 let dx = (m as f64 - models.len() as f64 / 2.0) * 0.03;
                 let pts: Vec<(f64, f64)> =
                     c.horizons.iter().filter(|h| h.n > 0).map(|h| (h.horizon_s + dx, h.ade)).collect();
-                let color = add_line(&mut chart, m, c.cell.model.clone(), pts)?;
+                let color = add_line(&mut chart, colour.of(&c.cell.model), c.cell.model.clone(), pts)?;
                 chart
                     .draw_series(
                         c.horizons.iter().filter(|h| h.n > 0).map(|h| {
@@ -166,7 +182,12 @@ fn ade_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<(
 /// Mean top-1 error at every future step of each model, in the first setting the sweep scored
 /// the test set under (so cv and frozen, where the sweep has them, are on the same tracks);
 /// returns that setting.
-fn step_curve_plot(cells: &[&CellResult], test_set: &str, path: &Path) -> anyhow::Result<String> {
+fn step_curve_plot(
+    cells: &[&CellResult],
+    colour: &ModelColours,
+    test_set: &str,
+    path: &Path,
+) -> anyhow::Result<String> {
     let Some(first) = cells.first() else { bail!("no cells of {test_set} with all channels") };
     let setting = facet(first);
     let shown: Vec<&&CellResult> = cells.iter().filter(|c| facet(c) == setting).collect();
@@ -179,17 +200,23 @@ fn step_curve_plot(cells: &[&CellResult], test_set: &str, path: &Path) -> anyhow
     let title = format!("Mean top-1 error per future step on {test_set} ({setting})");
     save(path, |root| {
         let mut chart = xy_chart(root, &title, 0.0..xmax, 0.0..ymax, "time ahead (s)", "mean top-1 error (m)")?;
-        for (i, c) in shown.iter().enumerate() {
+        for c in &shown {
             let fps = c.step_curve.frame_rate;
             let pts = c.step_curve.mean_error_m.iter().enumerate().map(|(k, v)| ((k + 1) as f64 / fps, *v)).collect();
-            add_line(&mut chart, i, c.cell.model.clone(), pts)?;
+            add_line(&mut chart, colour.of(&c.cell.model), c.cell.model.clone(), pts)?;
         }
         draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)
     })?;
     Ok(setting)
 }
 
-fn histogram_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Result<()> {
+fn histogram_plot(cells: &[&CellResult], colour: &ModelColours, title: &str, path: &Path) -> anyhow::Result<()> {
+    // One series per model: the first setting the sweep scored (as the per-step curve), so the
+    // legend has a line per model in the model's colour.
+    let Some(first) = cells.first() else { bail!("no cells for the histogram") };
+    let setting = facet(first);
+    let cells: Vec<&CellResult> = cells.iter().copied().filter(|c| facet(c) == setting).collect();
+    let title = &format!("{title}, {setting}");
     let bins = cells.iter().map(|c| c.step_errors.1.len()).max().unwrap_or(0);
     if bins == 0 {
         bail!("the results hold no per-step errors (rerun the sweep with this version: `infer sweep --recompute`)");
@@ -206,10 +233,10 @@ fn histogram_plot(cells: &[&CellResult], title: &str, path: &Path) -> anyhow::Re
     save(path, |root| {
         let x_desc = format!("top-1 error per future step (m; last bin: >= {:.0} m)", bin * (bins - 1) as f64);
         let mut chart = xy_chart(root, title, 0.0..bin * bins as f64, 0.0..ymax, &x_desc, "share of steps")?;
-        for (i, (c, s)) in cells.iter().zip(&shares).enumerate() {
+        for (c, s) in cells.iter().zip(&shares) {
             // A step outline per series, so several models stay readable on one plot.
             let pts = s.iter().enumerate().flat_map(|(k, v)| [(k as f64 * bin, *v), ((k + 1) as f64 * bin, *v)]);
-            add_line(&mut chart, i, label(c), pts.collect())?;
+            add_line(&mut chart, colour.of(&c.cell.model), label(c), pts.collect())?;
         }
         draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
     })
@@ -440,12 +467,16 @@ fn page(
     experiments: &[(&SweepResults, Vec<(String, String)>)],
 ) -> String {
     let mut html = format!(
-        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer sweep {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntable.cells td:nth-child(-n+{2}), table.cells th:nth-child(-n+{2}) {{ text-align: left; }}\ntable.text td, table.text th {{ text-align: left; }}\ntd.name {{ text-align: left; }}\ntable.benchmark-differences {{ margin: 0.6em 0 1.2em; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">Sweep {0}</h1>\n<p>Protocol {1}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
+        "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>infer report: {0}</title>\n<style>\nbody {{ font-family: sans-serif; margin: 2em; max-width: 1100px; }}\ntable {{ border-collapse: collapse; font-size: 13px; }}\ntd, th {{ border: 1px solid #ccc; padding: 3px 6px; text-align: right; }}\ntable.cells td:nth-child(-n+{1}), table.cells th:nth-child(-n+{1}) {{ text-align: left; }}\ntable.text td, table.text th {{ text-align: left; }}\ntd.name {{ text-align: left; }}\ntable.benchmark-differences {{ margin: 0.6em 0 1.2em; }}\nimg {{ max-width: 100%; border: 1px solid #ddd; }}\n</style>\n</head>\n<body>\n<h1 id=\"title\">infer report: {0}</h1>\n",
         escape(&r.name),
-        escape(&r.protocol),
         Cell::COLUMNS.len()
     );
     html += benchmark;
+    html += &format!(
+        "<h2 id=\"sweep\">This sweep: {}</h2>\n<p>Protocol {}. Top-1 ADE in metres with 95% bootstrap intervals over tracks and the number of tracks (N) per horizon.</p>\n",
+        escape(&r.name),
+        escape(&r.protocol)
+    );
     if let Some(meta) = &r.meta {
         html += &format!("<p id=\"meta\">{}</p>\n", escape(&meta.line()));
     }
