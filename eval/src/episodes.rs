@@ -159,6 +159,24 @@ pub enum SplitKind {
     Sequences,
 }
 
+impl infer_sim::Named for SplitKind {
+    const ALL: &'static [Self] = &[SplitKind::Trajectories, SplitKind::Sequences];
+
+    fn name(self) -> &'static str {
+        match self {
+            SplitKind::Trajectories => "trajectories",
+            SplitKind::Sequences => "sequences",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            SplitKind::Trajectories => "trajectories dealt to folds (the paper's split)",
+            SplitKind::Sequences => "each sequence whole in one fold: held-out folds are unseen streets",
+        }
+    }
+}
+
 /// Assigns each episode to one of `folds` folds, reproducibly from `seed`.
 pub fn assign_folds(episodes: &[Episode], folds: usize, kind: SplitKind, seed: u64) -> Result<Vec<usize>> {
     if folds == 0 {

@@ -36,9 +36,26 @@ impl Protocol {
 
     /// Lower-case name.
     pub fn name(self) -> &'static str {
+        infer_sim::Named::name(self)
+    }
+}
+
+impl infer_sim::Named for Protocol {
+    const ALL: &'static [Self] = &[Protocol::Paper, Protocol::Strict];
+
+    fn name(self) -> &'static str {
         match self {
             Protocol::Paper => "paper",
             Protocol::Strict => "strict",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            Protocol::Paper => {
+                "future ego poses and static layers known; each step scored in its own ego view (the official code)"
+            }
+            Protocol::Strict => "nothing of the future known; every step scored in the last observed ego view",
         }
     }
 }

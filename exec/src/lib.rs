@@ -662,6 +662,29 @@ mod tests {
     }
 
     #[test]
+    fn a_tasks_input_is_its_whole_stdin_and_a_task_without_one_reads_nothing() {
+        // A request far larger than a pipe's buffer, so a blocking write would hang the loop.
+        let big = "x".repeat(200_000);
+        let tasks = vec![
+            sh("wc -c").with_input(big),
+            sh("cat").with_input("first line\nsecond line".into()),
+            sh("cat; echo end"),
+        ];
+        let mut lines = vec![Vec::new(); tasks.len()];
+        Executor::Local { jobs: 3 }
+            .run(&tasks, &mut |e| {
+                if let Event::Line(t, l) = e {
+                    lines[t].push(l.trim().to_string());
+                }
+                Ok(())
+            })
+            .unwrap();
+        assert_eq!(lines[0], ["200000"]);
+        assert_eq!(lines[1], ["first line", "second line"]);
+        assert_eq!(lines[2], ["end"], "no input: stdin is empty, not the parent's");
+    }
+
+    #[test]
     fn a_failed_local_task_stops_the_others_and_names_its_exit_and_message() {
         let dir = tempfile::tempdir().unwrap();
         let marker = dir.path().join("late");

@@ -11,8 +11,9 @@ use infer_experiment::evaluation::NetworkOptions;
 use infer_experiment::lock::FolderLock;
 
 use super::DataArgs;
-use super::eval::{FilterArg, SplitArg, filter_of, split_of};
+use super::eval::{FilterArg, filter_of};
 use super::train;
+use infer_eval::SplitKind;
 use infer_experiment::training::Recipe;
 
 /// Evaluate a training recipe the way a paper would (nested cross-validation).
@@ -58,8 +59,8 @@ pub struct BenchmarkArgs {
     #[arg(long, default_value_t = 0)]
     fold_seed: u64,
     /// Split kinds, each benchmarked on its own.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [SplitArg::Trajectories, SplitArg::Sequences])]
-    splits: Vec<SplitArg>,
+    #[arg(long, value_delimiter = ',', default_value = "trajectories,sequences", value_parser = super::named::<SplitKind>())]
+    splits: Vec<SplitKind>,
     /// The scored tracks.
     #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
     filter: FilterArg,
@@ -86,7 +87,7 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
         filter,
         train_filter,
         window_stride_s: (stride > 0.0).then_some(stride),
-        splits: args.splits.iter().map(|s| split_of(*s)).collect(),
+        splits: args.splits.clone(),
         protocols: vec![Protocol::Paper, Protocol::Strict],
         seeds: args.seeds,
         first_seed: args.seed,

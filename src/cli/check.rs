@@ -10,7 +10,8 @@ use infer_eval::transfer::Domain;
 use infer_eval::{TransferBounds, TransferCheck};
 
 use super::DataArgs;
-use super::eval::{EvalArgs, FilterArg, ProtocolArg, score};
+use super::eval::{EvalArgs, FilterArg, score};
+use infer_eval::Protocol;
 use infer_experiment::LoadedScenes;
 
 #[derive(Subcommand, Debug)]
@@ -56,8 +57,8 @@ pub struct TransferArgs {
     #[arg(long, value_name = "METRES", alias = "max-gap")]
     max_gap_m: Option<f64>,
     /// Future information (see `infer eval --help`).
-    #[arg(long, value_enum, default_value_t = ProtocolArg::Paper)]
-    protocol: ProtocolArg,
+    #[arg(long, default_value = "paper", value_parser = super::named::<Protocol>())]
+    protocol: Protocol,
     /// Which trajectories are scored.
     #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
     filter: FilterArg,
@@ -103,7 +104,7 @@ impl TransferArgs {
             test_domain: Domain::Traffic(Handedness::Left),
             max_ratio,
             max_gap_m,
-            protocol: ProtocolArg::Paper,
+            protocol: Protocol::Paper,
             filter: FilterArg::Paper,
             folds: 5,
             only_fold,

@@ -33,14 +33,14 @@ pub struct EvalArgs {
     /// `paper`: future ego poses and future static layers are given, each step is scored in
     /// its own ego frame, positions are quantised to 0.25 m cells (the official code).
     /// `strict`: nothing of the future; all steps in the last observed ego frame.
-    #[arg(long, value_enum, default_value_t = ProtocolArg::Paper)]
-    pub protocol: ProtocolArg,
+    #[arg(long, default_value = "paper", value_parser = super::named::<Protocol>())]
+    pub protocol: Protocol,
     /// Number of cross-validation folds (per-fold ADE and their mean are reported).
     #[arg(long, default_value_t = 5)]
     pub folds: usize,
     /// Fold by trajectories (the paper) or keep sequences whole.
-    #[arg(long, value_enum, default_value_t = SplitArg::Trajectories)]
-    pub split: SplitArg,
+    #[arg(long, default_value = "trajectories", value_parser = super::named::<SplitKind>())]
+    pub split: SplitKind,
     /// Which trajectories are scored: `paper` needs >= 6 s (2 s observed + 4 s future),
     /// `loose` >= 3 s (horizons a track does not reach are not scored for it).
     #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
@@ -159,22 +159,6 @@ impl DropLayer {
 }
 
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ProtocolArg {
-    /// Future ego poses and static layers known; per-frame scoring (official code).
-    Paper,
-    /// Nothing of the future known; scoring in the last observed ego frame.
-    Strict,
-}
-
-#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SplitArg {
-    /// Shuffle trajectories into folds.
-    Trajectories,
-    /// Keep each sequence in one fold.
-    Sequences,
-}
-
-#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FilterArg {
     /// >= 60 frames at 10 Hz.
     Paper,
@@ -264,13 +248,13 @@ impl EvalArgs {
 
     /// Which tracks are scored and how.
     pub fn scoring(&self) -> Scoring {
-        let mut suite = SuiteConfig::new(self.protocol.into());
+        let mut suite = SuiteConfig::new(self.protocol);
         suite.k = self.k;
         suite.bootstrap = self.bootstrap;
         suite.seed = self.bootstrap_seed;
         Scoring {
             filter: filter_of(self.filter),
-            split: split_of(self.split),
+            split: self.split,
             folds: self.folds,
             fold_seed: self.fold_seed,
             only_fold: self.only_fold,
@@ -314,22 +298,6 @@ pub fn filter_of(f: FilterArg) -> EpisodeFilter {
     match f {
         FilterArg::Paper => EpisodeFilter::PAPER,
         FilterArg::Loose => EpisodeFilter::LOOSE,
-    }
-}
-
-pub fn split_of(s: SplitArg) -> SplitKind {
-    match s {
-        SplitArg::Trajectories => SplitKind::Trajectories,
-        SplitArg::Sequences => SplitKind::Sequences,
-    }
-}
-
-impl From<ProtocolArg> for Protocol {
-    fn from(p: ProtocolArg) -> Self {
-        match p {
-            ProtocolArg::Paper => Protocol::Paper,
-            ProtocolArg::Strict => Protocol::Strict,
-        }
     }
 }
 

@@ -39,7 +39,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<i32> {
     let loaded = load_scenes(&args.eval)?;
     let (episodes, folds) = args.eval.scoring().episodes(&loaded)?;
     anyhow::ensure!(!episodes.is_empty(), "no episodes to export (check --only-fold and --filter)");
-    let protocol: infer_eval::Protocol = args.eval.protocol.into();
+    let protocol: infer_eval::Protocol = args.eval.protocol;
     let bytes = infer_model::export::export_episodes(&loaded.scenes, &episodes, &folds, &model, protocol, &args.out)
         .with_context(|| format!("exporting to {}", args.out.display()))?;
     println!(

@@ -10,8 +10,9 @@ use infer_eval::tracking::AssociationConfig;
 use infer_experiment::ModelSpec;
 use infer_experiment::tracking::{Detections, FoldChoice, TrackingData};
 
-use super::eval::{EvalArgs, FilterArg, ProtocolArg, build_predictor, filter_of};
+use super::eval::{EvalArgs, FilterArg, build_predictor, filter_of};
 use super::{DataArgs, write_atomic};
+use infer_eval::Protocol;
 use infer_experiment::{Baseline, PredictorName};
 
 /// Where the detections come from.
@@ -52,8 +53,8 @@ pub struct TrackArgs {
     /// Future information: `strict` (predictions from the last observed frame only) or `paper`.
     /// Unlike `infer eval` (whose default is the paper's protocol) this defaults to `strict`:
     /// a tracker runs online, so it cannot know the ego's future poses or future maps.
-    #[arg(long, value_enum, default_value_t = ProtocolArg::Strict)]
-    protocol: ProtocolArg,
+    #[arg(long, default_value = "strict", value_parser = super::named::<Protocol>())]
+    protocol: Protocol,
     /// Which trajectories are tracked.
     #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
     filter: FilterArg,
@@ -107,7 +108,7 @@ pub fn run(mut args: TrackArgs) -> anyhow::Result<i32> {
     let data =
         TrackingData::load(&args.data.source(), detections).with_context(|| format!("--data {}", args.data.data))?;
     let cfg = AssociationConfig {
-        protocol: args.protocol.into(),
+        protocol: args.protocol,
         horizon_s: args.horizon_s,
         gate_m: args.gate_m,
         truth_match_m: args.truth_match_m,

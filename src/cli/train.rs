@@ -21,7 +21,8 @@ use infer_sim::Channel;
 
 use super::DataArgs;
 use super::device::DeviceArg;
-use super::eval::{FilterArg, ProtocolArg, SplitArg, filter_of, split_of};
+use super::eval::{FilterArg, filter_of};
+use infer_eval::{Protocol, SplitKind};
 
 impl From<UpsamplingArg> for Upsampling {
     fn from(u: UpsamplingArg) -> Self {
@@ -180,8 +181,8 @@ pub struct TrainArgs {
     #[arg(long, value_enum, value_delimiter = ',', value_name = "CHANNEL,...")]
     drop: Vec<DropChannel>,
     /// Future-information protocol the inputs are built under.
-    #[arg(long, value_enum, default_value_t = ProtocolArg::Paper)]
-    protocol: ProtocolArg,
+    #[arg(long, default_value = "paper", value_parser = super::named::<Protocol>())]
+    protocol: Protocol,
     /// Recipe: epochs.
     #[arg(long)]
     epochs: Option<usize>,
@@ -258,8 +259,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     test_fold: usize,
     /// Fold split.
-    #[arg(long, value_enum, default_value_t = SplitArg::Trajectories)]
-    split: SplitArg,
+    #[arg(long, default_value = "trajectories", value_parser = super::named::<SplitKind>())]
+    split: SplitKind,
     /// The scored episodes that folds are assigned over and validation uses (the filter
     /// `infer eval` scores with, so its `--only-fold` is the held-out fold).
     #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
@@ -320,10 +321,7 @@ pub fn fold_run(
     quiet: bool,
 ) -> anyhow::Result<()> {
     let defaults = TrainArgs::defaults(&run.dir)?;
-    let split = match run.split {
-        infer_eval::SplitKind::Trajectories => SplitArg::Trajectories,
-        infer_eval::SplitKind::Sequences => SplitArg::Sequences,
-    };
+    let split = run.split;
     let args = TrainArgs {
         data: data.clone(),
         recipe,
@@ -743,7 +741,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
         .with_shift_m(args.shift_m)
         .with_channel_dropout(args.channel_dropout);
     Ok(TrainingConfig::new(model)
-        .with_protocol(args.protocol.into())
+        .with_protocol(args.protocol)
         .with_epochs(epochs)
         .with_curriculum_epochs(args.curriculum_epochs.unwrap_or(recipe.curriculum_epochs))
         .with_rollout_ramp_epochs(Some(args.rollout_ramp_epochs))
@@ -764,7 +762,7 @@ fn config(args: &TrainArgs, dataset: &str) -> anyhow::Result<TrainingConfig> {
             folds: args.folds,
             val_fold: Some(args.val_fold),
             test_fold: Some(args.test_fold),
-            split: split_of(args.split),
+            split: args.split,
             fold_seed: args.fold_seed,
             train_fraction: args.train_fraction,
             // The scored episodes themselves (one window per run) are recorded as no choice,
