@@ -141,8 +141,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
     println!("  {n} PNGs in {} (colour key: `infer data render --help`)", renders.display());
 
     steps.next();
-    let kitti = DataSource::Kitti { root: args.kitti.kitti_root.clone(), raw_drives: !args.kitti.no_raw_drives };
-    let loaded = TestData::new(kitti.clone()).load()?;
+    // The scenes read in step 1, not the folder a second time.
+    let loaded = infer_experiment::LoadedScenes { scenes: data.scenes, name: "kitti".into(), ..Default::default() };
     let mut all = String::from("# Baselines on the KITTI folder\n\n");
     let mut paper_reports = Vec::new();
     for protocol in [Protocol::Paper, Protocol::Strict] {
@@ -150,10 +150,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
         for &b in BASELINES {
             let mut scoring = Scoring::new(protocol);
             scoring.suite.bootstrap = args.bootstrap;
-            let request = EvalRequest::new(ModelSpec::Baseline(b), TestData::new(kitti.clone()), scoring);
-            let predictor = request.predictor(burn::tensor::Device::flex())?;
             let bar = super::eval::tracks_bar(tracks, b.name());
-            let (report, _) = request.scoring.score(&loaded, predictor.as_ref(), &|| bar.inc(1))?;
+            let (report, _) = scoring.score(&loaded, b.predictor().as_ref(), &|| bar.inc(1))?;
             bar.finish_and_clear();
             let stem = format!("{}_{}", report.predictor, report.protocol.name());
             write_atomic(&args.out.join(format!("{stem}.json")), &report.to_json())?;
