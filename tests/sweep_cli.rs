@@ -328,3 +328,53 @@ fn cached_cells_go_stale_when_the_kitti_folder_changes() {
     let o = run();
     assert!(stdout(&o).contains("(1 computed, 0 cached)"), "{}{}", stdout(&o), stderr(&o));
 }
+
+/// `--refresh` recomputes a committed results file's verdicts from the per-track results its
+/// cells keep: nothing is scored (the sweep's data is not even read), the cells stay byte for
+/// byte, the paired means are the same pairs' means, and the results name the build that
+/// answered. A results file of another sweep is refused.
+#[test]
+fn refresh_recomputes_the_verdicts_of_committed_results_without_scoring() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = env!("CARGO_MANIFEST_DIR");
+    let committed = format!("{root}/experiments/results/frame-rate.json");
+    let out = dir.path().join("o");
+    let o = infer(&[
+        "sweep",
+        &format!("{root}/sweeps/frame-rate.toml"),
+        "--refresh",
+        &committed,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stdout(&o).contains("none scored"), "{}", stdout(&o));
+    let old: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&committed).unwrap()).unwrap();
+    let new: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(old["cells"], new["cells"]);
+    assert!(new["meta"]["answered_by"].is_string(), "{}", new["meta"]);
+    let verdicts = new["verdicts"].as_array().unwrap();
+    assert_eq!(verdicts.len(), old["verdicts"].as_array().unwrap().len());
+    for (a, b) in old["verdicts"].as_array().unwrap().iter().zip(verdicts) {
+        assert_eq!(a["n_tracks"], b["n_tracks"]);
+        let (m, lo, hi) = (
+            b["difference"][0].as_f64().unwrap(),
+            b["difference"][1].as_f64().unwrap(),
+            b["difference"][2].as_f64().unwrap(),
+        );
+        assert!((m - a["difference"][0].as_f64().unwrap()).abs() < 1e-9, "{a} {b}");
+        assert!(lo <= m && m <= hi, "{b}");
+    }
+    assert!(std::fs::read_to_string(out.join("results.md")).unwrap().contains("verdicts by commit"));
+    let o = infer(&[
+        "sweep",
+        &format!("{root}/sweeps/zero-shot.toml"),
+        "--refresh",
+        &committed,
+        "--out",
+        dir.path().join("p").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("not of this sweep file"), "{}", stderr(&o));
+}

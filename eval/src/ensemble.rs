@@ -277,7 +277,7 @@ pub fn fit_blend(
         (1..=seconds)
             .map(|h| {
                 let per_track = errors.iter().zip(episodes).map(|(e, ep)| {
-                    let n = ((h as f64 * scenes[ep.scene].frame_rate).round() as usize).clamp(1, e.len());
+                    let n = infer_sim::frames_in(h as f64, scenes[ep.scene].frame_rate).clamp(1, e.len());
                     e[..n].iter().sum::<f64>() / n as f64
                 });
                 per_track.sum::<f64>() / episodes.len() as f64

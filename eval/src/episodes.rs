@@ -32,7 +32,30 @@ impl EpisodeFilter {
     pub const LOOSE: EpisodeFilter = EpisodeFilter { observed_s: 2.0, future_s: 4.0, min_total_s: 3.0 };
 
     fn frames(s: f64, fps: f64) -> usize {
-        (s * fps).round() as usize
+        infer_sim::frames_in(s, fps)
+    }
+}
+
+/// The two named filters (`paper`, `loose`); any other filter is named `custom`.
+impl infer_sim::Named for EpisodeFilter {
+    const ALL: &'static [Self] = &[EpisodeFilter::PAPER, EpisodeFilter::LOOSE];
+
+    fn name(self) -> &'static str {
+        if self == EpisodeFilter::PAPER {
+            "paper"
+        } else if self == EpisodeFilter::LOOSE {
+            "loose"
+        } else {
+            "custom"
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self.name() {
+            "paper" => "tracks of at least 6 s: 2 s observed + 4 s future (60 frames at 10 Hz)",
+            "loose" => "tracks of at least 3 s (horizons a track does not reach are not scored for it)",
+            _ => "a filter of its own",
+        }
     }
 }
 

@@ -96,7 +96,7 @@ pub fn paired_rows(
         let mut pairs = Vec::new();
         let mut sequences = Vec::new();
         for ((ea, eb), ep) in a.iter().zip(b).zip(episodes) {
-            let n = (h * scenes[ep.scene].frame_rate).round() as usize;
+            let n = infer_sim::frames_in(h, scenes[ep.scene].frame_rate);
             if let (Some(x), Some(y)) = (track_horizon(ea, n), track_horizon(eb, n)) {
                 pairs.push((x.ade, y.ade));
                 sequences.push(ep.sequence.as_str());

@@ -79,7 +79,7 @@ pub fn evaluate_observed(
         .zip(episodes)
         .map(|(e, ep)| {
             let fps = scenes[ep.scene].frame_rate;
-            cfg.horizons_s.iter().map(|h| track_horizon(e, (h * fps).round() as usize)).collect()
+            cfg.horizons_s.iter().map(|h| track_horizon(e, infer_sim::frames_in(*h, fps))).collect()
         })
         .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -122,7 +122,7 @@ pub fn evaluate_observed(
         .collect();
     let longest = cfg.horizons_s.iter().copied().fold(0.0, f64::max);
     let steps = errors.iter().zip(episodes).flat_map(|(e, ep)| {
-        let n = (longest * scenes[ep.scene].frame_rate).round() as usize;
+        let n = infer_sim::frames_in(longest, scenes[ep.scene].frame_rate);
         e.top1.iter().take(n).copied()
     });
     let fps = scenes[episodes[0].scene].frame_rate;

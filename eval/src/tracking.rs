@@ -73,7 +73,7 @@ fn associate_track(
     let query = Query::new(scene, ep, cfg.protocol);
     let pred = predictor.predict(&query)?;
     pred.validate(&query, &predictor.name())?;
-    let steps = ((cfg.horizon_s * scene.frame_rate).round() as usize).min(ep.future);
+    let steps = infer_sim::frames_in(cfg.horizon_s, scene.frame_rate).min(ep.future);
     let (mut scored, mut correct, mut lost, mut undetected) = (0, 0, 0, 0);
     for s in 0..steps {
         let frame = ep.future_frame(s);

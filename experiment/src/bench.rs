@@ -185,6 +185,121 @@ fn peer_figure(stdout: &str) -> anyhow::Result<f64> {
         .context("the PyTorch peer printed no ms_per_frame_sample= line")
 }
 
+/// Shapes and repetitions of the network benchmarks.
+#[derive(clap::Args, Debug, Clone)]
+pub struct NetBenchArgs {
+    /// `SIZExBATCH` shapes to measure (the peer's reference shapes by default).
+    #[arg(long, value_delimiter = ',', default_value = "256x1,128x4")]
+    pub shapes: Vec<String>,
+    /// Frames per truncated-BPTT window.
+    #[arg(long, default_value_t = 5)]
+    pub seq: usize,
+    /// Iterations per shape (the first is warm-up; the median of the rest is reported).
+    #[arg(long, default_value_t = 5)]
+    pub iters: usize,
+    /// Python interpreter with torch to run `../shared/bench/infer_skip_torch.py` back to back
+    /// (with OMP_NUM_THREADS=1) and print the ratio; e.g. ~/.cache/torch-ref/bin/python.
+    #[arg(long, value_name = "PYTHON")]
+    pub torch: Option<std::path::PathBuf>,
+    /// The peer script.
+    #[arg(long, value_name = "FILE", default_value = "../shared/bench/infer_skip_torch.py")]
+    pub torch_script: std::path::PathBuf,
+    /// Compute device.
+    #[arg(long, value_enum, default_value_t = crate::options::DeviceArg::Flex)]
+    pub device: crate::options::DeviceArg,
+}
+
+/// `infer bench train` / `infer bench infer`: one line per shape, beside the PyTorch peer
+/// when asked.
+pub fn network(args: &NetBenchArgs, train: bool) -> anyhow::Result<()> {
+    let device = args.device.device()?;
+    let mode = if train { "train" } else { "infer" };
+    for shape in &args.shapes {
+        let (size, batch) = shape
+            .split_once('x')
+            .and_then(|(s, b)| Some((s.parse::<usize>().ok()?, b.parse::<usize>().ok()?)))
+            .with_context(|| format!("--shapes: '{shape}' is not SIZExBATCH"))?;
+        anyhow::ensure!(
+            size % 8 == 0 && size > 0 && batch > 0,
+            "--shapes: '{shape}': size must be a positive multiple of 8"
+        );
+        let times = infer_model::bench::infer_skip(size, batch, args.seq, args.iters.max(2), train, &device);
+        let ours = infer_model::bench::median_after_warmup(&times);
+        let mut line =
+            format!("burn {mode} {size}x{size} batch {batch} seq {}: {ours:.1} ms per frame-sample", args.seq);
+        if let Some(py) = &args.torch {
+            let theirs = torch_peer(py, &args.torch_script, size, batch, args.seq, mode)?;
+            let ratio = ours / theirs;
+            line += &format!("; pytorch {theirs:.1} ms; ratio burn/pytorch {ratio:.2}");
+            if train {
+                line += &format!(" ({})", at_most(ratio, TRAIN_RATIO_GOAL));
+            }
+        }
+        println!("{line}");
+    }
+    Ok(())
+}
+
+/// `infer bench raster`: `frames` frames per grid size on the KITTI scenes with a map, printed.
+pub fn print_raster(kitti: &crate::options::KittiArgs, frames: usize) -> anyhow::Result<()> {
+    let data = kitti.load()?;
+    // Scenes with a raster map exercise every code path (boxes, Gaussian, map resampling).
+    let scenes: Vec<&Scene> = data.scenes.iter().filter(|s| !s.map.is_empty()).collect();
+    anyhow::ensure!(!scenes.is_empty(), "no KITTI scene with a map to benchmark on");
+    for f in raster(&scenes, frames)? {
+        let (rate, goal) = (f.rate(), f.goal());
+        println!(
+            "raster {}x{} @ {} m: {} frames in {:.3} s = {rate:.0} frames/s ({:.2} ms/frame); goal at least {goal:.0} frames/s per thread: {}",
+            f.spec.rows,
+            f.spec.cols,
+            f.spec.resolution,
+            f.frames,
+            f.seconds,
+            1e3 * f.seconds / f.frames as f64,
+            if rate >= goal { "met" } else { "not met" }
+        );
+    }
+    Ok(())
+}
+
+/// `infer bench generate`: shard `index` of the scenario at `path`, its figures printed.
+pub fn print_generation(path: &Path, index: u32) -> anyhow::Result<()> {
+    let g = generation(path, index)?;
+    let t = &g.stages;
+    println!("scenario {} shard {index}: {} scenes, {} frames, {} bytes", g.scenario, g.scenes, g.frames, g.bytes);
+    println!(
+        "stages: network+demand {:.2} s, simulation (reading every vehicle each step) {:.2} s, layout {:.3} s, scenes (interpolation, rays, randomisation) {:.2} s, encoding {:.3} s",
+        t.network_s, t.simulate_s, t.layout_s, t.scenes_s, g.encode_s
+    );
+    println!(
+        "generation: {:.2} scenes/s, {:.0} frames/s ({:.2} s for the shard)",
+        g.scenes as f64 / g.total_s,
+        g.frames as f64 / g.total_s,
+        g.total_s
+    );
+    println!(
+        "rasterising at 512x512 @ 0.25 m: {:.0} frames/s ({} frames in {:.2} s)",
+        g.frames as f64 / g.raster_s,
+        g.frames,
+        g.raster_s
+    );
+    println!(
+        "libsumo raw stepping: {:.0} steps/s ({} steps, {:.0} s simulated, in {:.2} s); harness recording {:.0} steps/s",
+        g.raw_steps as f64 / g.raw_s,
+        g.raw_steps,
+        g.simulated_s,
+        g.raw_s,
+        g.raw_steps as f64 / t.simulate_s
+    );
+    println!(
+        "overhead ratios: simulation with reading / raw stepping = {:.2}; whole shard (tools, simulation, layout, scenes, encoding) / raw stepping = {:.2} ({})",
+        t.simulate_s / g.raw_s,
+        g.ratio(),
+        at_most(g.ratio(), GENERATION_RATIO_GOAL)
+    );
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

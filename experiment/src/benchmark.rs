@@ -494,7 +494,7 @@ fn scores(
             ade_m: cfg
                 .horizons_s
                 .iter()
-                .map(|h| track_horizon(e, (h * scenes[ep.scene].frame_rate).round() as usize).map(|t| t.ade))
+                .map(|h| track_horizon(e, infer_sim::frames_in(*h, scenes[ep.scene].frame_rate)).map(|t| t.ade))
                 .collect(),
         })
         .collect()

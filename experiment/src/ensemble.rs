@@ -74,3 +74,50 @@ pub fn fit_blend(
 fn metres(v: &[f64]) -> String {
     v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(", ")
 }
+
+/// The baseline a `--blend` names.
+pub fn parse_baseline(name: &str) -> anyhow::Result<Baseline> {
+    Baseline::named(name).with_context(|| format!("--blend {name:?}: not a baseline ({})", Baseline::names()))
+}
+
+/// [`fit_blend`] with the networks on the CPU and a spinner, printing the fit as a table.
+pub fn fit_and_show(
+    members: &[PathBuf],
+    mirror_average: bool,
+    baseline: Baseline,
+    data: &DataSource,
+) -> anyhow::Result<BlendConfig> {
+    let bar = indicatif::ProgressBar::new_spinner().with_message("fitting the blend on the members' validation tracks");
+    bar.enable_steady_tick(std::time::Duration::from_millis(250));
+    let fitted = fit_blend(members, mirror_average, baseline, data, &NetworkOptions::default(), &|| {});
+    bar.finish_and_clear();
+    let (blend, fit) = fitted?;
+    println!("{}", fit_table(&fit, baseline.name()));
+    Ok(blend)
+}
+
+/// The fit as a table: the baseline's weight and the ADEs at each second, the blend's also
+/// with each track left out of its fit.
+pub fn fit_table(fit: &BlendFit, baseline: &str) -> String {
+    let mut t = format!(
+        "blend fitted on {} validation tracks (top-1 ADE, m; \"left out\": each track scored by weights fitted on the others)\n{:>7}  {:>14}  {:>8}  {:>8}  {:>8}  {:>8}\n",
+        fit.tracks,
+        "ahead",
+        format!("weight of {baseline}"),
+        "networks",
+        baseline,
+        "blend",
+        "left out"
+    );
+    for (s, w) in fit.weights_per_s.iter().enumerate() {
+        let left_out = fit.left_out_ade.as_ref().map_or("-".to_string(), |a| format!("{:.3}", a[s]));
+        t += &format!(
+            "{:>5} s  {w:>14.2}  {:>8.3}  {:>8.3}  {:>8.3}  {left_out:>8}\n",
+            s + 1,
+            fit.model_ade[s],
+            fit.baseline_ade[s],
+            fit.blend_ade[s]
+        );
+    }
+    t.trim_end().to_string()
+}

@@ -5,8 +5,10 @@
 //! interruption makes only the shards the manifest lacks.
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_exec::{Event, Executor, TaskFailure};
 use infer_sim::synth::shard::{self, Manifest, ShardEntry};
@@ -233,6 +235,74 @@ fn remove_shard_files(dir: &Path, pick: impl Fn(u32) -> bool) -> anyhow::Result<
             std::fs::remove_file(e.path()).with_context(|| format!("deleting {}", e.path().display()))?;
         }
     }
+    Ok(())
+}
+
+/// Makes (or completes) the dataset, its worker processes run by `executor`, with a progress
+/// bar over the simulated seconds and a closing line of what was made.
+pub fn generate_with_progress(generation: &Generation, executor: &infer_exec::Executor) -> anyhow::Result<()> {
+    let plan = generation.plan()?;
+    for note in &plan.notes {
+        eprintln!("{note}");
+    }
+    let planned = plan.scenario.output.shards;
+    let done = plan.manifest.shards.len();
+    if done > 0 {
+        eprintln!("resuming: {done} of {planned} shards already made");
+    }
+    let sim_per_shard = plan.scenario.simulation.warmup_s + plan.scenario.simulation.duration_s;
+    let pending = plan.pending.len();
+    let bar = ProgressBar::new((pending as f64 * sim_per_shard).ceil() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} s simulated  {msg}  eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let started = Instant::now();
+    let exe = std::env::current_exe().context("locating the infer executable")?;
+    let (mut new_scenes, mut new_frames, mut finished) = (0usize, 0usize, 0usize);
+    let update = |bar: &ProgressBar, finished: usize, scenes: usize, frames: usize| {
+        let secs = started.elapsed().as_secs_f64().max(1e-3);
+        bar.set_prefix(format!("shards {}/{planned}", finished + done));
+        bar.set_message(format!("{scenes} scenes, {frames} frames, {:.0} frames/s", frames as f64 / secs));
+    };
+    update(&bar, 0, 0, 0);
+    let ray = matches!(executor, infer_exec::Executor::Ray(_));
+    let result = generation.run(plan, executor, &exe, &mut |event| {
+        match event {
+            GenerationEvent::Ready(what) if ray => bar.suspend(|| eprintln!("running {pending} shards on the {what}")),
+            GenerationEvent::Ready(_) => {}
+            GenerationEvent::Retry(what) => bar.suspend(|| eprintln!("Ray: {what}")),
+            GenerationEvent::Simulated(s) => bar.inc(s as u64),
+            GenerationEvent::Shard(entry) => {
+                new_scenes += entry.scenes;
+                new_frames += entry.frames;
+                finished += 1;
+                update(&bar, finished, new_scenes, new_frames);
+            }
+        }
+        Ok(())
+    });
+    let manifest = match result {
+        Ok(m) => m,
+        Err(e) => {
+            bar.abandon();
+            return Err(e);
+        }
+    };
+    bar.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    println!(
+        "{}: {} shards ({} new), {} scenes, {} frames; new work in {:.1} s = {:.2} scenes/s, {:.0} frames/s",
+        generation.out.display(),
+        manifest.shards.len(),
+        finished,
+        manifest.scenes,
+        manifest.frames,
+        secs,
+        new_scenes as f64 / secs.max(1e-9),
+        new_frames as f64 / secs.max(1e-9)
+    );
     Ok(())
 }
 

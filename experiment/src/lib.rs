@@ -4,11 +4,15 @@
 pub mod bench;
 pub mod benchmark;
 pub mod cells;
+pub mod demo;
 pub mod diagnosis;
 pub mod ensemble;
 pub mod evaluation;
+pub mod gates;
 pub mod generation;
+pub mod inspect;
 pub mod lock;
+pub mod options;
 pub mod report;
 pub mod sweep;
 pub mod tracking;
@@ -45,7 +49,7 @@ pub(crate) mod testing {
             provenance: Provenance::new("t", name),
             frame_rate: fps,
             handedness: Handedness::Right,
-            frames: (0..(seconds * fps).round() as usize)
+            frames: (0..infer_sim::frames_in(seconds, fps))
                 .map(|f| Frame {
                     time: f as f64 / fps,
                     ego: Pose2::new(0.0, 0.0, 0.0),

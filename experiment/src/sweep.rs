@@ -173,22 +173,14 @@ fn dropped_layer(channels: &str) -> anyhow::Result<Option<StaticChannel>> {
 
 /// How every cell of the sweep is scored (the test set adds whether only mapped scenes are).
 fn scoring_of(sweep: &SweepFile) -> anyhow::Result<Scoring> {
-    let protocol = match sweep.protocol.as_str() {
-        "paper" => Protocol::Paper,
-        "strict" => Protocol::Strict,
-        other => bail!("`protocol` = {other:?}: paper or strict"),
-    };
+    // Each key names a registry value; the message lists the registry's names.
+    fn named<T: infer_sim::Named>(key: &str, value: &str) -> anyhow::Result<T> {
+        T::named(value).with_context(|| format!("`{key}` = {value:?}: one of {}", T::names()))
+    }
+    let protocol = named::<Protocol>("protocol", &sweep.protocol)?;
     let mut scoring = Scoring::new(protocol);
-    scoring.filter = match sweep.filter.as_str() {
-        "paper" => EpisodeFilter::PAPER,
-        "loose" => EpisodeFilter::LOOSE,
-        other => bail!("`filter` = {other:?}: paper or loose"),
-    };
-    scoring.split = match sweep.split.as_str() {
-        "trajectories" => SplitKind::Trajectories,
-        "sequences" => SplitKind::Sequences,
-        other => bail!("`split` = {other:?}: trajectories or sequences"),
-    };
+    scoring.filter = named::<EpisodeFilter>("filter", &sweep.filter)?;
+    scoring.split = named::<SplitKind>("split", &sweep.split)?;
     scoring.folds = sweep.folds;
     scoring.fold_seed = sweep.fold_seed;
     scoring.only_fold = sweep.only_fold;
@@ -253,6 +245,10 @@ pub struct SweepMeta {
     pub commit: String,
     /// When the results were assembled, UTC, `YYYY-MM-DD HH:MM` (`SOURCE_DATE_EPOCH` when set).
     pub created_utc: String,
+    /// The commit whose statistics computed the verdicts, standings and transfer matrix, when
+    /// not the cells' own ([`Sweep::refresh`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub answered_by: Option<String>,
 }
 
 impl SweepMeta {
@@ -275,6 +271,7 @@ impl SweepMeta {
                 .collect(),
             commit: env!("INFER_COMMIT").to_string(),
             created_utc: utc_minute(secs),
+            answered_by: None,
         })
     }
 
@@ -285,8 +282,9 @@ impl SweepMeta {
             Some(f) => format!("fold {f} of {} by {}", self.folds, self.split),
             None => format!("all {} folds by {}", self.folds, self.split),
         };
+        let answered = self.answered_by.as_ref().map_or(String::new(), |c| format!("; verdicts by commit {c}"));
         format!(
-            "Data: {}; filter {}; {folds}; {} bootstrap resamples (seed {}); commit {}; made {} UTC.",
+            "Data: {}; filter {}; {folds}; {} bootstrap resamples (seed {}); commit {}; made {} UTC{answered}.",
             data.join(", "),
             self.filter,
             self.bootstrap,
@@ -700,20 +698,62 @@ impl Sweep {
             standings: Vec::new(),
             meta: Some(SweepMeta::of(&self.file, &self.base)?),
         };
-        results.standings = crate::verdicts::standings(&results.cells, self.file.bootstrap, self.file.bootstrap_seed);
-        results.verdicts = crate::verdicts::verdicts(&results.cells, self.file.bootstrap, self.file.bootstrap_seed);
-        results.verdicts.extend(crate::verdicts::comparisons(
-            &results.cells,
-            &self.file.comparisons,
-            self.file.bootstrap,
-            self.file.bootstrap_seed,
-        )?);
-        let json = serde_json::to_string_pretty(&results).context("serialising the results")?;
-        write_atomic(&out.join("results.json"), json.as_bytes())?;
-        let markdown = to_markdown(&results);
-        write_atomic(&out.join("results.md"), markdown.as_bytes())?;
+        self.answer(&mut results)?;
+        let markdown = write_results(&results, out)?;
         Ok(SweepOutcome { results, markdown, cells: cells.len(), computed: todo.len() })
     }
+
+    /// The standings and verdicts of `results`' cells (the sweep's comparisons included), by
+    /// this build's statistics.
+    fn answer(&self, results: &mut SweepResults) -> anyhow::Result<()> {
+        let (bootstrap, seed) = (self.file.bootstrap, self.file.bootstrap_seed);
+        results.standings = crate::verdicts::standings(&results.cells, bootstrap, seed);
+        results.verdicts = crate::verdicts::verdicts(&results.cells, bootstrap, seed);
+        results.verdicts.extend(crate::verdicts::comparisons(&results.cells, &self.file.comparisons, bootstrap, seed)?);
+        Ok(())
+    }
+
+    /// Recomputes the transfer matrix, standings and verdicts of this sweep's `results` (a
+    /// `results.json` it wrote, maybe with an older build) from the per-track results its cells
+    /// keep, without scoring anything, and writes `out/results.json` and `out/results.md`: how
+    /// committed results take up a change to the statistics (intervals resampling sequences)
+    /// without their models and data being scored again. The cells are kept as they were, with
+    /// their provenance; `meta.answered_by` records this build.
+    pub fn refresh(&self, results: &Path, out: &Path) -> anyhow::Result<SweepOutcome> {
+        let text = std::fs::read_to_string(results).with_context(|| format!("reading {}", results.display()))?;
+        let mut r: SweepResults = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not the results.json of `infer sweep`", results.display()))?;
+        anyhow::ensure!(
+            r.name == self.file.name,
+            "{}: the results of sweep {:?}, not of this sweep file ({:?})",
+            results.display(),
+            r.name,
+            self.file.name
+        );
+        anyhow::ensure!(
+            r.cells.iter().all(|c| !c.tracks.is_empty() || c.horizons.iter().all(|h| h.n == 0)),
+            "{}: its cells keep no per-track results (written before they were recorded); rerun the sweep",
+            results.display()
+        );
+        r.transfer_matrix = transfer_matrix(&r.cells);
+        self.answer(&mut r)?;
+        if let Some(meta) = r.meta.as_mut() {
+            meta.answered_by = Some(env!("INFER_COMMIT").to_string());
+        }
+        let markdown = write_results(&r, out)?;
+        let cells = r.cells.len();
+        Ok(SweepOutcome { results: r, markdown, cells, computed: 0 })
+    }
+}
+
+/// Writes `out/results.json` and `out/results.md`; returns the Markdown.
+fn write_results(results: &SweepResults, out: &Path) -> anyhow::Result<String> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let json = serde_json::to_string_pretty(results).context("serialising the results")?;
+    write_atomic(&out.join("results.json"), json.as_bytes())?;
+    let markdown = to_markdown(results);
+    write_atomic(&out.join("results.md"), markdown.as_bytes())?;
+    Ok(markdown)
 }
 
 /// One result per model and setting, in the planned order: the cells of a model's seeds
@@ -971,6 +1011,45 @@ pub fn to_markdown(r: &SweepResults) -> String {
     md
 }
 
+/// Runs `sweep` into `out` through `executor` (every cell again with `recompute`) with a
+/// progress bar over its cells, indented by `indent`.
+pub fn run_with_progress(
+    sweep: &Sweep,
+    out: &std::path::Path,
+    executor: &infer_exec::Executor,
+    recompute: bool,
+    indent: &str,
+) -> anyhow::Result<SweepOutcome> {
+    let worker = std::env::current_exe().context("locating the infer executable")?;
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{indent}cells [{{bar:30}}] {{pos}}/{{len}} {{msg}} eta {{eta}}"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let outcome = sweep
+        .run(out, &worker, executor, recompute, &mut |event| match event {
+            SweepEvent::Planned { cells, cached } => {
+                bar.set_length(cells as u64);
+                bar.inc(cached as u64);
+                bar.set_message(format!("({cached} cached)"));
+            }
+            SweepEvent::Ready(what) if matches!(executor, infer_exec::Executor::Ray(_)) => {
+                // Read before `suspend`, which holds the bar's lock while its closure runs.
+                let todo = bar.length().unwrap_or(0) - bar.position();
+                bar.suspend(|| eprintln!("running {todo} cells on the {what}"));
+            }
+            SweepEvent::Ready(_) => {}
+            SweepEvent::Retry(what) => bar.suspend(|| eprintln!("Ray: {what}")),
+            SweepEvent::Scored(_) => bar.inc(1),
+        })
+        .inspect_err(|_| bar.abandon())?;
+    bar.finish_and_clear();
+    Ok(outcome)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1069,7 +1148,7 @@ mod tests {
             ("[axes]\ninputs = [\"radar\"]\n", "`axes.inputs`: \"radar\""),
             ("protocol = \"loose\"\n", "`protocol` = \"loose\""),
             ("bootstrap = 0\n", "`bootstrap`: must be at least 1"),
-            ("split = \"cities\"\n", "`split` = \"cities\": trajectories or sequences"),
+            ("split = \"cities\"\n", "`split` = \"cities\": one of trajectories, sequences"),
         ] {
             let err = plan(&sweep(dir.path(), extra), dir.path(), &w).unwrap_err().to_string();
             assert!(err.contains(message), "{extra}: {err}");

@@ -40,6 +40,44 @@ pub enum Feedback {
     Peak,
 }
 
+impl infer_sim::Named for MapKind {
+    const ALL: &'static [Self] = &[MapKind::Likelihood, MapKind::Logits];
+
+    fn name(self) -> &'static str {
+        match self {
+            MapKind::Likelihood => "likelihood",
+            MapKind::Logits => "logits",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            MapKind::Likelihood => {
+                "a likelihood map regressed with MSE, decoded by the argmax of its 0.25 m upsampling (the paper)"
+            }
+            MapKind::Logits => "spatial-softmax logits trained by cross-entropy, decoded at the refined argmax",
+        }
+    }
+}
+
+impl infer_sim::Named for Feedback {
+    const ALL: &'static [Self] = &[Feedback::MinMax, Feedback::Peak];
+
+    fn name(self) -> &'static str {
+        match self {
+            Feedback::MinMax => "min-max",
+            Feedback::Peak => "peak",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            Feedback::MinMax => "the raw output, min-max normalised (the paper)",
+            Feedback::Peak => "a clean target Gaussian at the output's decoded position",
+        }
+    }
+}
+
 /// A network together with the grids it reads: enough to rebuild a predictor from a checkpoint.
 #[derive(Config, Debug, PartialEq)]
 pub struct ModelConfig {

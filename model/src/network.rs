@@ -211,6 +211,28 @@ pub enum Upsampling {
     NearestConv,
 }
 
+impl infer_sim::Named for Upsampling {
+    const ALL: &'static [Self] = &[Upsampling::Transposed, Upsampling::NearestConv];
+
+    fn name(self) -> &'static str {
+        match self {
+            Upsampling::Transposed => "transposed",
+            Upsampling::NearestConv => "nearest-conv",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            Upsampling::Transposed => {
+                "transposed convolutions, as the official code (each stage shifts the map by half a cell)"
+            }
+            Upsampling::NearestConv => {
+                "nearest-neighbour doubling then a 3x3 convolution (stays aligned with the input grid)"
+            }
+        }
+    }
+}
+
 /// Configuration of an INFER network; saved beside every checkpoint.
 #[derive(Config, Debug, PartialEq)]
 pub struct InferNetConfig {

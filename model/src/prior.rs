@@ -86,7 +86,7 @@ impl PriorConfig {
         let (observed, future) = (q.observed_len(), q.future_len());
         let last = observed - 1;
         let cells = rasterizer.spec.cells();
-        let history_frames = (self.history_s * fps).round() as usize;
+        let history_frames = infer_sim::frames_in(self.history_s, fps);
         let mut residual = Vec::new();
         let extra = (0..observed + future - 1)
             .map(|s| {

@@ -84,6 +84,16 @@ impl GridSpec {
         self.cell_coords_to_local(col as f64 + 0.5, row as f64 + 0.5)
     }
 
+    /// The grid convention as one affine map: continuous cell coordinates `(col, row)` to local
+    /// metres `(forward, left)` (column 0 at the ego, row 0 at its far left). The rasteriser
+    /// walks it across a raster layer's georeference.
+    pub fn cell_to_local(&self) -> crate::Affine2 {
+        crate::Affine2 {
+            linear: nalgebra::Matrix2::new(self.resolution, 0.0, 0.0, -self.resolution),
+            translation: nalgebra::Vector2::new(0.0, self.rows as f64 / 2.0 * self.resolution),
+        }
+    }
+
     /// Local point at continuous cell coordinates `(col, row)`.
     pub fn cell_coords_to_local(&self, col: f64, row: f64) -> Point2<f64> {
         Point2::new(col * self.resolution, (self.rows as f64 / 2.0 - row) * self.resolution)

@@ -40,5 +40,5 @@ pub use named::Named;
 pub use raster::{RasterParameters, Rasterizer};
 pub use scene::{
     AgentClass, AgentId, AgentState, ClassRaster, Frame, Georef, Handedness, Interpolation, MapLayer, Polygon,
-    Polyline, Provenance, RasterLayer, Scene, StaticChannel, Track, VectorLayer,
+    Polyline, Provenance, RasterLayer, Scene, StaticChannel, Track, VectorLayer, frames_in,
 };

@@ -3,7 +3,7 @@
 use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::{Affine2, Pose2};
+use crate::geometry::Pose2;
 use crate::grid::{Channel, Grid, GridSpec};
 use crate::scene::{
     AgentId, AgentState, Interpolation, MapLayer, Polyline, RasterLayer, Scene, StaticChannel, VectorLayer,
@@ -166,11 +166,8 @@ impl Rasterizer {
         let spec = self.spec;
         // One affine from continuous cell coordinates to pixel coordinates; walking a row adds
         // a constant step, so the per-cell work is two additions and a lookup.
-        let cell_to_local = Affine2 {
-            linear: nalgebra::Matrix2::new(spec.resolution, 0.0, 0.0, -spec.resolution),
-            translation: Vector2::new(0.0, spec.rows as f64 / 2.0 * spec.resolution),
-        };
-        let cell_to_pixel = layer.georef_for(target).at(frame).compose(&view.local_to_world()).compose(&cell_to_local);
+        let cell_to_pixel =
+            layer.georef_for(target).at(frame).compose(&view.local_to_world()).compose(&spec.cell_to_local());
         let step = cell_to_pixel.linear.column(0).into_owned();
         let mut lut = [None::<usize>; 256];
         for (class, ch) in &layer.class_channels {
@@ -325,6 +322,7 @@ fn stroke_polyline(out: &mut [f32], spec: &GridSpec, line: &Polyline, view: &Pos
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::Affine2;
     use crate::scene::{AgentClass, Frame, Handedness, Polygon, Provenance};
 
     fn spec() -> GridSpec {

@@ -159,6 +159,26 @@ pub enum StaticChannel {
     Obstacles,
 }
 
+impl crate::Named for StaticChannel {
+    const ALL: &'static [Self] = &[StaticChannel::Road, StaticChannel::Lane, StaticChannel::Obstacles];
+
+    fn name(self) -> &'static str {
+        match self {
+            StaticChannel::Road => "road",
+            StaticChannel::Lane => "lane",
+            StaticChannel::Obstacles => "obstacles",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            StaticChannel::Road => "the road surface",
+            StaticChannel::Lane => "lane markings",
+            StaticChannel::Obstacles => "obstacles",
+        }
+    }
+}
+
 /// A closed polygon in world coordinates (vertices in order, not repeated at the end).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Polygon {
@@ -364,6 +384,14 @@ impl Track {
         runs.retain(|r| !r.is_empty());
         runs
     }
+}
+
+/// The frames `seconds` spans at `frame_rate` Hz, to the nearest frame: how every duration in
+/// seconds (a horizon, a window, an observed history, a scan period) becomes steps, so a 4 s
+/// horizon is 40 steps at 10 Hz and 20 at 5 Hz everywhere. Negative durations give 0; callers
+/// clamp the count to what they need (at least one step, at most the track).
+pub fn frames_in(seconds: f64, frame_rate: f64) -> usize {
+    (seconds * frame_rate).round() as usize
 }
 
 impl Scene {

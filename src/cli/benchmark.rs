@@ -11,10 +11,8 @@ use infer_experiment::evaluation::NetworkOptions;
 use infer_experiment::lock::FolderLock;
 
 use super::DataArgs;
-use super::eval::{FilterArg, filter_of};
-use super::train;
 use infer_eval::SplitKind;
-use infer_experiment::training::Recipe;
+use infer_experiment::training::{self, Recipe, TrainRequest};
 
 /// Evaluate a training recipe the way a paper would (nested cross-validation).
 ///
@@ -62,13 +60,13 @@ pub struct BenchmarkArgs {
     #[arg(long, value_delimiter = ',', default_value = "trajectories,sequences", value_parser = super::named::<SplitKind>())]
     splits: Vec<SplitKind>,
     /// The scored tracks.
-    #[arg(long, value_enum, default_value_t = FilterArg::Paper)]
-    filter: FilterArg,
+    #[arg(long, default_value = "paper", value_parser = super::named::<EpisodeFilter>())]
+    filter: EpisodeFilter,
     /// Score what is trained; train nothing.
     #[arg(long)]
     no_train: bool,
     /// Networks trained at once (about one core and 1.5 GB each).
-    #[arg(long, short, default_value_t = super::generate::default_jobs(), value_parser = super::at_least_one)]
+    #[arg(long, short, default_value_t = super::default_jobs(), value_parser = super::at_least_one)]
     jobs: usize,
     /// Bootstrap resamples of every interval.
     #[arg(long, default_value_t = 1000, value_parser = super::at_least_one)]
@@ -77,7 +75,7 @@ pub struct BenchmarkArgs {
 
 pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
     let recipe = args.recipe.defaults();
-    let filter = filter_of(args.filter);
+    let filter = args.filter;
     let stride = recipe.window_stride_s;
     // The data record `infer train` writes for this recipe (see train::config).
     let train_filter: Option<EpisodeFilter> = Some(recipe.train_filter).filter(|f| stride > 0.0 || *f != filter);
@@ -130,25 +128,11 @@ fn train_all(args: &BenchmarkArgs, runs: &[FoldRun]) -> anyhow::Result<()> {
         runs.len(),
         args.jobs.min(todo.len().max(1))
     );
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<anyhow::Result<()>> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..args.jobs.min(todo.len()))
-            .map(|_| {
-                scope.spawn(|| -> anyhow::Result<()> {
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                        let Some(run) = todo.get(i) else { return Ok(()) };
-                        let label =
-                            format!("{}/fold-{}/seed-{}", benchmark::split_name(run.split), run.test_fold, run.seed);
-                        eprintln!("benchmark: training {label} in {}", run.dir.display());
-                        train::fold_run(args.recipe, run, &args.data, &label, args.jobs > 1)
-                            .with_context(|| format!("training {label}"))?;
-                    }
-                })
-            })
-            .collect();
-        workers.into_iter().map(|w| w.join().expect("a training thread panicked")).collect()
-    });
-    results.into_iter().collect::<anyhow::Result<Vec<()>>>()?;
-    Ok(())
+    training::in_parallel(todo.len(), args.jobs, |i| {
+        let run = todo[i];
+        let label = format!("{}/fold-{}/seed-{}", benchmark::split_name(run.split), run.test_fold, run.seed);
+        eprintln!("benchmark: training {label} in {}", run.dir.display());
+        let request = TrainRequest::fold_run(args.recipe, run, &args.data, &label, args.jobs > 1)?;
+        training::train(request).with_context(|| format!("training {label}"))
+    })
 }

@@ -77,7 +77,7 @@ pub fn run(args: DiagnoseArgs) -> anyhow::Result<i32> {
     );
     let fps = scenes[episodes[0].scene].frame_rate;
     for (name, o) in &offsets {
-        let at = |t: f64| o.get(((t * fps).round() as usize).max(1) - 1).copied().unwrap_or([f64::NAN; 2]);
+        let at = |t: f64| o.get(infer_sim::frames_in(t, fps).max(1) - 1).copied().unwrap_or([f64::NAN; 2]);
         let (a, b) = (at(1.0), at(4.0));
         println!(
             "{name:>8}: mean offset (forward, left) at 1 s ({:+.2}, {:+.2}) m, at 4 s ({:+.2}, {:+.2}) m",

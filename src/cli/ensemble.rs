@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 
-use infer_experiment::{Baseline, NetworkOptions};
+use infer_experiment::ensemble;
 
 #[derive(Args, Debug)]
 pub struct EnsembleArgs {
@@ -40,7 +40,12 @@ pub fn run(args: EnsembleArgs) -> anyhow::Result<i32> {
     anyhow::ensure!(!args.out.exists(), "{}: exists; name a new folder", args.out.display());
     let blend = match &args.blend {
         None => None,
-        Some(name) => Some(fit(&args.members, args.mirror_average, parse_baseline(name)?, &args.data)?),
+        Some(name) => Some(ensemble::fit_and_show(
+            &args.members,
+            args.mirror_average,
+            ensemble::parse_baseline(name)?,
+            &args.data.source(),
+        )?),
     };
     let config = infer_model::ensemble::create(&args.out, &args.members, args.mirror_average, blend)
         .with_context(|| format!("writing the ensemble {}", args.out.display()))?;
@@ -54,59 +59,4 @@ pub fn run(args: EnsembleArgs) -> anyhow::Result<i32> {
         args.out.display()
     );
     Ok(0)
-}
-
-/// The baseline `--blend` names.
-pub fn parse_baseline(name: &str) -> anyhow::Result<Baseline> {
-    Baseline::named(name).with_context(|| format!("--blend {name:?}: not a baseline ({})", Baseline::names()))
-}
-
-/// Fits the blend of `members` (their average, each with its mirror image when
-/// `mirror_average`) with `baseline` on their validation fold of `data`, printing the fit.
-pub fn fit(
-    members: &[PathBuf],
-    mirror_average: bool,
-    baseline: Baseline,
-    data: &super::DataArgs,
-) -> anyhow::Result<infer_model::ensemble::BlendConfig> {
-    let bar = indicatif::ProgressBar::new_spinner().with_message("fitting the blend on the members' validation tracks");
-    bar.enable_steady_tick(std::time::Duration::from_millis(250));
-    let fitted = infer_experiment::ensemble::fit_blend(
-        members,
-        mirror_average,
-        baseline,
-        &data.source(),
-        &NetworkOptions::default(),
-        &|| {},
-    );
-    bar.finish_and_clear();
-    let (blend, fit) = fitted?;
-    println!("{}", fit_table(&fit, baseline.name()));
-    Ok(blend)
-}
-
-/// The fit as a table: the baseline's weight and the ADEs at each second, the blend's also
-/// with each track left out of its fit.
-fn fit_table(fit: &infer_eval::BlendFit, baseline: &str) -> String {
-    let mut t = format!(
-        "blend fitted on {} validation tracks (top-1 ADE, m; \"left out\": each track scored by weights fitted on the others)\n{:>7}  {:>14}  {:>8}  {:>8}  {:>8}  {:>8}\n",
-        fit.tracks,
-        "ahead",
-        format!("weight of {baseline}"),
-        "networks",
-        baseline,
-        "blend",
-        "left out"
-    );
-    for (s, w) in fit.weights_per_s.iter().enumerate() {
-        let left_out = fit.left_out_ade.as_ref().map_or("-".to_string(), |a| format!("{:.3}", a[s]));
-        t += &format!(
-            "{:>5} s  {w:>14.2}  {:>8.3}  {:>8.3}  {:>8.3}  {left_out:>8}\n",
-            s + 1,
-            fit.model_ade[s],
-            fit.baseline_ade[s],
-            fit.blend_ade[s]
-        );
-    }
-    t.trim_end().to_string()
 }

@@ -6,7 +6,6 @@ mod check;
 mod compare;
 mod data;
 mod demo;
-mod device;
 mod diagnose;
 mod ensemble;
 mod eval;
@@ -19,8 +18,6 @@ mod sweep;
 mod track;
 mod train;
 mod worker;
-
-use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
@@ -87,7 +84,7 @@ enum Command {
     /// Evaluate every model on every test set under every perturbation (cached cells in
     /// parallel processes): results.json, results.md and a transfer matrix.
     #[command(
-        after_help = "Examples:\n  infer sweep sweeps/frame-rate.toml --out out/frame-rate --jobs 2\n  infer report out/frame-rate/results.json --out out/frame-rate/report   # its HTML page"
+        after_help = "Examples:\n  infer sweep sweeps/frame-rate.toml --out out/frame-rate --jobs 2\n  infer sweep sweeps/frame-rate.toml --refresh experiments/results/frame-rate.json --out out/frame-rate   # new statistics, nothing scored\n  infer report out/frame-rate/results.json --out out/frame-rate/report   # its HTML page"
     )]
     Sweep(sweep::SweepArgs),
     /// Multi-object-tracking use (paper Table V): associate each VoI's predicted position with
@@ -135,127 +132,9 @@ enum Command {
     Demo(demo::DemoArgs),
 }
 
-/// Where worker processes run (`infer generate`'s shards, `infer sweep`'s cells).
-#[derive(clap::Args, Debug, Clone)]
-pub struct ExecutorArgs {
-    /// Worker processes at once with `--executor local`; the CPUs of a private cluster with
-    /// `--executor ray --ray-address local`.
-    #[arg(long, short, default_value_t = generate::default_jobs(), value_parser = at_least_one)]
-    pub jobs: usize,
-    /// `local`: processes on this machine. `ray`: one Ray task per worker (one CPU each) on the
-    /// cluster at --ray-address; outputs go to the same folder, so on a real cluster it must be
-    /// on a file system every node mounts at the same path (NFS, a mounted bucket).
-    #[arg(long, value_enum, default_value_t = ExecutorKind::Local)]
-    pub executor: ExecutorKind,
-    /// The Ray cluster: `host:port` of its head (`ray start --head` prints it), `auto` (the
-    /// cluster this machine belongs to), or `local` (start a private one for this run).
-    #[arg(long, value_name = "ADDRESS", env = "RAY_ADDRESS", default_value = "local")]
-    pub ray_address: String,
-    /// How often Ray retries a task whose worker process was killed (out of memory, a lost
-    /// node); a worker that exits with an error is not retried.
-    #[arg(long, value_name = "N", default_value_t = 3)]
-    pub ray_retries: u32,
-}
-
-/// See [`ExecutorArgs::executor`].
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ExecutorKind {
-    /// Processes on this machine.
-    Local,
-    /// Tasks on a Ray cluster.
-    Ray,
-}
-
-impl ExecutorArgs {
-    /// The executor these options describe (for Ray, the venv that has the package).
-    pub fn executor(&self) -> anyhow::Result<infer_exec::Executor> {
-        Ok(match self.executor {
-            ExecutorKind::Local => infer_exec::Executor::Local { jobs: self.jobs },
-            ExecutorKind::Ray => infer_exec::Executor::Ray(infer_exec::RayCluster {
-                address: self.ray_address.clone(),
-                python: infer_sim::synth::sumo::ray_python().map_err(|e| anyhow::anyhow!("--executor ray: {e}"))?,
-                local_cpus: self.jobs,
-                max_retries: self.ray_retries,
-            }),
-        })
-    }
-
-    /// Local processes, `jobs` at a time.
-    pub fn local(jobs: usize) -> Self {
-        ExecutorArgs { jobs, executor: ExecutorKind::Local, ray_address: "local".into(), ray_retries: 3 }
-    }
-}
-
-/// Where the KITTI folder is.
-#[derive(clap::Args, Debug, Clone)]
-pub struct KittiArgs {
-    /// Folder with the KITTI layout (tracking/training/{label_02,poses,...}, raw/trajectories.json,
-    /// raw/maps). Relative paths are from the working directory; set INFER_KITTI_ROOT once to
-    /// run from anywhere.
-    #[arg(long, value_name = "DIR", env = "INFER_KITTI_ROOT", default_value = infer_eval::kitti::DEFAULT_ROOT)]
-    pub kitti_root: PathBuf,
-    /// Leave out the raw drives that have no tracking labels (ego = track_0).
-    #[arg(long)]
-    no_raw_drives: bool,
-}
-
-/// Which scenes a command reads: the KITTI folder or a synthetic dataset folder.
-#[derive(clap::Args, Debug, Clone)]
-pub struct DataArgs {
-    /// `kitti` (the folder given by --kitti-root) or a synthetic dataset folder made by
-    /// `infer generate` (read through its manifest.json, every shard hash-checked).
-    #[arg(long, value_name = "kitti|DIR", default_value = "kitti")]
-    pub data: String,
-    #[command(flatten)]
-    pub kitti: KittiArgs,
-}
-
-impl DataArgs {
-    /// `data` read with `like`'s KITTI options (another dataset named beside --data).
-    pub fn named(data: &str, like: &DataArgs) -> DataArgs {
-        DataArgs { data: data.to_string(), ..like.clone() }
-    }
-
-    /// Whether the KITTI folder is meant.
-    pub fn is_kitti(&self) -> bool {
-        self.data == "kitti"
-    }
-
-    /// Where the scenes come from.
-    pub fn source(&self) -> infer_experiment::DataSource {
-        infer_experiment::DataSource::named(&self.data, &self.kitti.kitti_root, !self.kitti.no_raw_drives)
-    }
-
-    /// The scenes, and a one-line name of the dataset for reports.
-    pub fn load(&self) -> anyhow::Result<(Vec<infer_sim::Scene>, String)> {
-        self.source().load()
-    }
-}
-
-impl KittiArgs {
-    /// The KITTI dataset with its detections and registration.
-    pub fn load(&self) -> anyhow::Result<infer_eval::kitti::KittiDataset> {
-        infer_experiment::DataSource::named("kitti", &self.kitti_root, !self.no_raw_drives).kitti()
-    }
-}
-
-/// `--predictor`'s choices, read from the registries (the baselines, then the architectures),
-/// each listed with its line in `--help`.
-pub fn predictor_names() -> impl clap::builder::TypedValueParser<Value = infer_experiment::PredictorName> {
-    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
-    let names =
-        infer_experiment::PredictorName::all().into_iter().map(|p| PossibleValue::new(p.name()).help(p.about()));
-    PossibleValuesParser::new(names)
-        .map(|name: String| infer_experiment::PredictorName::named(&name).expect("a name the parser offered"))
-}
-
-/// A `--flag NAME` over a registry ([`infer_sim::Named`]): its names, each with its line in
-/// `--help`, are the choices.
-pub fn named<T: infer_sim::Named + std::fmt::Debug>() -> impl clap::builder::TypedValueParser<Value = T> {
-    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
-    PossibleValuesParser::new(T::ALL.iter().map(|v| PossibleValue::new(v.name()).help(v.about())))
-        .map(|name: String| T::named(&name).expect("a name the parser offered"))
-}
+pub use infer_experiment::options::{
+    DataArgs, ExecutorArgs, KittiArgs, at_least_one, default_jobs, named, write_atomic,
+};
 
 /// Runs a parsed command; returns the exit code.
 pub fn run(cli: Cli) -> anyhow::Result<i32> {
@@ -279,41 +158,6 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Bench(c) => bench::run(c),
         Command::Demo(a) => demo::run(a),
     }
-}
-
-/// A count option that must be at least 1 (`--bootstrap 0` would print zero-width intervals,
-/// `--jobs 0` run nothing): refused by the parser with the option's name.
-pub fn at_least_one(s: &str) -> Result<usize, String> {
-    match s.parse::<usize>() {
-        Ok(0) => Err("must be at least 1".into()),
-        Ok(n) => Ok(n),
-        Err(e) => Err(e.to_string()),
-    }
-}
-
-/// Writes `text` to `path` through a temporary file and a rename, so no partial file is left.
-pub fn write_atomic(path: &std::path::Path, text: &str) -> anyhow::Result<()> {
-    use anyhow::Context;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let tmp = path.with_extension("tmp");
-    write_or_remove(&tmp, text, |p, t| std::fs::write(p, t))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-}
-
-/// `write(tmp, text)`, removing `tmp` if it fails: a full disk leaves a short (often empty)
-/// file behind, and no partial output is the rule.
-fn write_or_remove(
-    tmp: &std::path::Path,
-    text: &str,
-    write: impl Fn(&std::path::Path, &str) -> std::io::Result<()>,
-) -> anyhow::Result<()> {
-    use anyhow::Context;
-    write(tmp, text).or_else(|e| {
-        let _ = std::fs::remove_file(tmp);
-        Err(e).with_context(|| format!("writing {}", tmp.display()))
-    })
 }
 
 #[cfg(test)]
@@ -361,18 +205,5 @@ mod tests {
                 panic!("{line}: {e}");
             }
         }
-    }
-
-    #[test]
-    fn a_write_that_fails_half_way_leaves_no_temporary_file() {
-        let dir = tempfile::tempdir().unwrap();
-        let tmp = dir.path().join("r.tmp");
-        let full_disk = |p: &std::path::Path, t: &str| {
-            std::fs::write(p, &t[..t.len() / 2])?;
-            Err(std::io::Error::from_raw_os_error(28)) // ENOSPC
-        };
-        let err = super::write_or_remove(&tmp, "{\"horizons\": []}", full_disk).unwrap_err();
-        assert!(format!("{err:#}").contains("r.tmp"), "{err:#}");
-        assert!(!tmp.exists());
     }
 }

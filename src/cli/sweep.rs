@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 
-use infer_experiment::{Sweep, SweepEvent};
+use infer_experiment::Sweep;
 
 #[derive(Args, Debug)]
 pub struct SweepArgs {
@@ -24,12 +24,24 @@ pub struct SweepArgs {
     /// sweep settings, the data's content, the checkpoint files and the running binary).
     #[arg(long)]
     recompute: bool,
+    /// Score nothing: recompute the verdicts, standings and transfer matrix of this
+    /// results.json of the sweep (written by an older build, say) from the per-track results
+    /// its cells keep, into --out. How committed results take up new statistics.
+    #[arg(long, value_name = "RESULTS.json", conflicts_with = "recompute")]
+    refresh: Option<PathBuf>,
 }
 
 pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
     let sweep = Sweep::load(&args.sweep)?;
-    let outcome = score(&sweep, &args.out, &args.exec.executor()?, args.recompute, "")
-        .with_context(|| args.sweep.display().to_string())?;
+    if let Some(results) = &args.refresh {
+        let outcome = sweep.refresh(results, &args.out)?;
+        print!("{}", outcome.markdown);
+        println!("\n{} cells, none scored; results: {}", outcome.cells, args.out.join("results.json").display());
+        return Ok(0);
+    }
+    let outcome =
+        infer_experiment::sweep::run_with_progress(&sweep, &args.out, &args.exec.executor()?, args.recompute, "")
+            .with_context(|| args.sweep.display().to_string())?;
     print!("{}", outcome.markdown);
     let (rows, cells) = (outcome.results.cells.len(), outcome.cells);
     // Seeds of one model are cells of their own, averaged into one row.
@@ -41,43 +53,4 @@ pub fn run(args: SweepArgs) -> anyhow::Result<i32> {
         args.out.join("results.json").display()
     );
     Ok(0)
-}
-
-/// Runs `sweep` into `out` through `executor` (every cell again with `recompute`) with a
-/// progress bar over its cells, indented by `indent`.
-pub fn score(
-    sweep: &Sweep,
-    out: &std::path::Path,
-    executor: &infer_exec::Executor,
-    recompute: bool,
-    indent: &str,
-) -> anyhow::Result<infer_experiment::SweepOutcome> {
-    let worker = std::env::current_exe().context("locating the infer executable")?;
-    let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(&format!(
-            "{indent}cells [{{bar:30}}] {{pos}}/{{len}} {{msg}} eta {{eta}}"
-        ))
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
-    let outcome = sweep
-        .run(out, &worker, executor, recompute, &mut |event| match event {
-            SweepEvent::Planned { cells, cached } => {
-                bar.set_length(cells as u64);
-                bar.inc(cached as u64);
-                bar.set_message(format!("({cached} cached)"));
-            }
-            SweepEvent::Ready(what) if matches!(executor, infer_exec::Executor::Ray(_)) => {
-                // Read before `suspend`, which holds the bar's lock while its closure runs.
-                let todo = bar.length().unwrap_or(0) - bar.position();
-                bar.suspend(|| eprintln!("running {todo} cells on the {what}"));
-            }
-            SweepEvent::Ready(_) => {}
-            SweepEvent::Retry(what) => bar.suspend(|| eprintln!("Ray: {what}")),
-            SweepEvent::Scored(_) => bar.inc(1),
-        })
-        .inspect_err(|_| bar.abandon())?;
-    bar.finish_and_clear();
-    Ok(outcome)
 }

@@ -79,8 +79,8 @@ impl ConstantTurnRate {
         let speed = v.norm();
         let last = states[n - 1];
         let heading = if speed > 0.5 { v.y.atan2(v.x) } else { last.heading };
-        let m = ((self.window_s * fps).round() as usize).max(1);
-        let w = ((self.turn_window_s * fps).round() as usize).max(1);
+        let m = infer_sim::frames_in(self.window_s, fps).max(1);
+        let w = infer_sim::frames_in(self.turn_window_s, fps).max(1);
         let omega = if speed >= self.min_turn_speed && n > w + m {
             let earlier = observed_velocity(&states[..n - w], fps, self.window_s);
             let dh = wrap_angle(heading - earlier.y.atan2(earlier.x));

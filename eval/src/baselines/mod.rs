@@ -27,7 +27,7 @@ use crate::predictor::{Prediction, Query};
 /// (or over all of them when shorter). Zero for a single state.
 pub fn observed_velocity(states: &[AgentState], fps: f64, window_s: f64) -> Vector2<f64> {
     let n = states.len();
-    let m = ((window_s * fps).round() as usize).clamp(1, n.max(2) - 1);
+    let m = infer_sim::frames_in(window_s, fps).clamp(1, n.max(2) - 1);
     if n < 2 {
         return Vector2::zeros();
     }

@@ -63,7 +63,7 @@ fn strip(
     let fps = scene.frame_rate;
     let steps: Vec<usize> = [0.1, 1.0, 2.0, 3.0, 4.0]
         .iter()
-        .map(|t| ((t * fps).round() as usize).max(1) - 1)
+        .map(|t| infer_sim::frames_in(*t, fps).max(1) - 1)
         .filter(|k| *k < maps.len())
         .collect();
     let header = 46u32;

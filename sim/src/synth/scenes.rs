@@ -134,7 +134,7 @@ impl SceneSource<'_> {
             SensorMode::Rays => {
                 let mut acc = MapAccumulator::new(&layers, bounds, s.sensor.map_cell_m);
                 let mut world = SensorWorld::new(&Layout { objects });
-                let every = (s.sensor.scan_period_s * fps).round().max(1.0) as usize;
+                let every = crate::frames_in(s.sensor.scan_period_s, fps).max(1);
                 let mut seen_at: std::collections::BTreeMap<AgentId, Vec<usize>> = Default::default();
                 for (i, f) in frames.iter_mut().enumerate() {
                     // Vehicles beyond the sensor's range cannot occlude anything it sees.
@@ -154,7 +154,7 @@ impl SceneSource<'_> {
                 }
                 // Perceived = seen by a ray, or hidden for less than `track_gap_s` between two
                 // sightings (annotated tracks bridge short occlusions; long ones split).
-                let gap = (s.sensor.track_gap_s * fps).round() as usize;
+                let gap = crate::frames_in(s.sensor.track_gap_s, fps);
                 let mut perceived = vec![std::collections::BTreeSet::new(); frames.len()];
                 for (id, at) in &seen_at {
                     for w in at.windows(2) {

@@ -2,6 +2,9 @@
 //! fine-tune may change, and the run folder's life cycle. `infer train` maps its flags onto
 //! these.
 
+mod request;
+pub use request::{DropChannel, Position, TrainRequest, in_parallel, train};
+
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 

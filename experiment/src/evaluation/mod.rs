@@ -4,6 +4,8 @@
 //! `check`, `diagnose`, `export`, `track`, `report` and `demo` all go through here, so a
 //! flag means the same in each of them.
 
+pub mod args;
+
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -111,6 +113,24 @@ pub enum Observation {
     Labels,
     /// KITTI's det_02_pointrcnn boxes, associated with the labels within the tracker's gate.
     Detections,
+}
+
+impl infer_sim::Named for Observation {
+    const ALL: &'static [Self] = &[Observation::Labels, Observation::Detections];
+
+    fn name(self) -> &'static str {
+        match self {
+            Observation::Labels => "labels",
+            Observation::Detections => "detections",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            Observation::Labels => "the labelled boxes",
+            Observation::Detections => "KITTI's det_02_pointrcnn boxes, associated with the labels within 2 m",
+        }
+    }
 }
 
 /// The scenes a command scores and what is done to them first, in this order: detections or
