@@ -4,7 +4,9 @@
 # rays and oracle sensing), each generated with `infer generate` into $OUT/<name> (a dataset
 # already there is resumed, not remade), then `infer data summary` of each: scenes, frames,
 # trajectories per filter and the vehicle-frames in runs of >= 3 s that training windows are
-# cut from (KITTI has 22,866). Summaries: $OUT/<name>.summary.txt and $OUT/summary.txt.
+# cut from (KITTI has 22,866). Summaries: $OUT/<name>.summary.txt and $OUT/summary.txt; each
+# set's motion beside KITTI's (speed, acceleration, yaw rate, headway with their Wasserstein
+# distances, docs/results.md "How the mix moves beside KITTI"): $OUT/<name>.motion.txt.
 # Usage: bash experiments/pretraining-mix.sh   (OUT=..., JOBS=..., INFER=... to change)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,3 +27,8 @@ for f in scenarios/pretraining/*.toml; do
   "$INFER" data summary --data "$OUT/$name" > "$OUT/$name.summary.txt"
   echo "$name: $(tail -n 1 "$OUT/$name.summary.txt")" | tee -a "$OUT/summary.txt"
 done
+for f in scenarios/pretraining/*.toml; do
+  name=$(basename "$f" .toml)
+  "$INFER" data summary --data "$OUT/$name" --compare kitti > "$OUT/$name.motion.txt"
+done
+echo "motion beside KITTI: $OUT/<name>.motion.txt"

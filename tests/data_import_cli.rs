@@ -54,6 +54,19 @@ fn imported_recordings_are_a_dataset_that_every_command_reads() {
     let table = cv_table(&lh);
     assert!(table.contains("ADE top-1"), "{table}");
     assert_eq!(table, cv_table(&rh));
+    // ... nor can the motion statistics, but for the sign of the turns: mirroring keeps every
+    // speed, acceleration and headway and negates the yaw rate.
+    let o = infer(&["data", "summary", "--data", lh.to_str().unwrap(), "--compare", rh.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let c: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let rows = c["rows"].as_array().unwrap();
+    for r in rows.iter().filter(|r| r["quantity"] != "yaw rate") {
+        assert!(r["wasserstein"].as_f64().unwrap() < 1e-6, "{r}");
+        assert!(r["data"]["n"].as_u64().unwrap() > 0, "{r}");
+    }
+    let yaw = rows.iter().find(|r| r["quantity"] == "yaw rate").unwrap();
+    let (p10, p90) = (yaw["data"]["p10"].as_f64().unwrap(), yaw["reference"]["p90"].as_f64().unwrap());
+    assert!((p10 + p90).abs() < 1e-6, "{yaw}");
 
     // The map reaches the grids: the side road to the ego's left is drawn left of it in the
     // left-hand scene (ego-left is towards row 0), and to its right in the mirrored one.

@@ -196,3 +196,252 @@ pub fn registration_text(kitti_root: &Path, per_track: bool) -> anyhow::Result<S
     );
     Ok(out)
 }
+
+/// How a dataset's vehicles move, sampled per vehicle-frame: what `infer data summary --compare`
+/// sets beside another dataset (synthetic traffic beside KITTI's), so the gap between simulation
+/// and a recording is a number. Every quantity comes from positions, with one definition for
+/// every dataset whatever its frame rate or sensor: speed over a 0.5 s window centred on the
+/// frame, acceleration and yaw rate (of the course, the direction of travel) as the change over
+/// 1 s, the headway as the time to reach the vehicle ahead in the same corridor.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MotionSamples {
+    /// Speed of every vehicle-frame, m/s (parked vehicles included).
+    pub speed: Vec<f64>,
+    /// Longitudinal acceleration where the vehicle moves (at least 1 m/s at either end), m/s^2.
+    pub acceleration: Vec<f64>,
+    /// Yaw rate of the course where the vehicle drives (at least 2 m/s at both ends), rad/s.
+    pub yaw_rate: Vec<f64>,
+    /// Time headway to the nearest vehicle ahead (within 80 m ahead and 1.75 m sideways of
+    /// the course) where the vehicle drives at least 2 m/s, seconds.
+    pub headway: Vec<f64>,
+}
+
+/// Speed below which a course is not defined (a parked car's position jitter), m/s.
+const DRIVING_MPS: f64 = 2.0;
+
+impl MotionSamples {
+    /// The samples of every vehicle of `scenes`.
+    pub fn of(scenes: &[Scene]) -> Self {
+        let mut out = MotionSamples::default();
+        for scene in scenes {
+            let fps = scene.frame_rate;
+            let (half, whole) = (infer_sim::frames_in(0.25, fps).max(1), infer_sim::frames_in(0.5, fps).max(1));
+            for track in scene.tracks().iter().filter(|t| t.class.is_vehicle()) {
+                for run in track.contiguous_runs() {
+                    let at = |i: usize| run[i].1.position;
+                    // Velocity over the window centred on run index i, when the run covers it.
+                    let velocity = |i: usize| -> Option<nalgebra::Vector2<f64>> {
+                        let (a, b) = (i.checked_sub(half)?, i + half);
+                        (b < run.len()).then(|| (at(b) - at(a)) * fps / (b - a) as f64)
+                    };
+                    for (i, (frame_index, _)) in run.iter().enumerate() {
+                        let Some(v) = velocity(i) else { continue };
+                        let speed = v.norm();
+                        out.speed.push(speed);
+                        if let (Some(a), Some(b)) = (i.checked_sub(whole).and_then(velocity), velocity(i + whole)) {
+                            let dt = 2.0 * whole as f64 / fps;
+                            if a.norm().max(b.norm()) >= 1.0 {
+                                out.acceleration.push((b.norm() - a.norm()) / dt);
+                            }
+                            if a.norm().min(b.norm()) >= DRIVING_MPS {
+                                let turn = infer_sim::wrap_angle(b.y.atan2(b.x) - a.y.atan2(a.x));
+                                out.yaw_rate.push(turn / dt);
+                            }
+                        }
+                        if speed >= DRIVING_MPS {
+                            let frame = &scene.frames[*frame_index];
+                            let (dir, me) = (v / speed, at(i));
+                            let ahead = frame
+                                .agents
+                                .iter()
+                                .filter(|o| o.id != track.id && o.class.is_vehicle())
+                                .filter_map(|o| {
+                                    let d = o.position - me;
+                                    let (forward, side) = (d.dot(&dir), dir.x * d.y - dir.y * d.x);
+                                    (forward > 0.0 && forward <= 80.0 && side.abs() <= 1.75).then_some(forward)
+                                })
+                                .fold(f64::INFINITY, f64::min);
+                            if ahead.is_finite() {
+                                out.headway.push(ahead / speed);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A distribution in brief.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Quantiles {
+    /// Samples.
+    pub n: usize,
+    /// 10th, 50th and 90th percentiles.
+    pub p10: f64,
+    /// The median.
+    pub p50: f64,
+    /// The 90th percentile.
+    pub p90: f64,
+}
+
+/// One quantity of [`MotionComparison`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MotionRow {
+    /// What is compared (`speed`, ...).
+    pub quantity: &'static str,
+    /// Its unit.
+    pub unit: &'static str,
+    /// The dataset's distribution.
+    pub data: Option<Quantiles>,
+    /// The reference's.
+    pub reference: Option<Quantiles>,
+    /// The Wasserstein-1 (earth mover's) distance between the two, in the quantity's unit:
+    /// the mean shift that turns one distribution into the other.
+    pub wasserstein: Option<f64>,
+}
+
+/// How a dataset's motion differs from a reference's ([`MotionSamples`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MotionComparison {
+    /// The dataset.
+    pub data: String,
+    /// The reference (KITTI, say).
+    pub reference: String,
+    /// Share of vehicle-frames driving at least 2 m/s: the dataset's, the reference's.
+    pub driving_share: (f64, f64),
+    /// Speed, acceleration, yaw rate, headway.
+    pub rows: Vec<MotionRow>,
+}
+
+impl MotionComparison {
+    /// `data` (named `data_name`) against `reference`.
+    pub fn new(data_name: &str, data: &MotionSamples, reference_name: &str, reference: &MotionSamples) -> Self {
+        let share = |s: &MotionSamples| {
+            if s.speed.is_empty() {
+                0.0
+            } else {
+                s.speed.iter().filter(|v| **v >= DRIVING_MPS).count() as f64 / s.speed.len() as f64
+            }
+        };
+        let row = |quantity, unit, a: &[f64], b: &[f64]| MotionRow {
+            quantity,
+            unit,
+            data: quantiles(a),
+            reference: quantiles(b),
+            wasserstein: wasserstein(a, b),
+        };
+        MotionComparison {
+            data: data_name.to_string(),
+            reference: reference_name.to_string(),
+            driving_share: (share(data), share(reference)),
+            rows: vec![
+                row("speed", "m/s", &data.speed, &reference.speed),
+                row("acceleration", "m/s^2", &data.acceleration, &reference.acceleration),
+                row("yaw rate", "rad/s", &data.yaw_rate, &reference.yaw_rate),
+                row("headway", "s", &data.headway, &reference.headway),
+            ],
+        }
+    }
+
+    /// The comparison as a table.
+    pub fn to_table(&self) -> String {
+        let q = |q: &Option<Quantiles>| {
+            q.map_or("-".to_string(), |q| format!("{:.2} / {:.2} / {:.2} (n={})", q.p10, q.p50, q.p90, q.n))
+        };
+        let mut out = format!(
+            "this dataset: {}\nreference:    {}\nvehicle-frames, p10 / median / p90 (samples)\n{:<22} {:>32} {:>32} {:>12}\n",
+            self.data, self.reference, "quantity", "this dataset", "reference", "Wasserstein"
+        );
+        for r in &self.rows {
+            out += &format!(
+                "{:<22} {:>32} {:>32} {:>12}\n",
+                format!("{} ({})", r.quantity, r.unit),
+                q(&r.data),
+                q(&r.reference),
+                r.wasserstein.map_or("-".to_string(), |w| format!("{w:.3}"))
+            );
+        }
+        out += &format!(
+            "driving (>= 2 m/s): {:.0}% of this dataset's vehicle-frames, {:.0}% of the reference's; acceleration where moving, yaw rate and headway where driving\n",
+            100.0 * self.driving_share.0,
+            100.0 * self.driving_share.1,
+        );
+        out
+    }
+}
+
+/// The value below which a share `p` of the sorted `v` lies (linear between order statistics).
+fn quantile(sorted: &[f64], p: f64) -> f64 {
+    let x = p * (sorted.len() - 1) as f64;
+    let (i, f) = (x.floor() as usize, x - x.floor());
+    let j = (i + 1).min(sorted.len() - 1);
+    sorted[i] + f * (sorted[j] - sorted[i])
+}
+
+fn sorted(v: &[f64]) -> Vec<f64> {
+    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    s.sort_by(f64::total_cmp);
+    s
+}
+
+fn quantiles(v: &[f64]) -> Option<Quantiles> {
+    let s = sorted(v);
+    (!s.is_empty()).then(|| Quantiles {
+        n: s.len(),
+        p10: quantile(&s, 0.1),
+        p50: quantile(&s, 0.5),
+        p90: quantile(&s, 0.9),
+    })
+}
+
+/// The Wasserstein-1 distance between two samples: the mean absolute difference of their
+/// quantile functions, on 1,000 levels.
+pub fn wasserstein(a: &[f64], b: &[f64]) -> Option<f64> {
+    let (a, b) = (sorted(a), sorted(b));
+    if a.is_empty() || b.is_empty() {
+        return None;
+    }
+    const LEVELS: usize = 1000;
+    let sum: f64 = (0..LEVELS)
+        .map(|k| {
+            let p = (k as f64 + 0.5) / LEVELS as f64;
+            (quantile(&a, p) - quantile(&b, p)).abs()
+        })
+        .sum();
+    Some(sum / LEVELS as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_distance_of_a_shifted_sample_is_the_shift_and_of_itself_zero() {
+        let a: Vec<f64> = (0..500).map(|i| i as f64 / 50.0).collect();
+        let b: Vec<f64> = a.iter().map(|x| x + 1.5).collect();
+        assert!((wasserstein(&a, &b).unwrap() - 1.5).abs() < 1e-9);
+        assert_eq!(wasserstein(&a, &a), Some(0.0));
+        assert_eq!(wasserstein(&a, &[]), None);
+    }
+
+    #[test]
+    fn a_convoy_at_ten_metres_a_second_has_that_speed_no_turn_and_its_headway() {
+        // Cars 1 and 2 drive along +x at 10 m/s, car 2 20 m ahead of car 1 in the same lane.
+        let mut scene = crate::testing::convoy("c", 10.0, 6.0, 2, 0.0);
+        for f in &mut scene.frames {
+            f.agents[1].position.x += 20.0;
+        }
+        let s = MotionSamples::of(&[scene]);
+        assert!(!s.speed.is_empty() && s.speed.iter().all(|v| (v - 10.0).abs() < 1e-9), "{:?}", &s.speed[..3]);
+        assert!(s.acceleration.iter().all(|a| a.abs() < 1e-9));
+        assert!(s.yaw_rate.iter().all(|w| w.abs() < 1e-9));
+        // Only car 1 has a leader: 20 m at 10 m/s.
+        assert!(!s.headway.is_empty() && s.headway.iter().all(|h| (h - 2.0).abs() < 1e-9), "{:?}", s.headway);
+        let c = MotionComparison::new("c", &s, "c", &s);
+        assert!(c.rows.iter().all(|r| r.wasserstein == Some(0.0)));
+        assert_eq!(c.driving_share, (1.0, 1.0));
+        assert!(c.to_table().contains("headway (s)"), "{}", c.to_table());
+    }
+}

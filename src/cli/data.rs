@@ -17,7 +17,7 @@ pub enum DataCommand {
     /// Per sequence: frames, vehicle tracks, trajectories kept by each filter, map and
     /// registration residual.
     #[command(
-        after_help = "Examples:\n  infer data summary                                # the KITTI folder, one line per sequence\n  infer data summary --data out/lht --json"
+        after_help = "Examples:\n  infer data summary                                # the KITTI folder, one line per sequence\n  infer data summary --data out/lht --json\n  infer data summary --data out/lht --compare kitti   # its motion beside KITTI's, with distances"
     )]
     Summary {
         #[command(flatten)]
@@ -25,6 +25,11 @@ pub enum DataCommand {
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
+        /// Instead, set the motion of --data's vehicles beside this dataset's (`kitti` or a
+        /// folder): speed, acceleration, yaw rate and headway, each with its Wasserstein
+        /// distance, so the gap between simulation and a recording is a number.
+        #[arg(long, value_name = "kitti|DIR")]
+        compare: Option<String>,
     },
     /// Write PNGs of chosen frames (road teal, obstacles magenta, lanes grey, vehicles blue,
     /// target orange, ego white at the left middle).
@@ -165,7 +170,26 @@ fn parse_handedness(s: &str) -> Result<Handedness, String> {
 
 pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
     match cmd {
-        DataCommand::Summary { data, json } if !data.is_kitti() => {
+        DataCommand::Summary { data, json, compare: Some(reference) } => {
+            let (scenes, name) = data.source().load_all_rates()?;
+            let (ref_scenes, ref_name) = DataArgs::named(&reference, &data)
+                .source()
+                .load_all_rates()
+                .with_context(|| format!("--compare {reference}"))?;
+            let c = inspect::MotionComparison::new(
+                &name,
+                &inspect::MotionSamples::of(&scenes),
+                &ref_name,
+                &inspect::MotionSamples::of(&ref_scenes),
+            );
+            if json {
+                println!("{}", serde_json::to_string_pretty(&c)?);
+            } else {
+                print!("{}", c.to_table());
+            }
+            Ok(0)
+        }
+        DataCommand::Summary { data, json, .. } if !data.is_kitti() => {
             // A summary describes every rate a dataset holds.
             let (scenes, name) = data.source().load_all_rates()?;
             if json {
@@ -176,7 +200,7 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<i32> {
             }
             Ok(0)
         }
-        DataCommand::Summary { data, json } => {
+        DataCommand::Summary { data, json, .. } => {
             let data = data.kitti.load()?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&data.info)?);
