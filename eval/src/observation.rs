@@ -90,7 +90,7 @@ pub fn noisy_scene(scene: &Scene, sigma_m: f64, seed: u64) -> Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use infer_sim::{AgentClass, Frame, Handedness, Pose2, Provenance};
+    use infer_sim::AgentClass;
     use nalgebra::Point2;
 
     fn car(id: u32, x: f64, y: f64) -> AgentState {
@@ -106,13 +106,7 @@ mod tests {
     }
 
     fn scene(agents: Vec<AgentState>) -> Scene {
-        Scene {
-            provenance: Provenance::new("t", "s"),
-            frame_rate: 10.0,
-            handedness: Handedness::Right,
-            frames: vec![Frame { time: 0.0, ego: Pose2::new(0.0, 0.0, 0.0), agents }],
-            map: vec![],
-        }
+        infer_sim::testing::SceneBuilder::new("s").frame(agents).build()
     }
 
     #[test]

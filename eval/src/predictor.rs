@@ -277,9 +277,7 @@ pub trait Predictor: Sync {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use infer_sim::{
-        AgentClass, AgentState, Channel, GridSpec, MapLayer, Polygon, Provenance, StaticChannel, VectorLayer,
-    };
+    use infer_sim::{Channel, GridSpec, MapLayer, Polygon, StaticChannel, VectorLayer};
     use nalgebra::Point2;
 
     /// Ego drives +x at 10 m/s and turns slowly; a square of road sits at x in [30, 40].
@@ -296,27 +294,14 @@ mod tests {
             }],
             polylines: vec![],
         };
-        Scene {
-            provenance: Provenance::new("t", "s"),
-            frame_rate: 10.0,
-            handedness: infer_sim::Handedness::Right,
-            frames: (0..30)
-                .map(|f| Frame {
-                    time: f as f64 / 10.0,
-                    ego: Pose2::new(f as f64, 0.0, 0.01 * f as f64),
-                    agents: vec![AgentState {
-                        id: AgentId(1),
-                        class: AgentClass::Car,
-                        position: Point2::new(50.0 + f as f64, 0.0),
-                        heading: 0.0,
-                        length: 4.0,
-                        width: 2.0,
-                        speed: None,
-                    }],
-                })
-                .collect(),
-            map: vec![MapLayer::Vector(road)],
-        }
+        infer_sim::testing::SceneBuilder::new("s")
+            .frames(
+                30,
+                |f| Pose2::new(f as f64, 0.0, 0.01 * f as f64),
+                |f| vec![infer_sim::testing::car(1, 50.0 + f as f64, 0.0)],
+            )
+            .map(vec![MapLayer::Vector(road)])
+            .build()
     }
 
     #[test]

@@ -268,7 +268,7 @@ pub(crate) fn score(query: &Query, scene: &Scene, ep: &Episode, pred: &Predictio
 mod tests {
     use super::*;
     use crate::episodes::{EpisodeFilter, SplitKind, select_episodes};
-    use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance};
+    use infer_sim::{AgentState, Pose2};
 
     /// A car driving along +x at 10 m/s from x = 10 while the ego drives along +x at 5 m/s.
     fn scene() -> Scene {
@@ -277,27 +277,14 @@ mod tests {
 
     /// The same motion per frame at `fps` frames per second, 6 s long.
     fn scene_at(fps: f64) -> Scene {
-        Scene {
-            provenance: Provenance::new("t", format!("s{fps}")),
-            frame_rate: fps,
-            handedness: Handedness::Right,
-            frames: (0..(6.0 * fps) as usize)
-                .map(|f| Frame {
-                    time: f as f64 / fps,
-                    ego: Pose2::new(0.5 * f as f64, 0.0, 0.0),
-                    agents: vec![AgentState {
-                        id: AgentId(1),
-                        class: AgentClass::Car,
-                        position: Point2::new(10.0 + f as f64, 2.0),
-                        heading: 0.0,
-                        length: 4.0,
-                        width: 2.0,
-                        speed: Some(10.0),
-                    }],
-                })
-                .collect(),
-            map: vec![],
-        }
+        infer_sim::testing::SceneBuilder::new(&format!("s{fps}"))
+            .rate(fps)
+            .frames(
+                (6.0 * fps) as usize,
+                |f| Pose2::new(0.5 * f as f64, 0.0, 0.0),
+                |f| vec![AgentState { speed: Some(10.0), ..infer_sim::testing::car(1, 10.0 + f as f64, 2.0) }],
+            )
+            .build()
     }
 
     /// Predicts the truth shifted by a fixed world offset (knows the answer: tests only).

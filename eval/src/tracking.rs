@@ -153,7 +153,7 @@ mod tests {
 
     #[test]
     fn label_detections_are_the_vehicles_of_each_frame_noisy_when_asked() {
-        use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance};
+        use infer_sim::{AgentClass, AgentId, AgentState, Pose2};
         let agent = |id, class, x| AgentState {
             id: AgentId(id),
             class,
@@ -163,19 +163,13 @@ mod tests {
             width: 2.0,
             speed: None,
         };
-        let scene = Scene {
-            provenance: Provenance::new("t", "s"),
-            frame_rate: 10.0,
-            handedness: Handedness::Right,
-            frames: (0..3)
-                .map(|f| Frame {
-                    time: f as f64 / 10.0,
-                    ego: Pose2::new(0.0, 0.0, 0.0),
-                    agents: vec![agent(1, AgentClass::Car, 5.0 + f as f64), agent(2, AgentClass::Pedestrian, 9.0)],
-                })
-                .collect(),
-            map: vec![],
-        };
+        let scene = infer_sim::testing::SceneBuilder::new("s")
+            .frames(
+                3,
+                |_| Pose2::new(0.0, 0.0, 0.0),
+                |f| vec![agent(1, AgentClass::Car, 5.0 + f as f64), agent(2, AgentClass::Pedestrian, 9.0)],
+            )
+            .build();
         let exact = label_detections(&scene, 0.0, 0);
         assert_eq!(exact, (0..3).map(|f| vec![Point2::new(5.0 + f as f64, 1.0)]).collect::<Vec<_>>());
         let noisy = label_detections(&scene, 0.3, 7);
@@ -184,26 +178,15 @@ mod tests {
         assert!(moved.iter().all(|d| *d > 0.0 && *d < 1.5), "{moved:?}");
     }
     use crate::episodes::{EpisodeFilter, select_episodes};
-    use infer_sim::{AgentClass, AgentId, AgentState, Frame, GridSpec, Handedness, Pose2, Provenance};
+    use infer_sim::{AgentState, GridSpec, Pose2};
 
     /// Car 1 drives at 10 m/s along y = 0 for 8 s; a decoy detection sits `decoy_offset` m
     /// beside its true position in every frame, and the detector misses it at frame 25.
     fn scene_and_detections(decoy_offset: f64) -> (Scene, Vec<Vec<Point2<f64>>>) {
-        let frames: Vec<Frame> = (0..80)
-            .map(|i| Frame {
-                time: i as f64 / 10.0,
-                ego: Pose2::new(0.0, -10.0, 0.0),
-                agents: vec![AgentState {
-                    id: AgentId(1),
-                    class: AgentClass::Car,
-                    position: Point2::new(i as f64, 0.0),
-                    heading: 0.0,
-                    length: 4.0,
-                    width: 1.8,
-                    speed: Some(10.0),
-                }],
-            })
-            .collect();
+        let car = |i: usize| AgentState { width: 1.8, speed: Some(10.0), ..infer_sim::testing::car(1, i as f64, 0.0) };
+        let scene = infer_sim::testing::SceneBuilder::new("t")
+            .frames(80, |_| Pose2::new(0.0, -10.0, 0.0), |i| vec![car(i)])
+            .build();
         let dets = (0..80)
             .map(|i| {
                 let mut d = if i == 25 { vec![] } else { vec![Point2::new(i as f64 + 0.1, 0.0)] };
@@ -211,13 +194,6 @@ mod tests {
                 d
             })
             .collect();
-        let scene = Scene {
-            provenance: Provenance::new("t", "t"),
-            frame_rate: 10.0,
-            handedness: Handedness::Right,
-            frames,
-            map: vec![],
-        };
         (scene, dets)
     }
 

@@ -39,34 +39,5 @@ pub(crate) mod testing {
         )
     }
 
-    use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance, Scene};
-    use nalgebra::Point2;
-
-    /// `n` cars driving along +x at 10 m/s from x = 5 m, `spacing_m` apart sideways (car `i`
-    /// at y = i x spacing), beside an ego standing at the origin; `seconds` long at `fps`, no map.
-    pub fn convoy(name: &str, fps: f64, seconds: f64, n: u32, spacing_m: f64) -> Scene {
-        Scene {
-            provenance: Provenance::new("t", name),
-            frame_rate: fps,
-            handedness: Handedness::Right,
-            frames: (0..infer_sim::frames_in(seconds, fps))
-                .map(|f| Frame {
-                    time: f as f64 / fps,
-                    ego: Pose2::new(0.0, 0.0, 0.0),
-                    agents: (0..n)
-                        .map(|i| AgentState {
-                            id: AgentId(i + 1),
-                            class: AgentClass::Car,
-                            position: Point2::new(5.0 + 10.0 * f as f64 / fps, spacing_m * i as f64),
-                            heading: 0.0,
-                            length: 4.0,
-                            width: 2.0,
-                            speed: Some(10.0),
-                        })
-                        .collect(),
-                })
-                .collect(),
-            map: vec![],
-        }
-    }
+    pub use infer_sim::testing::convoy;
 }

@@ -162,42 +162,17 @@ impl EpisodeTargets {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use infer_sim::{AgentClass, AgentId, AgentState, Frame, GridSpec, Handedness, Provenance};
-    use nalgebra::Point2;
+    use infer_sim::{AgentId, GridSpec};
 
     fn scene() -> Scene {
-        Scene {
-            provenance: Provenance::new("t", "s"),
-            frame_rate: 10.0,
-            handedness: Handedness::Right,
-            frames: (0..12)
-                .map(|f| Frame {
-                    time: f as f64 / 10.0,
-                    ego: Pose2::new(f as f64, 0.0, 0.0),
-                    agents: vec![
-                        AgentState {
-                            id: AgentId(1),
-                            class: AgentClass::Car,
-                            position: Point2::new(20.0 + 2.0 * f as f64, 0.0),
-                            heading: 0.0,
-                            length: 4.0,
-                            width: 2.0,
-                            speed: None,
-                        },
-                        AgentState {
-                            id: AgentId(2),
-                            class: AgentClass::Car,
-                            position: Point2::new(10.0 + f as f64, 6.0),
-                            heading: 0.0,
-                            length: 4.0,
-                            width: 2.0,
-                            speed: None,
-                        },
-                    ],
-                })
-                .collect(),
-            map: vec![],
-        }
+        use infer_sim::testing::{SceneBuilder, car};
+        SceneBuilder::new("s")
+            .frames(
+                12,
+                |f| Pose2::new(f as f64, 0.0, 0.0),
+                |f| vec![car(1, 20.0 + 2.0 * f as f64, 0.0), car(2, 10.0 + f as f64, 6.0)],
+            )
+            .build()
     }
 
     #[test]

@@ -31,6 +31,8 @@ pub mod raster;
 pub mod render;
 pub mod scene;
 pub mod synth;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
 pub mod validate;
 
 pub use error::{Result, SimError};

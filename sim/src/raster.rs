@@ -323,20 +323,14 @@ fn stroke_polyline(out: &mut [f32], spec: &GridSpec, line: &Polyline, view: &Pos
 mod tests {
     use super::*;
     use crate::geometry::Affine2;
-    use crate::scene::{AgentClass, Frame, Handedness, Polygon, Provenance};
+    use crate::scene::{AgentClass, Frame, Handedness, Polygon};
 
     fn spec() -> GridSpec {
         GridSpec::square(64, 0.5) // 32 m ahead, 16 m each side
     }
 
     fn scene_with(agents: Vec<AgentState>, map: Vec<MapLayer>, ego: Pose2) -> Scene {
-        Scene {
-            provenance: Provenance::new("test", "t"),
-            frame_rate: 10.0,
-            handedness: Handedness::Right,
-            frames: vec![Frame { time: 0.0, ego, agents }],
-            map,
-        }
+        crate::testing::SceneBuilder::new("t").map(map).frames(1, |_| ego, |_| agents.clone()).build()
     }
 
     fn car(id: u32, x: f64, y: f64, heading: f64, length: f32, width: f32) -> AgentState {

@@ -44,39 +44,24 @@ pub(crate) fn straight_line(q: &Query, start: Point2<f64>, velocity: Vector2<f64
 
 #[cfg(test)]
 pub(crate) mod testing {
-    use infer_sim::{AgentClass, AgentId, AgentState, Frame, Handedness, Pose2, Provenance, Scene};
-    use nalgebra::Point2;
+    use infer_sim::testing::{SceneBuilder, car};
+    use infer_sim::{AgentId, AgentState, Pose2, Scene};
 
     use crate::episodes::Episode;
 
     /// A scene with a static ego at the origin facing +x and car 1 at `path(t)`, `frames` long.
     pub fn scene_with_path(frames: usize, path: impl Fn(f64) -> (f64, f64)) -> (Scene, Episode) {
-        let scene = Scene {
-            provenance: Provenance::new("t", "s"),
-            frame_rate: 10.0,
-            handedness: Handedness::Right,
-            frames: (0..frames)
-                .map(|f| {
+        let scene = SceneBuilder::new("s")
+            .frames(
+                frames,
+                |_| Pose2::new(0.0, 0.0, 0.0),
+                |f| {
                     let t = f as f64 / 10.0;
-                    let (x, y) = path(t);
-                    let (x2, y2) = path(t + 0.01);
-                    Frame {
-                        time: t,
-                        ego: Pose2::new(0.0, 0.0, 0.0),
-                        agents: vec![AgentState {
-                            id: AgentId(1),
-                            class: AgentClass::Car,
-                            position: Point2::new(x, y),
-                            heading: (y2 - y).atan2(x2 - x),
-                            length: 4.0,
-                            width: 2.0,
-                            speed: None,
-                        }],
-                    }
-                })
-                .collect(),
-            map: vec![],
-        };
+                    let ((x, y), (x2, y2)) = (path(t), path(t + 0.01));
+                    vec![AgentState { heading: (y2 - y).atan2(x2 - x), ..car(1, x, y) }]
+                },
+            )
+            .build();
         let ep = Episode {
             scene: 0,
             sequence: "s".into(),
