@@ -90,19 +90,10 @@ pub fn noisy_scene(scene: &Scene, sigma_m: f64, seed: u64) -> Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use infer_sim::AgentClass;
     use nalgebra::Point2;
 
     fn car(id: u32, x: f64, y: f64) -> AgentState {
-        AgentState {
-            id: AgentId(id),
-            class: AgentClass::Car,
-            position: Point2::new(x, y),
-            heading: 0.0,
-            length: 4.0,
-            width: 1.8,
-            speed: Some(5.0),
-        }
+        AgentState { width: 1.8, speed: Some(5.0), ..infer_sim::testing::car(id, x, y) }
     }
 
     fn scene(agents: Vec<AgentState>) -> Scene {
