@@ -433,7 +433,7 @@ fn finetune(args: &DemoArgs) -> anyhow::Result<String> {
     let data_args = DataArgs { data: data.display().to_string(), kitti: args.kitti.clone() };
     crate::training::train(crate::training::TrainRequest::short_fine_tune(&args.checkpoint, data_args, &run)?)?;
     let best = infer_model::checkpoint::best(&run);
-    let kitti = DataSource::Kitti { root: args.kitti.kitti_root.clone(), raw_drives: !args.kitti.no_raw_drives };
+    let kitti = args.kitti.source();
     let mut scoring = Scoring::new(Protocol::Paper);
     scoring.only_fold = Some(0);
     scoring.suite.bootstrap = 200;

@@ -325,12 +325,9 @@ impl MotionComparison {
                 s.speed.iter().filter(|v| **v >= DRIVING_MPS).count() as f64 / s.speed.len() as f64
             }
         };
-        let row = |quantity, unit, a: &[f64], b: &[f64]| MotionRow {
-            quantity,
-            unit,
-            data: quantiles(a),
-            reference: quantiles(b),
-            wasserstein: wasserstein(a, b),
+        let row = |quantity, unit, a: &[f64], b: &[f64]| {
+            let (a, b) = (sorted(a), sorted(b));
+            MotionRow { quantity, unit, data: quantiles(&a), reference: quantiles(&b), wasserstein: distance(&a, &b) }
         };
         MotionComparison {
             data: data_name.to_string(),
@@ -386,20 +383,24 @@ fn sorted(v: &[f64]) -> Vec<f64> {
     s
 }
 
-fn quantiles(v: &[f64]) -> Option<Quantiles> {
-    let s = sorted(v);
+/// The quantiles of a sorted sample.
+fn quantiles(s: &[f64]) -> Option<Quantiles> {
     (!s.is_empty()).then(|| Quantiles {
         n: s.len(),
-        p10: quantile(&s, 0.1),
-        p50: quantile(&s, 0.5),
-        p90: quantile(&s, 0.9),
+        p10: quantile(s, 0.1),
+        p50: quantile(s, 0.5),
+        p90: quantile(s, 0.9),
     })
 }
 
 /// The Wasserstein-1 distance between two samples: the mean absolute difference of their
 /// quantile functions, on 1,000 levels.
 pub fn wasserstein(a: &[f64], b: &[f64]) -> Option<f64> {
-    let (a, b) = (sorted(a), sorted(b));
+    distance(&sorted(a), &sorted(b))
+}
+
+/// [`wasserstein`] of two sorted samples.
+fn distance(a: &[f64], b: &[f64]) -> Option<f64> {
     if a.is_empty() || b.is_empty() {
         return None;
     }
@@ -407,7 +408,7 @@ pub fn wasserstein(a: &[f64], b: &[f64]) -> Option<f64> {
     let sum: f64 = (0..LEVELS)
         .map(|k| {
             let p = (k as f64 + 0.5) / LEVELS as f64;
-            (quantile(&a, p) - quantile(&b, p)).abs()
+            (quantile(a, p) - quantile(b, p)).abs()
         })
         .sum();
     Some(sum / LEVELS as f64)

@@ -28,6 +28,19 @@ pub fn predictor_names() -> impl TypedValueParser<Value = crate::PredictorName> 
         .map(|name: String| crate::PredictorName::named(&name).expect("a name the parser offered"))
 }
 
+/// A request of type `T` with every option at its command-line default: what its command parses
+/// from no flags at all (so the defaults are read from the one place that states them, the
+/// `#[arg(default_value...)]` attributes). The `required` arguments, which have no default, get a
+/// stand-in for the parse; the caller sets those fields itself.
+pub fn defaults<T: clap::Args + clap::FromArgMatches>(required: &[&'static str]) -> T {
+    let mut command = T::augment_args(clap::Command::new("defaults"));
+    for id in required {
+        command = command.mut_arg(*id, |a| a.required(false).default_value("."));
+    }
+    let matches = command.try_get_matches_from(["defaults"]).expect("every option has a default");
+    T::from_arg_matches(&matches).expect("the defaults are valid values")
+}
+
 /// A count option that must be at least 1 (`--bootstrap 0` would print zero-width intervals,
 /// `--jobs 0` run nothing): refused by the parser with the option's name.
 pub fn at_least_one(s: &str) -> Result<usize, String> {
@@ -248,6 +261,22 @@ mod tests {
         let err = super::write_or_remove(&tmp, "{\"horizons\": []}", full_disk).unwrap_err();
         assert!(format!("{err:#}").contains("r.tmp"), "{err:#}");
         assert!(!tmp.exists());
+    }
+
+    /// The defaults are what the command parses from no flags: the recipe's name, the counts
+    /// stated in the attributes, the required folder as given.
+    #[test]
+    fn a_requests_defaults_are_its_commands() {
+        let t = crate::training::TrainRequest::defaults(std::path::Path::new("runs/x"));
+        assert_eq!(t.out, std::path::Path::new("runs/x"));
+        assert_eq!(
+            (t.recipe, t.tbptt, t.folds, t.val_fold, t.test_fold),
+            (crate::training::Recipe::MeanPosition, 5, 5, 1, 0)
+        );
+        assert!(t.seeds.is_none() && t.map.is_none() && !t.resume && t.data.is_kitti());
+        let e = crate::evaluation::args::EvalArgs::defaults();
+        assert_eq!((e.folds, e.k, e.bootstrap, e.rollouts), (5, 5, 1000, 5));
+        assert_eq!(e.filter, infer_eval::EpisodeFilter::PAPER);
     }
 
     #[test]

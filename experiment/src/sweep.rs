@@ -147,10 +147,11 @@ pub struct Axes {
 fn observation_of(value: &str) -> anyhow::Result<(Observation, f64)> {
     let mut seen = (Observation::Labels, 0.0);
     for part in value.split('+') {
-        if part == "labels" {
-            continue;
-        } else if part == "detections" {
-            seen.0 = Observation::Detections;
+        if let Some(o) = <Observation as infer_sim::Named>::named(part) {
+            // `labels` is the default: it never undoes a `detections` beside it.
+            if o != Observation::Labels {
+                seen.0 = o;
+            }
         } else if let Some(m) = part.strip_prefix("noise-").and_then(|m| m.parse::<f64>().ok()).filter(|m| *m >= 0.0) {
             seen.1 = m;
         } else {
@@ -162,13 +163,13 @@ fn observation_of(value: &str) -> anyhow::Result<(Observation, f64)> {
 
 /// The layer a `axes.channels` value removes (`None` for `all`).
 fn dropped_layer(channels: &str) -> anyhow::Result<Option<StaticChannel>> {
-    Ok(match channels {
-        "all" => None,
-        "no-road" => Some(StaticChannel::Road),
-        "no-lane" => Some(StaticChannel::Lane),
-        "no-obstacles" => Some(StaticChannel::Obstacles),
-        other => bail!("`axes.channels`: {other:?} is not all, no-road, no-lane or no-obstacles"),
-    })
+    if channels == "all" {
+        return Ok(None);
+    }
+    match channels.strip_prefix("no-").and_then(<StaticChannel as infer_sim::Named>::named) {
+        Some(layer) => Ok(Some(layer)),
+        None => bail!("`axes.channels`: {channels:?} is not all, no-road, no-lane or no-obstacles"),
+    }
 }
 
 /// How every cell of the sweep is scored (the test set adds whether only mapped scenes are).

@@ -131,22 +131,9 @@ pub struct EvalArgs {
 }
 
 impl EvalArgs {
-    /// `infer eval`'s arguments as parsed from `argv` (without the program name): how the
-    /// demo, the gate, tracking and the report reuse the command's own defaults.
-    pub fn from_argv<I: IntoIterator<Item = S>, S: Into<std::ffi::OsString> + Clone>(argv: I) -> anyhow::Result<Self> {
-        #[derive(clap::Parser)]
-        struct EvalCli {
-            #[command(flatten)]
-            eval: EvalArgs,
-        }
-        use clap::Parser;
-        let argv = std::iter::once(std::ffi::OsString::from("eval")).chain(argv.into_iter().map(Into::into));
-        Ok(EvalCli::try_parse_from(argv)?.eval)
-    }
-
-    /// The defaults of `infer eval`.
+    /// The defaults of `infer eval` (which the gate and tracking start from).
     pub fn defaults() -> Self {
-        Self::from_argv(std::iter::empty::<&str>()).expect("the defaults parse")
+        crate::options::defaults(&[])
     }
 }
 

@@ -308,13 +308,10 @@ pub struct TrainRequest {
 }
 
 impl TrainRequest {
-    /// A job for `out` with every other option at its default (`infer train --out OUT`).
-    pub fn defaults(out: &Path) -> anyhow::Result<Self> {
-        use clap::{Args, FromArgMatches};
-        let command = TrainRequest::augment_args(clap::Command::new("train"));
-        let out = std::ffi::OsString::from(out);
-        let matches = command.try_get_matches_from([std::ffi::OsString::from("train"), "--out".into(), out])?;
-        Ok(TrainRequest::from_arg_matches(&matches)?)
+    /// A job for `out` with every other option at its default (what `infer train` does given
+    /// only its output folder).
+    pub fn defaults(out: &Path) -> Self {
+        TrainRequest { out: out.to_path_buf(), ..crate::options::defaults(&["out"]) }
     }
 
     /// One network of `infer benchmark`: `run`'s split, folds and seed, the recipe's settings
@@ -338,7 +335,7 @@ impl TrainRequest {
             resume: checkpoint::last(&run.dir).exists(),
             label: quiet.then(|| label.to_string()),
             jobs: 1,
-            ..TrainRequest::defaults(&run.dir)?
+            ..TrainRequest::defaults(&run.dir)
         })
     }
 
@@ -365,15 +362,14 @@ impl TrainRequest {
             folds: 3,
             val_fold: 1,
             test_fold: 0,
-            ..TrainRequest::defaults(out)?
+            ..TrainRequest::defaults(out)
         })
     }
 }
 
 /// Runs the job: one network in `request.out`, or with several seeds each network in
 /// `OUT/seed-S` and their ensemble in `OUT`. Progress goes to the terminal.
-pub fn train(request: TrainRequest) -> anyhow::Result<()> {
-    let args = request;
+pub fn train(args: TrainRequest) -> anyhow::Result<()> {
     let recipe = args.recipe.defaults();
     // Fine-tuning continues one network: one, unless more are asked for.
     let seeds = args.seeds.unwrap_or(if args.init.is_some() { 1 } else { recipe.seeds });
