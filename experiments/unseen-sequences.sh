@@ -1,16 +1,19 @@
 #!/usr/bin/env bash
-# Unseen sequences: the mean-position network trained with folds by sequence (three training
-# seeds, the w0- networks of experiments/seeds.sh: every observed step trained) against the
-# baselines on held-out fold 0 of that split (sweeps/unseen-sequences.toml -> $OUT/results.md,
-# and experiments/results/unseen-sequences.json, which the demo's report shows). About 30
-# minutes on the 2-core machine (two networks at a time, then the third).
+# Unseen sequences: the mean-position network trained with folds by sequence on the clean split
+# (three training seeds: the benchmark's outer fold 0, experiments/benchmark/sequences/fold-0,
+# which experiments/benchmark.sh trains) against the baselines on held-out fold 0 of that split
+# (sweeps/unseen-sequences.toml -> $OUT/results.md, and experiments/results/unseen-sequences.json,
+# which the demo's report shows). Scoring only: about a minute on the 2-core machine.
 # Usage: bash experiments/unseen-sequences.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-out/unseen-sequences}
 INFER=${INFER:-./target/release/infer}
 [ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
-OUT=out/seeds INFER_BUILT=1 INFER="$INFER" bash experiments/seeds.sh w0-sequences-s0 w0-sequences-s1 w0-sequences-s2
+for s in 0 1 2; do
+  [ -f "experiments/benchmark/sequences/fold-0/seed-$s/best/model.bpk" ] ||
+    { echo "experiments/benchmark/sequences/fold-0/seed-$s is not trained: run experiments/benchmark.sh" >&2; exit 1; }
+done
 "$INFER" sweep sweeps/unseen-sequences.toml --out "$OUT"
 mkdir -p experiments/results
 cp "$OUT/results.json" experiments/results/unseen-sequences.json

@@ -100,6 +100,49 @@ impl Episode {
     }
 }
 
+/// Speed below which the observed course is not defined (a parked car's position jitter), m/s.
+const COURSE_MPS: f64 = 2.0;
+
+/// How the vehicle of an episode moved over its observed history: what a predictor knows
+/// before it predicts, so a subset chosen by it is chosen without looking at the outcome
+/// (selecting tracks by a predictor's *future* error favours any other predictor by regression
+/// to the mean).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObservedMotion {
+    /// Speed over the last 0.5 s observed, m/s.
+    pub speed: f64,
+    /// Magnitude of the course's turn rate between the first and the last 0.5 s observed,
+    /// rad/s; 0 where the vehicle moves below 2 m/s at either end (no course to turn).
+    pub yaw_rate: f64,
+    /// Speed lost per second between the first and the last 0.5 s observed, m/s^2 (negative:
+    /// it sped up).
+    pub deceleration: f64,
+}
+
+impl Episode {
+    /// The vehicle's [`ObservedMotion`] (`scenes` as given to [`select_episodes`]); `None`
+    /// where its observed history is shorter than two half-second windows or has a gap.
+    pub fn observed_motion(&self, scenes: &[Scene]) -> Option<ObservedMotion> {
+        let s = &scenes[self.scene];
+        let half = infer_sim::frames_in(0.5, s.frame_rate).max(1);
+        if self.observed < 2 * half + 1 {
+            return None;
+        }
+        let at = |f: usize| s.frames.get(f)?.agent(self.voi).map(|a| a.position);
+        let velocity = |from: usize| Some((at(from + half)? - at(from)?) * s.frame_rate / half as f64);
+        let (first, last) = (self.first_frame, self.last_observed() - half);
+        let (a, b) = (velocity(first)?, velocity(last)?);
+        // Between the two windows' centres.
+        let dt = (last - first) as f64 / s.frame_rate;
+        let yaw_rate = if a.norm().min(b.norm()) >= COURSE_MPS {
+            infer_sim::wrap_angle(b.y.atan2(b.x) - a.y.atan2(a.x)).abs() / dt
+        } else {
+            0.0
+        };
+        Some(ObservedMotion { speed: b.norm(), yaw_rate, deceleration: (a.norm() - b.norm()) / dt })
+    }
+}
+
 /// Selects one episode per run of consecutive frames of each Car/Van/Truck track: the first
 /// `observed_s` observed, then up to `future_s` scored. Runs shorter than `min_total_s` are
 /// dropped, and so are runs in which the vehicle leaves the `visible` grid of any frame's ego
@@ -405,6 +448,42 @@ mod tests {
         let b = carry_folds(&reference, &ref_eps, &ref_folds, &shifted, std::slice::from_ref(&unknown), 3);
         assert_eq!(a, b);
         assert!(a[0] < 3);
+    }
+
+    #[test]
+    fn observed_motion_reads_the_turn_and_the_braking_of_the_observed_history_only() {
+        use infer_sim::testing::{SceneBuilder, car, convoy};
+        let at_rest = |_| Pose2::new(0.0, 0.0, 0.0);
+        // 10 m/s on a circle of 50 m: the course turns at 0.2 rad/s; a chord's direction is its
+        // middle tangent's, so the two half-second windows see exactly 0.2 x 1.4 s of turn.
+        let turning = SceneBuilder::new("turn")
+            .frames(80, at_rest, |f| {
+                let a = 0.2 * f as f64 / 10.0;
+                vec![AgentState {
+                    position: Point2::new(5.0 + 50.0 * a.sin(), 50.0 * (1.0 - a.cos())),
+                    ..car(3, 0.0, 0.0)
+                }]
+            })
+            .build();
+        // From 15 m/s, braking at 2 m/s^2; then, after the observed 2 s, a sharp turn nobody saw.
+        let braking = SceneBuilder::new("brake")
+            .frames(70, at_rest, |f| {
+                let t = f as f64 / 10.0;
+                let y = if t > 2.0 { 3.0 * (t - 2.0) } else { 0.0 };
+                vec![car(3, 5.0 + 15.0 * t - t * t, y)]
+            })
+            .build();
+        let scenes = [turning, braking, convoy("straight", 10.0, 7.0, 1, 4.0)];
+        let eps = select_episodes(&scenes, &EpisodeFilter::PAPER, &GridSpec::PAPER);
+        assert_eq!(eps.len(), 3);
+        let m: Vec<ObservedMotion> = eps.iter().map(|e| e.observed_motion(&scenes).unwrap()).collect();
+        assert!((m[0].yaw_rate - 0.2).abs() < 1e-9 && m[0].deceleration.abs() < 1e-9, "{:?}", m[0]);
+        assert!((m[1].deceleration - 2.0).abs() < 1e-9 && m[1].yaw_rate == 0.0, "{:?}", m[1]);
+        // Over frames 14-19, the last half second of the 20 observed: 15 - 2 x 1.65 s.
+        assert!((m[1].speed - 11.7).abs() < 1e-9, "{:?}", m[1]);
+        assert!(m[2].yaw_rate == 0.0 && m[2].deceleration.abs() < 1e-9 && (m[2].speed - 10.0).abs() < 1e-9);
+        // Too short a history to hold two windows.
+        assert_eq!(Episode { observed: 10, ..eps[0].clone() }.observed_motion(&scenes), None);
     }
 
     #[test]

@@ -23,7 +23,8 @@ pub mod transfer;
 
 pub use ensemble::{Averaged, BlendFit, Blended, fit_blend};
 pub use episodes::{
-    Episode, EpisodeFilter, SplitKind, assign_folds, carry_folds, select_episodes, select_windows, window_frames,
+    Episode, EpisodeFilter, ObservedMotion, SplitKind, assign_folds, carry_folds, select_episodes, select_windows,
+    window_frames,
 };
 pub use error::{EvalError, Result};
 pub use heatmap::Heatmap;

@@ -19,10 +19,10 @@ use serde::{Deserialize, Serialize};
 
 use infer_eval::baselines::{KalmanFilter, RidgeTrack};
 use infer_eval::metrics::{Estimate, TrackErrors, bootstrap_clustered_mean, seed_interval, track_horizon};
-use infer_eval::{Episode, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig, track_errors};
+use infer_eval::{Episode, EpisodeFilter, ObservedMotion, Predictor, Protocol, SplitKind, SuiteConfig, track_errors};
 use infer_model::checkpoint;
 use infer_model::training::DataRecord;
-use infer_sim::Scene;
+use infer_sim::{Named, Scene};
 
 use crate::evaluation::{Baseline, ModelSpec, NetworkOptions};
 use crate::training::split;
@@ -219,6 +219,11 @@ pub struct DifferenceRow {
 pub const FEW_SEQUENCES: usize = 10;
 
 impl DifferenceRow {
+    /// `{lead}seeds [-0.12, +0.05]`: the interval over training seeds, where there is one.
+    fn seeds_text(&self, lead: &str) -> String {
+        self.over_seeds.map_or(String::new(), |e| format!("{lead}seeds [{:+.2}, {:+.2}]", e.ci_low, e.ci_high))
+    }
+
     /// `, N sequences only` where the interval rests on fewer than [`FEW_SEQUENCES`].
     fn few(&self) -> String {
         if self.sequences < FEW_SEQUENCES { format!(", {} sequences only", self.sequences) } else { String::new() }
@@ -309,6 +314,75 @@ pub struct BenchmarkResults {
     pub sections: Vec<Section>,
     /// What each fold fitted.
     pub fits: Vec<FoldFit>,
+    /// The same tables on the hard subsets ([`HardSubset`]), per split kind and protocol.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub subsets: Vec<SubsetSection>,
+}
+
+/// A subset of the scored tracks where constant velocity is expected to fail, chosen from what
+/// is observed before the prediction ([`ObservedMotion`]), never from the outcome: selecting
+/// the tracks where cv's *future* error is largest would favour any other predictor by
+/// regression to the mean.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HardSubset {
+    /// The quarter of the tracks whose course turns fastest over the observed 2 s.
+    Turning,
+    /// The quarter of the tracks that lose the most speed over the observed 2 s.
+    Braking,
+}
+
+/// The subsets, named as the tables name them; `about` is how a subset's tracks are chosen.
+impl infer_sim::Named for HardSubset {
+    const ALL: &'static [Self] = &[HardSubset::Turning, HardSubset::Braking];
+
+    fn name(self) -> &'static str {
+        match self {
+            HardSubset::Turning => "turning",
+            HardSubset::Braking => "braking",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            HardSubset::Turning => {
+                "the quarter of the tracks with the largest observed turn rate of the course (first against last 0.5 s of the 2 s observed, where the vehicle moves at 2 m/s or more)"
+            }
+            HardSubset::Braking => {
+                "the quarter of the tracks with the largest observed deceleration (speed lost from the first to the last 0.5 s of the 2 s observed)"
+            }
+        }
+    }
+}
+
+impl HardSubset {
+    fn feature(self, m: &ObservedMotion) -> f64 {
+        match self {
+            HardSubset::Turning => m.yaw_rate,
+            HardSubset::Braking => m.deceleration,
+        }
+    }
+
+    /// The tracks of `motion` in the subset: the quarter (rounded up) with the largest
+    /// feature, among those where it is above zero (a subset of straight tracks would not be
+    /// hard); ties broken by the track, so the choice is the same on every run.
+    pub fn choose(self, motion: &HashMap<TrackKey, ObservedMotion>) -> std::collections::HashSet<TrackKey> {
+        let mut ranked: Vec<(&TrackKey, f64)> =
+            motion.iter().map(|(k, m)| (k, self.feature(m))).filter(|(_, v)| *v > 0.0).collect();
+        ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then_with(|| a.0.cmp(b.0)));
+        ranked.into_iter().take(motion.len().div_ceil(4)).map(|(k, _)| k.clone()).collect()
+    }
+}
+
+/// The benchmark's tables on one hard subset of one split kind and protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SubsetSection {
+    /// Which subset.
+    pub subset: HardSubset,
+    /// How it was chosen.
+    pub rule: String,
+    /// The tables on its tracks only (intervals resample its sequences).
+    pub section: Section,
 }
 
 /// Scores every model of the benchmark on `scenes` (named `dataset`): the baselines on every
@@ -325,8 +399,11 @@ pub fn score(
 ) -> anyhow::Result<BenchmarkResults> {
     let one = NetworkOptions { rollouts: 1, ..net.clone() };
     let mut sections = Vec::new();
+    let mut subsets = Vec::new();
     let mut fits = Vec::new();
     for &split_kind in &cfg.splits {
+        // What each test track's vehicle did while observed (the hard subsets' features).
+        let mut motion: HashMap<TrackKey, ObservedMotion> = HashMap::new();
         // Per protocol: model name -> (kind, per-track scores, per-seed per-track scores).
         let mut pooled: Vec<HashMap<String, Pooled>> = vec![HashMap::new(); cfg.protocols.len()];
         let mut order: Vec<(String, ModelKind)> = Vec::new();
@@ -335,6 +412,11 @@ pub fn score(
             let rec = cfg.record(dataset, split_kind, fold);
             let s = split(scenes, &rec)?;
             anyhow::ensure!(!s.test.is_empty(), "{} split, fold {fold}: no test tracks", split_name(split_kind));
+            for ep in &s.test {
+                if let Some(m) = ep.observed_motion(scenes) {
+                    motion.insert((ep.sequence.clone(), ep.voi.0, ep.first_frame), m);
+                }
+            }
             let kalman = KalmanFilter::fit(scenes, &s.train);
             let ridge = RidgeTrack::fit(scenes, &s.train, &s.validation)?;
             let fold_runs: Vec<&FoldRun> =
@@ -434,6 +516,29 @@ pub fn score(
         for (pi, &protocol) in cfg.protocols.iter().enumerate() {
             sections.push(section(cfg, split_kind, protocol, &pooled[pi], &order, &network_folds));
         }
+        for &subset in HardSubset::ALL {
+            let chosen = subset.choose(&motion);
+            if chosen.is_empty() {
+                continue;
+            }
+            for (pi, &protocol) in cfg.protocols.iter().enumerate() {
+                let only = |tracks: &[TrackScore]| -> Vec<TrackScore> {
+                    tracks.iter().filter(|t| chosen.contains(&key(t))).cloned().collect()
+                };
+                let kept: HashMap<String, Pooled> = pooled[pi]
+                    .iter()
+                    .map(|(name, p)| {
+                        let seeds = p.seeds.iter().map(|s| only(s)).collect();
+                        (name.clone(), Pooled { kind: p.kind, tracks: only(&p.tracks), seeds })
+                    })
+                    .collect();
+                subsets.push(SubsetSection {
+                    subset,
+                    rule: subset.about().to_string(),
+                    section: section(cfg, split_kind, protocol, &kept, &order, &network_folds),
+                });
+            }
+        }
     }
     Ok(BenchmarkResults {
         dataset: dataset.to_string(),
@@ -441,6 +546,7 @@ pub fn score(
         config: cfg.clone(),
         sections,
         fits,
+        subsets,
     })
 }
 
@@ -594,9 +700,10 @@ fn section(
     }
 }
 
-type Key = (String, u32, usize);
+/// A scored track: its sequence, vehicle and first observed frame.
+pub type TrackKey = (String, u32, usize);
 
-fn key(t: &TrackScore) -> Key {
+fn key(t: &TrackScore) -> TrackKey {
     (t.sequence.clone(), t.vehicle, t.first_frame)
 }
 
@@ -608,7 +715,8 @@ fn difference_row(
     seeds: &[Vec<TrackScore>],
     rng: &mut ChaCha8Rng,
 ) -> Option<DifferenceRow> {
-    let reference: HashMap<Key, f64> = r.per_track.iter().filter_map(|t| t.ade_m[h].map(|a| (key(t), a))).collect();
+    let reference: HashMap<TrackKey, f64> =
+        r.per_track.iter().filter_map(|t| t.ade_m[h].map(|a| (key(t), a))).collect();
     let (d, c): (Vec<f64>, Vec<&str>) =
         m.per_track.iter().filter_map(|t| Some((t.ade_m[h]? - reference.get(&key(t))?, t.sequence.as_str()))).unzip();
     if d.is_empty() {
@@ -647,67 +755,32 @@ impl BenchmarkResults {
     }
 
     /// The headline: per split kind and protocol, every model's pooled ADE with its
-    /// sequence-clustered interval, then the learned models against the strongest baselines.
+    /// sequence-clustered interval, then the learned models against the strongest baselines;
+    /// then the hard subsets, against cv, ctrv and the Kalman filter.
     pub fn to_markdown(&self) -> String {
-        let hs: Vec<String> = self.config.horizons_s.iter().map(|h| format!("{h} s")).collect();
-        let est = |e: &Estimate| {
-            if e.ci_low.is_finite() {
-                format!("{:.2} [{:.2}, {:.2}]", e.mean, e.ci_low, e.ci_high)
-            } else {
-                format!("{:.2}", e.mean)
-            }
-        };
-        let diff = |e: &Estimate| {
-            if e.ci_low.is_finite() {
-                format!("{:+.2} [{:+.2}, {:+.2}]", e.mean, e.ci_low, e.ci_high)
-            } else {
-                format!("{:+.2}", e.mean)
-            }
-        };
         let mut out = format!(
             "# Benchmark: {} on {}, nested {}-fold cross-validation\n\nTop-1 ADE in metres, pooled over every track of every outer fold, with 95% intervals that resample sequences ({} resamples). Networks: the mean over {} training seeds of each track's error; their differences also carry a Student-t interval over seeds. \"better\" only where every interval excludes zero.\n",
             self.recipe, self.dataset, self.config.folds, self.config.bootstrap, self.config.seeds
         );
         for s in &self.sections {
-            out += &format!(
-                "\n## {} split, {} protocol\n\n{} tracks from {} sequences. {}. Networks scored on folds {:?}.\n\n| model | {} |\n|---|{}\n",
-                split_name(s.split),
-                s.protocol.name(),
-                s.tracks,
-                s.sequences,
-                s.future_information,
-                s.network_folds,
-                hs.join(" | "),
-                "---|".repeat(hs.len())
-            );
-            for m in &s.models {
-                let cells: Vec<String> =
-                    m.ade.iter().zip(&m.tracks).map(|(e, n)| format!("{} (n={n})", est(e))).collect();
-                out += &format!("| {} | {} |\n", m.name, cells.join(" | "));
-            }
-            if s.differences.is_empty() {
-                continue;
-            }
-            out += &format!("\n| model minus reference | {} |\n|---|{}\n", hs.join(" | "), "---|".repeat(hs.len()));
-            for d in &s.differences {
-                let cells: Vec<String> = d
-                    .rows
-                    .iter()
-                    .map(|r| {
-                        let seeds = r
-                            .over_seeds
-                            .map_or(String::new(), |e| format!(", seeds [{:+.2}, {:+.2}]", e.ci_low, e.ci_high));
-                        format!(
-                            "{}{seeds}: {} ({}/{}{})",
-                            diff(&r.difference),
-                            r.verdict(),
-                            r.wins.0,
-                            r.wins.1,
-                            r.few()
-                        )
-                    })
-                    .collect();
-                out += &format!("| {} - {} | {} |\n", d.model, d.against, cells.join(" | "));
+            let title = format!("## {} split, {} protocol", split_name(s.split), s.protocol.name());
+            out += &self.section_markdown(s, &title, None);
+        }
+        if !self.subsets.is_empty() {
+            out += "\n## Hard subsets\n\nThe same models on the tracks where constant velocity is expected to fail, chosen from the observed 2 s only (never from the outcome, which would favour any other predictor by regression to the mean); intervals resample the subset's sequences.\n";
+            for &subset in HardSubset::ALL {
+                let Some(first) = self.subsets.iter().find(|x| x.subset == subset) else { continue };
+                out += &format!("\n### {}: {}\n", subset.name(), first.rule);
+                for x in self.subsets.iter().filter(|x| x.subset == subset) {
+                    let s = &x.section;
+                    let title = format!(
+                        "#### {}, {} split, {} protocol",
+                        subset.name(),
+                        split_name(s.split),
+                        s.protocol.name()
+                    );
+                    out += &self.section_markdown(s, &title, Some(&["cv", "ctrv", "kalman"]));
+                }
             }
         }
         // What the nested folds chose, so every fitted number is on the page with its fold.
@@ -728,6 +801,70 @@ impl BenchmarkResults {
                 f.kalman.accel_psd,
                 f.ridge_lambda
             );
+        }
+        out
+    }
+}
+
+/// `1.23 [1.01, 1.45]` (`signed`: `+0.12 [-0.03, +0.27]`), the mean alone where the interval
+/// is undefined (one sequence).
+fn estimate_text(e: &Estimate, signed: bool) -> String {
+    match (e.ci_low.is_finite(), signed) {
+        (true, false) => format!("{:.2} [{:.2}, {:.2}]", e.mean, e.ci_low, e.ci_high),
+        (true, true) => format!("{:+.2} [{:+.2}, {:+.2}]", e.mean, e.ci_low, e.ci_high),
+        (false, false) => format!("{:.2}", e.mean),
+        (false, true) => format!("{:+.2}", e.mean),
+    }
+}
+
+impl Section {
+    /// Its differences against the references named in `against` (all where `None`).
+    fn differences_against(&self, against: Option<&[&str]>) -> Vec<&Difference> {
+        self.differences.iter().filter(|d| against.is_none_or(|a| a.contains(&d.against.as_str()))).collect()
+    }
+}
+
+impl BenchmarkResults {
+    /// One section's tables under `title`: every model's pooled ADE, then the learned models
+    /// against each reference (or only those named in `against`).
+    fn section_markdown(&self, s: &Section, title: &str, against: Option<&[&str]>) -> String {
+        let hs: Vec<String> = self.config.horizons_s.iter().map(|h| format!("{h} s")).collect();
+        let mut out = format!(
+            "\n{title}\n\n{} tracks from {} sequences. {}. Networks scored on folds {:?}.\n\n| model | {} |\n|---|{}\n",
+            s.tracks,
+            s.sequences,
+            s.future_information,
+            s.network_folds,
+            hs.join(" | "),
+            "---|".repeat(hs.len())
+        );
+        for m in &s.models {
+            let cells: Vec<String> =
+                m.ade.iter().zip(&m.tracks).map(|(e, n)| format!("{} (n={n})", estimate_text(e, false))).collect();
+            out += &format!("| {} | {} |\n", m.name, cells.join(" | "));
+        }
+        let shown = s.differences_against(against);
+        if shown.is_empty() {
+            return out;
+        }
+        out += &format!("\n| model minus reference | {} |\n|---|{}\n", hs.join(" | "), "---|".repeat(hs.len()));
+        for d in shown {
+            let cells: Vec<String> = d
+                .rows
+                .iter()
+                .map(|r| {
+                    format!(
+                        "{}{}: {} ({}/{}{})",
+                        estimate_text(&r.difference, true),
+                        r.seeds_text(", "),
+                        r.verdict(),
+                        r.wins.0,
+                        r.wins.1,
+                        r.few()
+                    )
+                })
+                .collect();
+            out += &format!("| {} - {} | {} |\n", d.model, d.against, cells.join(" | "));
         }
         out
     }
@@ -822,14 +959,6 @@ impl BenchmarkResults {
     /// table of pooled ADE per split kind and protocol, the sequence split under `paper` first,
     /// and the learned models against each baseline with their verdicts.
     pub fn to_html(&self) -> String {
-        let hs: Vec<String> = self.config.horizons_s.iter().map(|h| format!("<th>{h} s</th>")).collect();
-        let est = |e: &Estimate| {
-            if e.ci_low.is_finite() {
-                format!("{:.2} [{:.2}, {:.2}]", e.mean, e.ci_low, e.ci_high)
-            } else {
-                format!("{:.2}", e.mean)
-            }
-        };
         let mut order: Vec<&Section> = self.sections.iter().collect();
         order.sort_by_key(|s| (s.split != SplitKind::Sequences, s.protocol != Protocol::Paper));
         let mut html = format!(
@@ -846,62 +975,87 @@ impl BenchmarkResults {
             );
         }
         for (i, s) in order.iter().enumerate() {
-            html += &format!(
-                "<h3>{} split, {} protocol</h3>\n<p>{} tracks from {} sequences; {}; networks on folds {:?} of {}.</p>\n<table id=\"benchmark-{i}\" class=\"benchmark\">\n<tr><th>model</th>{}</tr>\n",
-                split_name(s.split),
-                s.protocol.name(),
-                s.tracks,
-                s.sequences,
-                escape(&s.future_information),
-                s.network_folds,
-                self.config.folds,
-                hs.join("")
-            );
-            for m in &s.models {
-                // Networks pool only the folds they were scored on: every cell says how many tracks.
-                let cells: Vec<String> = m
-                    .ade
-                    .iter()
-                    .zip(&m.tracks)
-                    .map(|(e, n)| format!("<td>{} <small>n={n}</small></td>", est(e)))
-                    .collect();
-                html += &format!("<tr><td class=\"name\">{}</td>{}</tr>\n", escape(&m.name), cells.join(""));
-            }
-            html += "</table>\n";
-            if !s.differences.is_empty() {
-                html += &format!(
-                    "<table class=\"benchmark-differences\">\n<tr><th>model minus reference</th>{}</tr>\n",
-                    hs.join("")
-                );
-                for d in &s.differences {
-                    let cells: Vec<String> = d
-                        .rows
-                        .iter()
-                        .map(|r| {
-                            let seeds = r
-                                .over_seeds
-                                .map_or(String::new(), |e| format!("; seeds [{:+.2}, {:+.2}]", e.ci_low, e.ci_high));
-                            format!(
-                                "<td>{:+.2} [{:+.2}, {:+.2}]{seeds}: {}{}</td>",
-                                r.difference.mean,
-                                r.difference.ci_low,
-                                r.difference.ci_high,
-                                r.verdict(),
-                                r.few()
-                            )
-                        })
-                        .collect();
-                    html += &format!(
-                        "<tr><td class=\"name\">{} - {}</td>{}</tr>\n",
-                        escape(&d.model),
-                        escape(&d.against),
-                        cells.join("")
+            let title = format!("<h3>{} split, {} protocol</h3>", split_name(s.split), s.protocol.name());
+            html += &self.section_html(s, &title, &format!("benchmark-{i}"), None);
+        }
+        if !self.subsets.is_empty() {
+            html += "<h3>Hard subsets</h3>\n<p>The same models on the tracks where constant velocity is expected to fail, chosen from the observed 2 s only (never from the outcome); intervals resample the subset's sequences.</p>\n";
+            for &subset in HardSubset::ALL {
+                let mut of: Vec<&SubsetSection> = self.subsets.iter().filter(|x| x.subset == subset).collect();
+                of.sort_by_key(|x| (x.section.split != SplitKind::Sequences, x.section.protocol != Protocol::Paper));
+                for (i, x) in of.iter().enumerate() {
+                    let s = &x.section;
+                    let title = format!(
+                        "<h4>{}, {} split, {} protocol</h4>\n<p>{}.</p>",
+                        subset.name(),
+                        split_name(s.split),
+                        s.protocol.name(),
+                        escape(&x.rule)
                     );
+                    let id = format!("benchmark-{}-{i}", subset.name());
+                    html += &self.section_html(s, &title, &id, Some(&["cv", "ctrv", "kalman"]));
                 }
-                html += "</table>\n";
             }
         }
         html + "</section>\n"
+    }
+}
+
+impl BenchmarkResults {
+    /// One section on the report page under `title` (HTML): its models' table (`id`), then the
+    /// learned models against each reference (or only those named in `against`).
+    fn section_html(&self, s: &Section, title: &str, id: &str, against: Option<&[&str]>) -> String {
+        let hs: Vec<String> = self.config.horizons_s.iter().map(|h| format!("<th>{h} s</th>")).collect();
+        let mut html = format!(
+            "{title}\n<p>{} tracks from {} sequences; {}; networks on folds {:?} of {}.</p>\n<table id=\"{id}\" class=\"benchmark\">\n<tr><th>model</th>{}</tr>\n",
+            s.tracks,
+            s.sequences,
+            escape(&s.future_information),
+            s.network_folds,
+            self.config.folds,
+            hs.join("")
+        );
+        for m in &s.models {
+            // Networks pool only the folds they were scored on: every cell says how many tracks.
+            let cells: Vec<String> = m
+                .ade
+                .iter()
+                .zip(&m.tracks)
+                .map(|(e, n)| format!("<td>{} <small>n={n}</small></td>", estimate_text(e, false)))
+                .collect();
+            html += &format!("<tr><td class=\"name\">{}</td>{}</tr>\n", escape(&m.name), cells.join(""));
+        }
+        html += "</table>\n";
+        let shown = s.differences_against(against);
+        if shown.is_empty() {
+            return html;
+        }
+        html += &format!(
+            "<table class=\"benchmark-differences\">\n<tr><th>model minus reference</th>{}</tr>\n",
+            hs.join("")
+        );
+        for d in shown {
+            let cells: Vec<String> = d
+                .rows
+                .iter()
+                .map(|r| {
+                    format!(
+                        "<td>{}{}: {}{}</td>",
+                        estimate_text(&r.difference, true),
+                        r.seeds_text("; "),
+                        r.verdict(),
+                        r.few()
+                    )
+                })
+                .collect();
+            html += &format!(
+                "<tr><td class=\"name\">{} - {}</td>{}</tr>\n",
+                escape(&d.model),
+                escape(&d.against),
+                cells.join("")
+            );
+        }
+        html + "</table>\n"
     }
 }
 
@@ -984,6 +1138,58 @@ mod tests {
         r.write(&path).unwrap();
         let back: BenchmarkResults = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
         assert_eq!(back.sections[0].models.len(), r.sections[0].models.len());
+    }
+
+    #[test]
+    fn hard_subsets_are_chosen_from_the_observed_history_and_scored_like_the_whole() {
+        use infer_sim::AgentState;
+        use infer_sim::testing::{SceneBuilder, car};
+        // Eight drives, each with a straight car (1), one turning at its own rate (2) and one
+        // braking at its own rate (3).
+        let scenes: Vec<Scene> = (0..8)
+            .map(|i| {
+                let (omega, decel) = (0.05 * (i + 1) as f64, 0.25 * (i + 1) as f64);
+                SceneBuilder::new(&format!("s{i}"))
+                    .frames(
+                        61,
+                        |_| infer_sim::Pose2::new(0.0, 0.0, 0.0),
+                        |f| {
+                            let t = f as f64 / 10.0;
+                            let (r, a) = (10.0 / omega, omega * t);
+                            vec![
+                                car(1, 5.0 + 10.0 * t, 0.0),
+                                AgentState {
+                                    position: nalgebra::Point2::new(5.0 + r * a.sin(), 10.0 + r * (1.0 - a.cos())),
+                                    ..car(2, 0.0, 0.0)
+                                },
+                                car(3, 5.0 + 20.0 * t - decel * t * t / 2.0, -10.0),
+                            ]
+                        },
+                    )
+                    .build()
+            })
+            .collect();
+        let mut cfg = config();
+        cfg.splits = vec![SplitKind::Sequences];
+        let r = score(&cfg, "none", &scenes, "t", &[], &NetworkOptions::default(), &|_| {}).unwrap();
+        assert_eq!(r.subsets.len(), 2 * 2, "two subsets under two protocols");
+        for x in &r.subsets {
+            let cv = &x.section.models[0];
+            // A quarter of the 24 tracks, all of the kind the rule names, the fastest first.
+            assert_eq!(cv.per_track.len(), 6);
+            let vehicle = if x.subset == HardSubset::Turning { 2 } else { 3 };
+            assert!(cv.per_track.iter().all(|t| t.vehicle == vehicle && !["s0", "s1"].contains(&t.sequence.as_str())));
+            assert_eq!(x.section.sequences, 6);
+            if x.subset == HardSubset::Turning {
+                // Where the course turns, the turn-rate model leads constant velocity.
+                let ctrv = x.section.models.iter().find(|m| m.name == "ctrv").unwrap();
+                assert!(ctrv.ade[1].mean < cv.ade[1].mean, "{:?} {:?}", ctrv.ade, cv.ade);
+            }
+        }
+        let md = r.to_markdown();
+        assert!(md.contains("## Hard subsets") && md.contains("#### turning, sequences split, paper protocol"), "{md}");
+        assert!(md.find("## Hard subsets").unwrap() < md.find("## What each fold fitted").unwrap());
+        assert!(r.to_html().contains("id=\"benchmark-braking-0\""));
     }
 
     #[test]

@@ -113,7 +113,7 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
     results.write(&args.results)?;
     let md = args.results.with_extension("md");
     let table = results.to_markdown();
-    std::fs::write(&md, &table).with_context(|| format!("writing {}", md.display()))?;
+    infer_experiment::options::write_atomic(&md, &table)?;
     print!("{table}");
     println!("\nresults: {} and {}", args.results.display(), md.display());
     Ok(0)
