@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 
+use infer_model::{Architecture, InferNetConfig};
 use infer_sim::synth::shard::{self, StageTimes};
 use infer_sim::synth::{Scenario, SumoInstall};
 use infer_sim::{AgentId, Grid, GridSpec, Rasterizer, Scene};
@@ -225,8 +226,15 @@ pub fn network(args: &NetBenchArgs, train: bool) -> anyhow::Result<()> {
         );
         let times = infer_model::bench::infer_skip(size, batch, args.seq, args.iters.max(2), train, &device);
         let ours = infer_model::bench::median_after_warmup(&times);
-        let mut line =
-            format!("burn {mode} {size}x{size} batch {batch} seq {}: {ours:.1} ms per frame-sample", args.seq);
+        let layers = infer_model::bench::layer_products(&InferNetConfig::new(Architecture::InferSkip), size);
+        let achieved = infer_model::bench::frame_flops(&layers, train) / (ours * 1e-3) / 1e9;
+        let mut line = format!(
+            "burn {mode} {size}x{size} batch {batch} seq {}: {ours:.1} ms per frame-sample, {achieved:.1} GFLOP/s",
+            args.seq
+        );
+        if args.device == crate::options::DeviceArg::Flex {
+            line += &roofline(&layers, batch, achieved);
+        }
         if let Some(py) = &args.torch {
             let theirs = torch_peer(py, &args.torch_script, size, batch, args.seq, mode)?;
             let ratio = ours / theirs;
@@ -238,6 +246,23 @@ pub fn network(args: &NetBenchArgs, train: bool) -> anyhow::Result<()> {
         println!("{line}");
     }
     Ok(())
+}
+
+/// `; GEMM of the same shapes 150.2 GFLOP/s on 1 thread, 290.1 on 2 (the step at 40% of it)`:
+/// the rate the step's products reach on their own, timed here, on one thread and on the
+/// threads the step ran on (rayon's pool).
+fn roofline(layers: &[infer_model::bench::LayerProduct], batch: usize, achieved: f64) -> String {
+    let threads = infer_model::cpu::compute_threads();
+    let one = infer_model::bench::gemm_rate(layers, batch, 1, 5);
+    let mut text = format!("; GEMM of the same shapes {one:.1} GFLOP/s on 1 thread");
+    let limit = if threads > 1 {
+        let all = infer_model::bench::gemm_rate(layers, batch, threads, 5);
+        text += &format!(", {all:.1} on {threads}");
+        all
+    } else {
+        one
+    };
+    text + &format!(" (the step at {:.0}% of it)", 100.0 * achieved / limit)
 }
 
 /// `infer bench raster`: `frames` frames per grid size on the KITTI scenes with a map, printed.

@@ -1,6 +1,9 @@
 //! Speed of the INFER-Skip network, measured the way `../shared/bench/infer_skip_torch.py`
 //! measures its PyTorch peer: random inputs, a `seq`-frame truncated-BPTT window, forward +
-//! backward + global gradient clipping + Adam step for training, forward only for inference.
+//! backward + global gradient clipping + Adam step for training, forward only for inference;
+//! and the roofline beside it: the step's arithmetic counted layer by layer
+//! ([`layer_products`]) and the rate a plain f32 GEMM of the same shapes reaches
+//! ([`gemm_rate`]), so "close to the machine's limit" is a number.
 
 use std::time::Instant;
 
@@ -8,7 +11,7 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Tensor};
 
-use crate::network::{Architecture, InferNetConfig};
+use crate::network::{Architecture, InferNetConfig, Upsampling};
 use crate::training::clip_global_norm;
 
 /// Wall milliseconds per (frame, sample) of each of `iters` iterations.
@@ -58,4 +61,197 @@ pub fn median_after_warmup(times: &[f64]) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
     if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+}
+
+/// One convolution of the network as the matrix product it amounts to, per sample: output
+/// channels by input channels times taps, over `cells` output cells (input cells for a
+/// transposed convolution, whose product is `[out * taps, in] x [in, cells]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LayerProduct {
+    /// The layer (`conv1`, `lstm`, `deconv3`, ...).
+    pub name: &'static str,
+    /// Input channels (input plus hidden for a ConvLSTM's gate convolution).
+    pub inputs: usize,
+    /// Output channels (four gates times hidden for a ConvLSTM).
+    pub outputs: usize,
+    /// Kernel taps (9 for 3x3, 1 for 1x1).
+    pub taps: usize,
+    /// Cells the product runs over, per sample.
+    pub cells: usize,
+    /// Whether the backward pass needs the gradient of the layer's input (not for the first
+    /// layer, whose input is data).
+    pub input_grad: bool,
+    /// Transposed convolution (the product's shape differs; its arithmetic does not).
+    pub transposed: bool,
+}
+
+impl LayerProduct {
+    /// `(m, k, n)` of the product for a batch of `batch`: `[m, k] x [k, n]`.
+    pub fn shape(&self, batch: usize) -> (usize, usize, usize) {
+        if self.transposed {
+            (self.outputs * self.taps, self.inputs, self.cells * batch)
+        } else {
+            (self.outputs, self.inputs * self.taps, self.cells * batch)
+        }
+    }
+
+    /// Floating-point operations of the forward product (a multiply-add counts two) per sample.
+    pub fn forward_flops(&self) -> f64 {
+        2.0 * (self.outputs * self.inputs * self.taps * self.cells) as f64
+    }
+
+    /// Forward plus backward per sample: the weight gradient and, where needed, the input
+    /// gradient are products of the same size as the forward.
+    pub fn training_flops(&self) -> f64 {
+        self.forward_flops() * if self.input_grad { 3.0 } else { 2.0 }
+    }
+}
+
+/// The convolutions of one frame of `config`'s network at `size x size` (a multiple of 8), in
+/// the order [`crate::InferNet::forward`] runs them. Element-wise work (activations, the
+/// LSTM state update, pooling, the optimiser) is left out: it is a few percent of the
+/// arithmetic, and not GEMM-bound.
+pub fn layer_products(config: &InferNetConfig, size: usize) -> Vec<LayerProduct> {
+    let cells = |r: usize| (size / r) * (size / r);
+    let layer = |name, inputs, outputs, taps, r| LayerProduct {
+        name,
+        inputs,
+        outputs,
+        taps,
+        cells: cells(r),
+        input_grad: true,
+        transposed: false,
+    };
+    let mut v = vec![
+        LayerProduct { input_grad: false, ..layer("conv1", config.in_channels, 16, 9, 1) },
+        layer("conv2", 16, 32, 9, 2),
+        layer("conv3", 32, 64, 9, 4),
+    ];
+    if config.architecture != Architecture::EncoderDecoder {
+        v.push(layer("lstm", 64 + 64, 4 * 64, 9, 8));
+    }
+    if config.architecture == Architecture::InferSkip {
+        v.push(layer("skip2", 32 + 32, 4 * 32, 9, 4));
+        v.push(layer("skip1", 16 + 16, 4 * 16, 9, 2));
+    } else {
+        v.push(layer("skip2", 32, 32, 1, 4));
+        v.push(layer("skip1", 16, 16, 1, 2));
+    }
+    for (name, inputs, outputs, r) in [("up3", 64, 32, 8), ("up2", 32, 16, 4), ("up1", 16, 8, 2)] {
+        v.push(match config.upsampling_kind() {
+            Upsampling::Transposed => LayerProduct { transposed: true, ..layer(name, inputs, outputs, 9, r) },
+            // Doubling first: the 3x3 convolution runs at the finer resolution.
+            Upsampling::NearestConv => layer(name, inputs, outputs, 9, r / 2),
+        });
+    }
+    v.push(layer("classifier", 8, 1, 1, 1));
+    v
+}
+
+/// Floating-point operations per frame-sample of a training step (`train`) or a forward pass.
+pub fn frame_flops(layers: &[LayerProduct], train: bool) -> f64 {
+    layers.iter().map(|l| if train { l.training_flops() } else { l.forward_flops() }).sum()
+}
+
+/// GFLOP/s a plain f32 GEMM reaches on `layers`' product shapes at `batch`, on `threads`
+/// threads (1: the calling thread alone): the arithmetic of one forward of every layer over
+/// the sum of each product's best of `reps` timed runs (after one warm-up). The training
+/// step's backward products have the same sizes, transposed.
+pub fn gemm_rate(layers: &[LayerProduct], batch: usize, threads: usize, reps: usize) -> f64 {
+    let (mut flops, mut seconds) = (0.0, 0.0);
+    for l in layers {
+        let (m, k, n) = l.shape(batch);
+        // Values of order 1 that never go subnormal.
+        let fill = |len: usize| (0..len).map(|i| 0.5 + (i % 7) as f32 * 0.01).collect::<Vec<f32>>();
+        let (lhs, rhs, mut dst) = (fill(m * k), fill(k * n), vec![0f32; m * n]);
+        let best = (0..=reps.max(1))
+            .map(|_| {
+                let t = Instant::now();
+                gemm_row_major(m, k, n, &lhs, &rhs, &mut dst, threads);
+                t.elapsed().as_secs_f64()
+            })
+            .skip(1)
+            .fold(f64::INFINITY, f64::min);
+        flops += 2.0 * (m * k * n) as f64;
+        seconds += best;
+    }
+    flops / seconds / 1e9
+}
+
+/// `dst = lhs · rhs` for row-major `[m, k]`, `[k, n]`, `[m, n]`, through the `gemm` crate
+/// (the kernels burn's `flex` backend multiplies with).
+#[allow(unsafe_code)]
+fn gemm_row_major(m: usize, k: usize, n: usize, lhs: &[f32], rhs: &[f32], dst: &mut [f32], threads: usize) {
+    assert!(lhs.len() == m * k && rhs.len() == k * n && dst.len() == m * n, "GEMM operand sizes");
+    let parallelism = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
+    // SAFETY: the three slices are live, non-overlapping (`dst` is borrowed mutably) and hold
+    // exactly m*k, k*n and m*n elements (asserted); the strides describe their row-major
+    // layout (row stride the row length, column stride 1), so every access is in bounds.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            lhs.as_ptr(),
+            1,
+            k as isize,
+            rhs.as_ptr(),
+            1,
+            n as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_counted_products_hold_every_weight_of_each_network() {
+        let device = burn::tensor::Device::flex();
+        for architecture in [Architecture::InferSkip, Architecture::Infer, Architecture::EncoderDecoder] {
+            for upsampling in [Upsampling::Transposed, Upsampling::NearestConv] {
+                let config = InferNetConfig::new(architecture).with_upsampling(Some(upsampling));
+                let net = config.init(0, &device);
+                // Each layer's weights are its product's left matrix; one bias per output channel.
+                let counted: usize =
+                    layer_products(&config, 64).iter().map(|l| l.outputs * l.inputs * l.taps + l.outputs).sum();
+                assert_eq!(counted, net.num_params(), "{architecture:?} {upsampling:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_arithmetic_scales_with_the_cells_and_the_backward_doubles_it_but_for_the_data() {
+        let config = InferNetConfig::new(Architecture::InferSkip);
+        let (small, large) = (layer_products(&config, 64), layer_products(&config, 128));
+        assert_eq!(frame_flops(&large, false), 4.0 * frame_flops(&small, false));
+        // conv1 at 64 x 64: 16 outputs x (5 x 9) x 4096 cells x 2, and no input gradient.
+        assert_eq!(small[0].forward_flops(), 2.0 * 16.0 * 45.0 * 4096.0);
+        let conv1 = small[0].forward_flops();
+        assert_eq!(frame_flops(&small, true), 3.0 * frame_flops(&small, false) - conv1);
+        // The transposed convolution's product is [out x taps, in] x [in, input cells].
+        let up3 = small.iter().find(|l| l.name == "up3").unwrap();
+        assert_eq!(up3.shape(4), (32 * 9, 64, 64 * 4));
+    }
+
+    #[test]
+    fn the_gemm_computes_the_product_it_times() {
+        let (lhs, rhs) = (vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0], vec![1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
+        let mut dst = vec![0.0; 4];
+        gemm_row_major(2, 3, 2, &lhs, &rhs, &mut dst, 1);
+        assert_eq!(dst, vec![4.0, 5.0, 10.0, 11.0]);
+        let layers = layer_products(&InferNetConfig::new(Architecture::InferSkip), 16);
+        assert!(gemm_rate(&layers, 1, 1, 1) > 0.0);
+    }
 }

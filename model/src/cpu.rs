@@ -48,6 +48,11 @@ pub fn init_compute_threads(flush: bool) -> anyhow::Result<()> {
     pool.build_global().map_err(|e| anyhow::anyhow!("setting up the compute threads: {e}"))
 }
 
+/// Threads of the compute pool (rayon's global pool, which `flex` and gemm run on).
+pub fn compute_threads() -> usize {
+    rayon::current_num_threads()
+}
+
 /// Flushes subnormal results to zero and reads subnormal inputs as zero on the calling thread
 /// (x86-64: MXCSR's FTZ and DAZ bits; aarch64: FPCR's FZ bit); elsewhere nothing changes.
 #[allow(unsafe_code)]

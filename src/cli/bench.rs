@@ -10,12 +10,14 @@ use super::KittiArgs;
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
-    /// INFER-Skip training step (forward, backward, clip, Adam) in ms per frame-sample.
+    /// INFER-Skip training step (forward, backward, clip, Adam) in ms per frame-sample, its
+    /// GFLOP/s (the convolutions' arithmetic), and on `flex` the rate a plain f32 GEMM of the
+    /// same product shapes reaches alone on 1 and on all compute threads (the roofline).
     #[command(
         after_help = "Examples:\n  infer bench train --shapes 256x1,128x4\n  infer bench train --torch ~/.cache/torch-ref/bin/python   # PyTorch's step beside burn's, as a ratio"
     )]
     Train(NetBenchArgs),
-    /// INFER-Skip inference in ms per frame-sample.
+    /// INFER-Skip inference in ms per frame-sample, with its GFLOP/s and roofline as `train`.
     #[command(after_help = "Examples:\n  infer bench infer --shapes 128x4")]
     Infer(NetBenchArgs),
     /// Synthetic generation of one shard: scenes/s and rasterised frames/s, each stage's

@@ -587,21 +587,34 @@ fn train_one(args: TrainRequest) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     let data = TrainingData { scenes: &scenes, train, val };
+    let epochs = cfg.epochs;
+    let mut pace = Pace::start();
     let progress = trainer.run(&data, &args.out, &mut |e| match e {
         Event::Batch { epoch, batch, batches, loss, frames_per_s } => {
             bar.set_length(batches as u64);
             bar.set_position(batch as u64 + 1);
             bar.set_prefix(epoch.to_string());
             bar.set_message(format!("{loss:.5}  {frames_per_s:.1} frame-samples/s"));
+            pace.batch(batches);
+            // Without a terminal (CI, logs, jobs run side by side) the bar draws nothing: a
+            // line a minute instead, so a long run shows it is alive and when it will end.
+            if bar.is_hidden() && pace.line_due() {
+                eprintln!(
+                    "{prefix}epoch {epoch}: batch {}/{batches}, loss {loss:.5}, {frames_per_s:.1} frame-samples/s{}",
+                    batch + 1,
+                    pace.left_text(epoch, batch + 1, epochs)
+                );
+            }
         }
         Event::Epoch(r) => {
             let ade: Vec<String> = r.val_ade.iter().map(|a| format!("{a:.2}")).collect();
             let line = format!(
-                "{prefix}epoch {:>3}: loss {:.5}, validation ADE top-1 [{}] m, {:.0} s",
+                "{prefix}epoch {:>3}: loss {:.5}, validation ADE top-1 [{}] m, {:.0} s{}",
                 r.epoch,
                 r.train_loss,
                 ade.join(", "),
-                r.seconds
+                r.seconds,
+                pace.left_text(r.epoch + 1, 0, epochs)
             );
             // A hidden bar (no terminal: CI, logs) swallows println; the epoch lines must reach the log.
             if bar.is_hidden() {
@@ -625,6 +638,72 @@ fn train_one(args: TrainRequest) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// How fast a training goes in this process, for the time it has left.
+struct Pace {
+    started: std::time::Instant,
+    last_line: std::time::Instant,
+    /// Batches done since `started`.
+    done: usize,
+    /// Batches per epoch (from the latest batch).
+    per_epoch: usize,
+}
+
+impl Pace {
+    fn start() -> Self {
+        let now = std::time::Instant::now();
+        Pace { started: now, last_line: now, done: 0, per_epoch: 0 }
+    }
+
+    fn batch(&mut self, per_epoch: usize) {
+        self.done += 1;
+        self.per_epoch = per_epoch;
+    }
+
+    /// Whether a minute has passed since the last progress line.
+    fn line_due(&mut self) -> bool {
+        let due = self.last_line.elapsed().as_secs() >= 60;
+        if due {
+            self.last_line = std::time::Instant::now();
+        }
+        due
+    }
+
+    /// `, about 12 min left` at batch `batch` of epoch `epoch` (0-based; `batch` done) of
+    /// `epochs`, or nothing when nothing is left or no batch has been timed yet.
+    fn left_text(&self, epoch: usize, batch: usize, epochs: usize) -> String {
+        seconds_left(self.started.elapsed().as_secs_f64(), self.done, epoch, batch, self.per_epoch, epochs)
+            .map_or(String::new(), |s| format!(", about {} left", duration_words(s)))
+    }
+}
+
+/// Seconds a training has left at batch `batch` (done) of epoch `epoch` of `epochs`, at the
+/// pace of the `done` batches that took `elapsed_s` (validation passes ride along in it once
+/// an epoch has ended); `None` before any batch or when nothing is left.
+fn seconds_left(
+    elapsed_s: f64,
+    done: usize,
+    epoch: usize,
+    batch: usize,
+    per_epoch: usize,
+    epochs: usize,
+) -> Option<f64> {
+    let left = (epochs.saturating_sub(epoch) * per_epoch).saturating_sub(batch);
+    (done > 0 && left > 0).then(|| elapsed_s / done as f64 * left as f64)
+}
+
+/// `45 s`, `12 min`, `2 h 05 min`.
+fn duration_words(seconds: f64) -> String {
+    let s = seconds.round() as u64;
+    match s {
+        0..90 => format!("{s} s"),
+        90..5400 => format!("{} min", (s + 30) / 60),
+        _ => {
+            let m = (s + 30) / 60;
+            format!("{} h {:02} min", m / 60, m % 60)
+        }
+    }
 }
 
 /// `DIR` or `DIR:WEIGHT` of `--mix` (a trailing `:number` is the weight).
@@ -760,5 +839,25 @@ impl TrainRequest {
                 weight: args.data_weight,
                 mix: Vec::new(),
             })))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_time_left_counts_the_batches_left_at_the_pace_so_far() {
+        // 10 batches in 20 s, at batch 10 of 50 of the first of 3 epochs: 140 left, 280 s.
+        assert_eq!(seconds_left(20.0, 10, 0, 10, 50, 3), Some(280.0));
+        // An epoch just ended (the next one's batch 0): two epochs of 50 left.
+        assert_eq!(seconds_left(100.0, 50, 1, 0, 50, 3), Some(200.0));
+        // The last batch, or nothing timed yet: nothing to say.
+        assert_eq!(seconds_left(100.0, 150, 2, 50, 50, 3), None);
+        assert_eq!(seconds_left(0.0, 0, 0, 0, 50, 3), None);
+        assert_eq!(
+            [45.0, 280.0, 5399.0, 7530.0].map(duration_words),
+            ["45 s", "5 min", "90 min", "2 h 06 min"].map(String::from)
+        );
     }
 }
