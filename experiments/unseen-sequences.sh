@@ -10,10 +10,6 @@ cd "$(dirname "$0")/.."
 OUT=${OUT:-out/unseen-sequences}
 INFER=${INFER:-./target/release/infer}
 [ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
-for s in 0 1 2; do
-  [ -f "experiments/benchmark/sequences/fold-0/seed-$s/best/model.bpk" ] ||
-    { echo "experiments/benchmark/sequences/fold-0/seed-$s is not trained: run experiments/benchmark.sh" >&2; exit 1; }
-done
 "$INFER" sweep sweeps/unseen-sequences.toml --out "$OUT"
 mkdir -p experiments/results
 cp "$OUT/results.json" experiments/results/unseen-sequences.json

@@ -100,8 +100,25 @@ impl Episode {
     }
 }
 
-/// Speed below which the observed course is not defined (a parked car's position jitter), m/s.
-const COURSE_MPS: f64 = 2.0;
+/// A scored track, as tables and prediction files name it: its sequence, vehicle and first
+/// observed frame.
+pub type TrackKey = (String, u32, usize);
+
+impl Episode {
+    /// The episode's [`TrackKey`].
+    pub fn track_key(&self) -> TrackKey {
+        (self.sequence.clone(), self.voi.0, self.first_frame)
+    }
+}
+
+/// Speed below which a course is not defined (a parked car's position jitter), m/s.
+pub const DRIVING_MPS: f64 = 2.0;
+
+/// The signed turn of the course from velocity `a` to velocity `b`, radians; `None` where the
+/// vehicle moves below [`DRIVING_MPS`] at either (no course to turn).
+pub fn course_turn(a: nalgebra::Vector2<f64>, b: nalgebra::Vector2<f64>) -> Option<f64> {
+    (a.norm().min(b.norm()) >= DRIVING_MPS).then(|| infer_sim::wrap_angle(b.y.atan2(b.x) - a.y.atan2(a.x)))
+}
 
 /// How the vehicle of an episode moved over its observed history: what a predictor knows
 /// before it predicts, so a subset chosen by it is chosen without looking at the outcome
@@ -134,11 +151,7 @@ impl Episode {
         let (a, b) = (velocity(first)?, velocity(last)?);
         // Between the two windows' centres.
         let dt = (last - first) as f64 / s.frame_rate;
-        let yaw_rate = if a.norm().min(b.norm()) >= COURSE_MPS {
-            infer_sim::wrap_angle(b.y.atan2(b.x) - a.y.atan2(a.x)).abs() / dt
-        } else {
-            0.0
-        };
+        let yaw_rate = course_turn(a, b).map_or(0.0, |turn| turn.abs() / dt);
         Some(ObservedMotion { speed: b.norm(), yaw_rate, deceleration: (a.norm() - b.norm()) / dt })
     }
 }

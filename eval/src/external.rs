@@ -19,10 +19,9 @@ use std::sync::Mutex;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
+use crate::episodes::TrackKey as Key;
 use crate::error::{EvalError, Result};
 use crate::predictor::{Prediction, Predictor, Query};
-
-type Key = (String, u32, usize);
 
 /// A file of predictions as a [`Predictor`].
 pub struct ExternalPredictions {
@@ -181,7 +180,7 @@ impl Predictor for ExternalPredictions {
 
     fn predict(&self, q: &Query) -> Result<Prediction> {
         let ep = q.episode();
-        let key = (ep.sequence.clone(), ep.voi.0, ep.first_frame);
+        let key = ep.track_key();
         let trajs = self.tracks.get(&key).ok_or_else(|| {
             EvalError::invalid(
                 &self.path,
@@ -262,10 +261,7 @@ impl Predictor for Recorder<'_> {
                     .collect()
             })
             .collect();
-        self.seen
-            .lock()
-            .expect("no panic while recording")
-            .insert((ep.sequence.clone(), ep.voi.0, ep.first_frame), world);
+        self.seen.lock().expect("no panic while recording").insert(ep.track_key(), world);
         Ok(p)
     }
 }

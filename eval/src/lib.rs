@@ -23,8 +23,8 @@ pub mod transfer;
 
 pub use ensemble::{Averaged, BlendFit, Blended, fit_blend};
 pub use episodes::{
-    Episode, EpisodeFilter, ObservedMotion, SplitKind, assign_folds, carry_folds, select_episodes, select_windows,
-    window_frames,
+    DRIVING_MPS, Episode, EpisodeFilter, ObservedMotion, SplitKind, TrackKey, assign_folds, carry_folds, course_turn,
+    select_episodes, select_windows, window_frames,
 };
 pub use error::{EvalError, Result};
 pub use heatmap::Heatmap;

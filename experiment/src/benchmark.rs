@@ -9,7 +9,7 @@
 //! them, and its intervals resample sequences (the tracks of one drive share its roads,
 //! traffic and ego, so they are not independent draws).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -19,7 +19,9 @@ use serde::{Deserialize, Serialize};
 
 use infer_eval::baselines::{KalmanFilter, RidgeTrack};
 use infer_eval::metrics::{Estimate, TrackErrors, bootstrap_clustered_mean, seed_interval, track_horizon};
-use infer_eval::{Episode, EpisodeFilter, ObservedMotion, Predictor, Protocol, SplitKind, SuiteConfig, track_errors};
+use infer_eval::{
+    Episode, EpisodeFilter, ObservedMotion, Predictor, Protocol, SplitKind, SuiteConfig, TrackKey, track_errors,
+};
 use infer_model::checkpoint;
 use infer_model::training::DataRecord;
 use infer_sim::{Named, Scene};
@@ -333,7 +335,7 @@ pub enum HardSubset {
 }
 
 /// The subsets, named as the tables name them; `about` is how a subset's tracks are chosen.
-impl infer_sim::Named for HardSubset {
+impl Named for HardSubset {
     const ALL: &'static [Self] = &[HardSubset::Turning, HardSubset::Braking];
 
     fn name(self) -> &'static str {
@@ -366,13 +368,20 @@ impl HardSubset {
     /// The tracks of `motion` in the subset: the quarter (rounded up) with the largest
     /// feature, among those where it is above zero (a subset of straight tracks would not be
     /// hard); ties broken by the track, so the choice is the same on every run.
-    pub fn choose(self, motion: &HashMap<TrackKey, ObservedMotion>) -> std::collections::HashSet<TrackKey> {
+    pub fn choose(self, motion: &HashMap<TrackKey, ObservedMotion>) -> HashSet<TrackKey> {
         let mut ranked: Vec<(&TrackKey, f64)> =
             motion.iter().map(|(k, m)| (k, self.feature(m))).filter(|(_, v)| *v > 0.0).collect();
         ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then_with(|| a.0.cmp(b.0)));
         ranked.into_iter().take(motion.len().div_ceil(4)).map(|(k, _)| k.clone()).collect()
     }
 }
+
+/// What the hard subsets are, above their tables.
+const SUBSETS_INTRO: &str = "The same models on the tracks where constant velocity is expected to fail, chosen from the observed 2 s only (never from the outcome, which would favour any other predictor by regression to the mean); intervals resample the subset's sequences.";
+
+/// The baselines the learned models are set against on the hard subsets: the one that fails
+/// there by construction and the two that drop its assumption.
+const SUBSET_REFERENCES: &[&str] = &["cv", "ctrv", "kalman"];
 
 /// The benchmark's tables on one hard subset of one split kind and protocol.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -414,7 +423,7 @@ pub fn score(
             anyhow::ensure!(!s.test.is_empty(), "{} split, fold {fold}: no test tracks", split_name(split_kind));
             for ep in &s.test {
                 if let Some(m) = ep.observed_motion(scenes) {
-                    motion.insert((ep.sequence.clone(), ep.voi.0, ep.first_frame), m);
+                    motion.insert(ep.track_key(), m);
                 }
             }
             let kalman = KalmanFilter::fit(scenes, &s.train);
@@ -685,9 +694,8 @@ fn section(
         }
     }
     let tracks = models.first().map_or(0, |m| m.per_track.len());
-    let sequences = models
-        .first()
-        .map_or(0, |m| m.per_track.iter().map(|t| t.sequence.as_str()).collect::<std::collections::HashSet<_>>().len());
+    let sequences =
+        models.first().map_or(0, |m| m.per_track.iter().map(|t| t.sequence.as_str()).collect::<HashSet<_>>().len());
     Section {
         split,
         protocol,
@@ -699,9 +707,6 @@ fn section(
         differences,
     }
 }
-
-/// A scored track: its sequence, vehicle and first observed frame.
-pub type TrackKey = (String, u32, usize);
 
 fn key(t: &TrackScore) -> TrackKey {
     (t.sequence.clone(), t.vehicle, t.first_frame)
@@ -735,7 +740,7 @@ fn difference_row(
     Some(DifferenceRow {
         horizon_s: cfg.horizons_s[h],
         tracks: d.len(),
-        sequences: c.iter().collect::<std::collections::HashSet<_>>().len(),
+        sequences: c.iter().collect::<HashSet<_>>().len(),
         difference: bootstrap_clustered_mean(&d, &c, cfg.bootstrap, rng),
         over_seeds,
         wins: (d.iter().filter(|x| **x < -1e-6).count(), d.iter().filter(|x| **x > 1e-6).count()),
@@ -767,7 +772,7 @@ impl BenchmarkResults {
             out += &self.section_markdown(s, &title, None);
         }
         if !self.subsets.is_empty() {
-            out += "\n## Hard subsets\n\nThe same models on the tracks where constant velocity is expected to fail, chosen from the observed 2 s only (never from the outcome, which would favour any other predictor by regression to the mean); intervals resample the subset's sequences.\n";
+            out += &format!("\n## Hard subsets\n\n{SUBSETS_INTRO}\n");
             for &subset in HardSubset::ALL {
                 let Some(first) = self.subsets.iter().find(|x| x.subset == subset) else { continue };
                 out += &format!("\n### {}: {}\n", subset.name(), first.rule);
@@ -779,7 +784,7 @@ impl BenchmarkResults {
                         split_name(s.split),
                         s.protocol.name()
                     );
-                    out += &self.section_markdown(s, &title, Some(&["cv", "ctrv", "kalman"]));
+                    out += &self.section_markdown(s, &title, Some(SUBSET_REFERENCES));
                 }
             }
         }
@@ -818,6 +823,11 @@ fn estimate_text(e: &Estimate, signed: bool) -> String {
 }
 
 impl Section {
+    /// Sort key putting the headline first: the sequence split, then the paper protocol.
+    fn headline_rank(&self) -> (bool, bool) {
+        (self.split != SplitKind::Sequences, self.protocol != Protocol::Paper)
+    }
+
     /// Its differences against the references named in `against` (all where `None`).
     fn differences_against(&self, against: Option<&[&str]>) -> Vec<&Difference> {
         self.differences.iter().filter(|d| against.is_none_or(|a| a.contains(&d.against.as_str()))).collect()
@@ -915,8 +925,7 @@ impl Headline {
 impl BenchmarkResults {
     /// The headline (see [`Headline`]); `None` before any network has been scored.
     pub fn headline(&self) -> Option<Headline> {
-        let section =
-            self.sections.iter().min_by_key(|s| (s.split != SplitKind::Sequences, s.protocol != Protocol::Paper))?;
+        let section = self.sections.iter().min_by_key(|s| s.headline_rank())?;
         let h = self.config.horizons_s.len().checked_sub(1)?;
         // Each learned model's strongest baseline: the one it trails most (or leads least).
         let mut best: Option<(&Difference, &DifferenceRow)> = None;
@@ -960,7 +969,7 @@ impl BenchmarkResults {
     /// and the learned models against each baseline with their verdicts.
     pub fn to_html(&self) -> String {
         let mut order: Vec<&Section> = self.sections.iter().collect();
-        order.sort_by_key(|s| (s.split != SplitKind::Sequences, s.protocol != Protocol::Paper));
+        order.sort_by_key(|s| s.headline_rank());
         let mut html = format!(
             "<section id=\"benchmark\">\n<h2>Benchmark: {} on {}</h2>\n<p>Nested {}-fold cross-validation, precomputed by <code>infer benchmark</code> (committed results): every track of every outer fold scored once by models whose every choice was made inside the other folds. Top-1 ADE in metres, pooled, with 95% intervals that resample sequences; networks: {} seeds per fold (each track's error averaged over them), and their differences also carry a Student-t interval over seeds. \"better\" only where every interval excludes zero.</p>\n",
             escape(&self.recipe),
@@ -979,10 +988,10 @@ impl BenchmarkResults {
             html += &self.section_html(s, &title, &format!("benchmark-{i}"), None);
         }
         if !self.subsets.is_empty() {
-            html += "<h3>Hard subsets</h3>\n<p>The same models on the tracks where constant velocity is expected to fail, chosen from the observed 2 s only (never from the outcome); intervals resample the subset's sequences.</p>\n";
+            html += &format!("<h3>Hard subsets</h3>\n<p>{}</p>\n", escape(SUBSETS_INTRO));
             for &subset in HardSubset::ALL {
                 let mut of: Vec<&SubsetSection> = self.subsets.iter().filter(|x| x.subset == subset).collect();
-                of.sort_by_key(|x| (x.section.split != SplitKind::Sequences, x.section.protocol != Protocol::Paper));
+                of.sort_by_key(|x| x.section.headline_rank());
                 for (i, x) in of.iter().enumerate() {
                     let s = &x.section;
                     let title = format!(
@@ -993,7 +1002,7 @@ impl BenchmarkResults {
                         escape(&x.rule)
                     );
                     let id = format!("benchmark-{}-{i}", subset.name());
-                    html += &self.section_html(s, &title, &id, Some(&["cv", "ctrv", "kalman"]));
+                    html += &self.section_html(s, &title, &id, Some(SUBSET_REFERENCES));
                 }
             }
         }
@@ -1087,7 +1096,7 @@ mod tests {
         let scenes: Vec<Scene> = (0..6).map(|i| crate::testing::convoy(&format!("s{i}"), 10.0, 8.0, 2, 4.0)).collect();
         let cfg = config();
         for &kind in &cfg.splits {
-            let mut seen = std::collections::HashSet::new();
+            let mut seen = HashSet::new();
             for fold in 0..cfg.folds {
                 let s = split(&scenes, &cfg.record("t", kind, fold)).unwrap();
                 assert_eq!(cfg.val_fold(fold), (fold + 1) % 3);

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 
 use infer_eval::kitti::KittiDataset;
-use infer_eval::{EpisodeFilter, select_episodes, window_frames};
+use infer_eval::{DRIVING_MPS, EpisodeFilter, course_turn, select_episodes, window_frames};
 use infer_sim::{AgentId, GridSpec, Rasterizer, Scene, StaticChannel};
 
 /// `infer data validate`: every problem of every path, then the exit code (1 if any).
@@ -216,9 +216,6 @@ pub struct MotionSamples {
     pub headway: Vec<f64>,
 }
 
-/// Speed below which a course is not defined (a parked car's position jitter), m/s.
-const DRIVING_MPS: f64 = 2.0;
-
 impl MotionSamples {
     /// The samples of every vehicle of `scenes`.
     pub fn of(scenes: &[Scene]) -> Self {
@@ -243,8 +240,7 @@ impl MotionSamples {
                             if a.norm().max(b.norm()) >= 1.0 {
                                 out.acceleration.push((b.norm() - a.norm()) / dt);
                             }
-                            if a.norm().min(b.norm()) >= DRIVING_MPS {
-                                let turn = infer_sim::wrap_angle(b.y.atan2(b.x) - a.y.atan2(a.x));
+                            if let Some(turn) = course_turn(a, b) {
                                 out.yaw_rate.push(turn / dt);
                             }
                         }

@@ -11,7 +11,7 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Tensor};
 
-use crate::network::{Architecture, InferNetConfig, Upsampling};
+use crate::network::{Architecture, HEAD_CHANNELS, InferNetConfig, STAGE_CHANNELS, Upsampling};
 use crate::training::clip_global_norm;
 
 /// Wall milliseconds per (frame, sample) of each of `iters` iterations.
@@ -68,7 +68,7 @@ pub fn median_after_warmup(times: &[f64]) -> f64 {
 /// transposed convolution, whose product is `[out * taps, in] x [in, cells]`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LayerProduct {
-    /// The layer (`conv1`, `lstm`, `deconv3`, ...).
+    /// The layer (`conv1`, `lstm`, `skip1`, `up3`, `classifier`, ...).
     pub name: &'static str,
     /// Input channels (input plus hidden for a ConvLSTM's gate convolution).
     pub inputs: usize,
@@ -122,29 +122,30 @@ pub fn layer_products(config: &InferNetConfig, size: usize) -> Vec<LayerProduct>
         input_grad: true,
         transposed: false,
     };
+    let ([c1, c2, c3], head) = (STAGE_CHANNELS, HEAD_CHANNELS);
     let mut v = vec![
-        LayerProduct { input_grad: false, ..layer("conv1", config.in_channels, 16, 9, 1) },
-        layer("conv2", 16, 32, 9, 2),
-        layer("conv3", 32, 64, 9, 4),
+        LayerProduct { input_grad: false, ..layer("conv1", config.in_channels, c1, 9, 1) },
+        layer("conv2", c1, c2, 9, 2),
+        layer("conv3", c2, c3, 9, 4),
     ];
     if config.architecture != Architecture::EncoderDecoder {
-        v.push(layer("lstm", 64 + 64, 4 * 64, 9, 8));
+        v.push(layer("lstm", 2 * c3, 4 * c3, 9, 8));
     }
     if config.architecture == Architecture::InferSkip {
-        v.push(layer("skip2", 32 + 32, 4 * 32, 9, 4));
-        v.push(layer("skip1", 16 + 16, 4 * 16, 9, 2));
+        v.push(layer("skip2", 2 * c2, 4 * c2, 9, 4));
+        v.push(layer("skip1", 2 * c1, 4 * c1, 9, 2));
     } else {
-        v.push(layer("skip2", 32, 32, 1, 4));
-        v.push(layer("skip1", 16, 16, 1, 2));
+        v.push(layer("skip2", c2, c2, 1, 4));
+        v.push(layer("skip1", c1, c1, 1, 2));
     }
-    for (name, inputs, outputs, r) in [("up3", 64, 32, 8), ("up2", 32, 16, 4), ("up1", 16, 8, 2)] {
+    for (name, inputs, outputs, r) in [("up3", c3, c2, 8), ("up2", c2, c1, 4), ("up1", c1, head, 2)] {
         v.push(match config.upsampling_kind() {
             Upsampling::Transposed => LayerProduct { transposed: true, ..layer(name, inputs, outputs, 9, r) },
             // Doubling first: the 3x3 convolution runs at the finer resolution.
             Upsampling::NearestConv => layer(name, inputs, outputs, 9, r / 2),
         });
     }
-    v.push(layer("classifier", 8, 1, 1, 1));
+    v.push(layer("classifier", head, 1, 1, 1));
     v
 }
 
@@ -172,7 +173,7 @@ pub fn gemm_rate(layers: &[LayerProduct], batch: usize, threads: usize, reps: us
             })
             .skip(1)
             .fold(f64::INFINITY, f64::min);
-        flops += 2.0 * (m * k * n) as f64;
+        flops += l.forward_flops() * batch as f64;
         seconds += best;
     }
     flops / seconds / 1e9

@@ -20,6 +20,14 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Channels of the encoder's three stages (full, 1/2 and 1/4 resolution before pooling), as
+/// the official code builds them: the skips carry stages 1 and 2, the ConvLSTM stage 3, and the
+/// decoder comes back through 3 -> 2 -> 1 to [`HEAD_CHANNELS`].
+pub const STAGE_CHANNELS: [usize; 3] = [16, 32, 64];
+
+/// Channels of the last decoder stage, which the 1x1 classifier reads.
+pub const HEAD_CHANNELS: usize = 8;
+
 /// Which of the paper's networks.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum Architecture {
@@ -370,12 +378,13 @@ impl InferNetConfig {
     pub fn init(&self, seed: u64, device: &Device) -> InferNet {
         let mut init = Init { rng: ChaCha8Rng::seed_from_u64(seed), device };
         let lstm_skips = self.architecture == Architecture::InferSkip;
-        let conv1 = init.conv(self.in_channels, 16, 3);
-        let conv2 = init.conv(16, 32, 3);
-        let conv3 = init.conv(32, 64, 3);
-        let lstm = (self.architecture != Architecture::EncoderDecoder).then(|| init.lstm(64, 64));
+        let ([c1, c2, c3], head) = (STAGE_CHANNELS, HEAD_CHANNELS);
+        let conv1 = init.conv(self.in_channels, c1, 3);
+        let conv2 = init.conv(c1, c2, 3);
+        let conv3 = init.conv(c2, c3, 3);
+        let lstm = (self.architecture != Architecture::EncoderDecoder).then(|| init.lstm(c3, c3));
         let mut skip = |c: usize| if lstm_skips { Skip::Lstm(init.lstm(c, c)) } else { Skip::Conv(init.conv(c, c, 1)) };
-        let (skip1, skip2) = (skip(16), skip(32));
+        let (skip1, skip2) = (skip(c1), skip(c2));
         let transposed = self.upsampling_kind() == Upsampling::Transposed;
         let net = InferNet {
             conv1,
@@ -385,16 +394,16 @@ impl InferNetConfig {
             lstm,
             skip1,
             skip2,
-            deconv3: transposed.then(|| init.deconv(64, 32)),
-            deconv2: transposed.then(|| init.deconv(32, 16)),
-            deconv1: transposed.then(|| init.deconv(16, 8)),
-            resize3: (!transposed).then(|| init.conv(64, 32, 3)),
-            resize2: (!transposed).then(|| init.conv(32, 16, 3)),
-            resize1: (!transposed).then(|| init.conv(16, 8, 3)),
+            deconv3: transposed.then(|| init.deconv(c3, c2)),
+            deconv2: transposed.then(|| init.deconv(c2, c1)),
+            deconv1: transposed.then(|| init.deconv(c1, head)),
+            resize3: (!transposed).then(|| init.conv(c3, c2, 3)),
+            resize2: (!transposed).then(|| init.conv(c2, c1, 3)),
+            resize1: (!transposed).then(|| init.conv(c1, head, 3)),
             classifier: {
-                let mut c = init.conv(8, 1, 1);
+                let mut c = init.conv(head, 1, 1);
                 if self.zero_classifier == Some(true) {
-                    c.weight = Param::from_tensor(Tensor::zeros([1, 8, 1, 1], device));
+                    c.weight = Param::from_tensor(Tensor::zeros([1, head, 1, 1], device));
                 }
                 c
             },
@@ -420,14 +429,15 @@ impl ModuleMapper for SequentialIds {
 impl InferNet {
     /// The zero state for a batch at input size `height x width` (divisible by 8).
     pub fn zero_state(&self, batch: usize, height: usize, width: usize, device: &Device) -> NetState {
+        let [c1, c2, c3] = STAGE_CHANNELS;
         let lstm = |s: &Skip, c: usize, r: usize| match s {
             Skip::Lstm(_) => Some(LstmState::zeros(batch, c, height / r, width / r, device)),
             Skip::Conv(_) => None,
         };
         NetState {
-            mid: self.lstm.as_ref().map(|_| LstmState::zeros(batch, 64, height / 8, width / 8, device)),
-            skip1: lstm(&self.skip1, 16, 2),
-            skip2: lstm(&self.skip2, 32, 4),
+            mid: self.lstm.as_ref().map(|_| LstmState::zeros(batch, c3, height / 8, width / 8, device)),
+            skip1: lstm(&self.skip1, c1, 2),
+            skip2: lstm(&self.skip2, c2, 4),
         }
     }
 
