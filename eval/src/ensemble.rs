@@ -18,7 +18,7 @@ use crate::error::{EvalError, Result};
 use crate::heatmap::Heatmap;
 use crate::predictor::{Prediction, Predictor, Query};
 use crate::setup::SuiteConfig;
-use crate::suite::score;
+use crate::suite::{predicted, score};
 
 /// The average of several predictors' positions.
 ///
@@ -66,6 +66,74 @@ impl Predictor for Averaged {
         }
         Ok(average(predictions))
     }
+
+    /// Each member predicts every query and its mirror image in one batch; the average is the
+    /// same, in the same order, as [`Averaged::predict`]'s.
+    fn predict_batch(&self, queries: &[Query]) -> Vec<Result<Prediction>> {
+        if self.batch_size() <= 1 {
+            return queries.par_iter().map(|q| self.predict(q)).collect();
+        }
+        // One mirror image per scene (and per degraded observation of it), shared by its queries.
+        // Which query first saw each scene (and degraded observation of it), and the mirror
+        // images made for it; the other queries of that scene share them.
+        let mut firsts: Vec<usize> = Vec::new();
+        let mut images: Vec<(Scene, Option<Scene>)> = Vec::new();
+        let mut which = Vec::with_capacity(queries.len());
+        if self.mirror {
+            for q in queries {
+                let same = |&f: &usize| {
+                    std::ptr::eq(queries[f].scene(), q.scene())
+                        && std::ptr::eq(queries[f].observed_scene(), q.observed_scene())
+                };
+                let i = firsts.iter().position(same).unwrap_or_else(|| {
+                    firsts.push(which.len());
+                    images.push(q.mirrored_scenes());
+                    images.len() - 1
+                });
+                which.push(i);
+            }
+        }
+        let mut all: Vec<Query> = queries.iter().map(|q| q.with_scenes(q.scene(), q.observed_scene())).collect();
+        for (q, &i) in queries.iter().zip(&which) {
+            let (scene, observed) = &images[i];
+            all.push(q.with_scenes(scene, observed.as_ref().unwrap_or(scene)));
+        }
+        let n = queries.len();
+        let mut per_query: Vec<Result<Vec<Prediction>>> = (0..n).map(|_| Ok(Vec::new())).collect();
+        for m in &self.members {
+            let name = m.name();
+            let mut preds: Vec<Option<Result<Prediction>>> = m.predict_batch(&all).into_iter().map(Some).collect();
+            let mut take = |j: usize| {
+                let p = preds.get_mut(j).and_then(Option::take).unwrap_or_else(|| Err(missing(&name)));
+                p.and_then(|p| p.validate(&all[j], &name).map(|()| p))
+            };
+            for (i, slot) in per_query.iter_mut().enumerate() {
+                let Ok(list) = slot else { continue };
+                let both = take(i).and_then(|p| {
+                    let mirrored = if self.mirror { Some(unmirror(take(n + i)?, &queries[i])) } else { None };
+                    Ok((p, mirrored))
+                });
+                match both {
+                    Ok((p, mirrored)) => {
+                        list.push(p);
+                        list.extend(mirrored);
+                    }
+                    Err(e) => *slot = Err(e),
+                }
+            }
+        }
+        per_query.into_iter().map(|p| p.map(average)).collect()
+    }
+
+    fn batch_size(&self) -> usize {
+        let members = self.members.iter().map(|m| m.batch_size()).max().unwrap_or(1);
+        (members / if self.mirror { 2 } else { 1 }).max(1)
+    }
+}
+
+/// The error for a member that returned fewer predictions than it was asked for.
+fn missing(member: &str) -> EvalError {
+    EvalError::Request(format!("predictor {member} returned fewer predictions than the batch held"))
 }
 
 /// A prediction made on the mirror image of `q`'s scene, brought back to `q`'s frames: a
@@ -177,6 +245,30 @@ impl Predictor for Blended {
         b.validate(q, &self.baseline.name())?;
         Ok(blend(m, &b, &self.weights_per_s, q.frame_rate()))
     }
+
+    fn predict_batch(&self, queries: &[Query]) -> Vec<Result<Prediction>> {
+        let (model, baseline) = (self.model.name(), self.baseline.name());
+        let models = self.model.predict_batch(queries);
+        let baselines = self.baseline.predict_batch(queries);
+        if models.len() != queries.len() || baselines.len() != queries.len() {
+            return queries.iter().map(|_| Err(missing(&self.name()))).collect();
+        }
+        queries
+            .iter()
+            .zip(models.into_iter().zip(baselines))
+            .map(|(q, (m, b))| {
+                let m = m?;
+                m.validate(q, &model)?;
+                let b = b?;
+                b.validate(q, &baseline)?;
+                Ok(blend(m, &b, &self.weights_per_s, q.frame_rate()))
+            })
+            .collect()
+    }
+
+    fn batch_size(&self) -> usize {
+        self.model.batch_size()
+    }
 }
 
 /// `model`'s prediction with its top-1 blended with `baseline`'s (see [`Blended`]).
@@ -225,18 +317,13 @@ pub fn fit_blend(
     if episodes.is_empty() || seconds == 0 {
         return Err(EvalError::Request("fitting a blend needs tracks and at least one second".into()));
     }
-    let predictions: Vec<(Prediction, Prediction)> = episodes
-        .par_iter()
-        .map(|ep| {
-            let q = Query::new(&scenes[ep.scene], ep, cfg.protocol);
-            let m = model.predict(&q)?;
-            m.validate(&q, &model.name())?;
-            let b = baseline.predict(&q)?;
-            b.validate(&q, &baseline.name())?;
-            progress();
-            Ok((m, b))
-        })
-        .collect::<Result<_>>()?;
+    let queries: Vec<Query> = episodes.iter().map(|ep| Query::new(&scenes[ep.scene], ep, cfg.protocol)).collect();
+    let models = predicted(model, &queries, |_, p| {
+        progress();
+        p
+    })?;
+    let baselines = predicted(baseline, &queries, |_, p| p)?;
+    let predictions: Vec<(Prediction, Prediction)> = models.into_iter().zip(baselines).collect();
     // The top-1 errors of every track with the baseline's weight `w` at every step.
     let errors = |w: f64| -> Vec<Vec<f64>> {
         predictions

@@ -247,6 +247,28 @@ impl Predictor for Recorder<'_> {
 
     fn predict(&self, q: &Query) -> Result<Prediction> {
         let p = self.inner.predict(q)?;
+        self.record(q, &p);
+        Ok(p)
+    }
+
+    fn predict_batch(&self, queries: &[Query]) -> Vec<Result<Prediction>> {
+        let preds = self.inner.predict_batch(queries);
+        for (q, p) in queries.iter().zip(&preds) {
+            if let Ok(p) = p {
+                self.record(q, p);
+            }
+        }
+        preds
+    }
+
+    fn batch_size(&self) -> usize {
+        self.inner.batch_size()
+    }
+}
+
+impl Recorder<'_> {
+    /// Keeps `p`'s positions (world metres) under `q`'s track key.
+    fn record(&self, q: &Query, p: &Prediction) {
         let ep = q.episode();
         let world: Vec<Vec<[f64; 2]>> = p
             .trajectories
@@ -262,6 +284,5 @@ impl Predictor for Recorder<'_> {
             })
             .collect();
         self.seen.lock().expect("no panic while recording").insert(ep.track_key(), world);
-        Ok(p)
     }
 }

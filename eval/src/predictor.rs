@@ -99,6 +99,16 @@ impl<'a> Query<'a> {
         (self.scene.mirrored(), observed)
     }
 
+    /// The scene scored against (future static layers and scoring frames come from it).
+    pub fn scene(&self) -> &'a Scene {
+        self.scene
+    }
+
+    /// What the predictor sees of the observed frames: the scene itself, or a degraded copy.
+    pub fn observed_scene(&self) -> &'a Scene {
+        self.observed
+    }
+
     /// The protocol in force.
     pub fn protocol(&self) -> Protocol {
         self.protocol
@@ -272,6 +282,21 @@ pub trait Predictor: Sync {
     fn name(&self) -> String;
     /// Predicts the future of one query.
     fn predict(&self, query: &Query) -> Result<Prediction>;
+
+    /// Predicts several queries, in order: the same predictions as [`Predictor::predict`] on
+    /// each. The default predicts them one at a time, in parallel; a network overrides it to
+    /// run them as one batch, whose larger matrix products keep the cores busy (a batch-1
+    /// rollout spends most of its time outside the multiplications).
+    fn predict_batch(&self, queries: &[Query]) -> Vec<Result<Prediction>> {
+        use rayon::prelude::*;
+        queries.par_iter().map(|q| self.predict(q)).collect()
+    }
+
+    /// How many queries [`Predictor::predict_batch`] should be given at once for full speed (1:
+    /// batching gains nothing, and the suite predicts its tracks in parallel instead).
+    fn batch_size(&self) -> usize {
+        1
+    }
 }
 
 #[cfg(test)]

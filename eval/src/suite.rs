@@ -204,19 +204,50 @@ pub fn track_errors(
     if cfg.k == 0 {
         return Err(EvalError::Request("K must be at least 1".into()));
     }
+    let queries: Vec<Query> =
+        episodes.iter().map(|ep| Query::observing(&scenes[ep.scene], &observed[ep.scene], ep, cfg.protocol)).collect();
+    predicted(predictor, &queries, |q, pred| {
+        let ep = q.episode();
+        let e = score(q, &scenes[ep.scene], ep, &pred, cfg);
+        progress();
+        e
+    })
+}
+
+/// `then` of each of `queries` with `predictor`'s validated prediction of it, in order. A
+/// predictor that batches ([`Predictor::batch_size`] above 1) gets its batches one after
+/// another (each runs in parallel inside); any other predicts the queries one at a time in
+/// parallel. Predictions are dropped batch by batch, so a long run never holds every map.
+pub(crate) fn predicted<T: Send>(
+    predictor: &dyn Predictor,
+    queries: &[Query],
+    then: impl Fn(&Query, Prediction) -> T + Sync,
+) -> Result<Vec<T>> {
     let name = predictor.name();
-    episodes
-        .par_iter()
-        .map(|ep| {
-            let scene = &scenes[ep.scene];
-            let query = Query::observing(scene, &observed[ep.scene], ep, cfg.protocol);
-            let pred = predictor.predict(&query)?;
-            pred.validate(&query, &name)?;
-            let e = score(&query, scene, ep, &pred, cfg);
-            progress();
-            Ok(e)
-        })
-        .collect()
+    let checked = |q: &Query, pred: Result<Prediction>| -> Result<T> {
+        let pred = pred?;
+        pred.validate(q, &name)?;
+        Ok(then(q, pred))
+    };
+    let batch = predictor.batch_size();
+    if batch <= 1 {
+        return queries.par_iter().map(|q| checked(q, predictor.predict(q))).collect();
+    }
+    let mut out = Vec::with_capacity(queries.len());
+    for chunk in queries.chunks(batch) {
+        let preds = predictor.predict_batch(chunk);
+        if preds.len() != chunk.len() {
+            return Err(EvalError::Request(format!(
+                "predictor {name} returned {} predictions for a batch of {} tracks",
+                preds.len(),
+                chunk.len()
+            )));
+        }
+        for (q, pred) in chunk.iter().zip(preds) {
+            out.push(checked(q, pred)?);
+        }
+    }
+    Ok(out)
 }
 
 /// Snaps a point to the centre of its scoring-grid cell (points off the grid stay as they are).

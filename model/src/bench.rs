@@ -168,7 +168,7 @@ pub fn gemm_rate(layers: &[LayerProduct], batch: usize, threads: usize, reps: us
         let best = (0..=reps.max(1))
             .map(|_| {
                 let t = Instant::now();
-                gemm_row_major(m, k, n, &lhs, &rhs, &mut dst, threads);
+                crate::fused::gemm_row_major(m, k, n, &lhs, &rhs, &mut dst, threads);
                 t.elapsed().as_secs_f64()
             })
             .skip(1)
@@ -177,40 +177,6 @@ pub fn gemm_rate(layers: &[LayerProduct], batch: usize, threads: usize, reps: us
         seconds += best;
     }
     flops / seconds / 1e9
-}
-
-/// `dst = lhs · rhs` for row-major `[m, k]`, `[k, n]`, `[m, n]`, through the `gemm` crate
-/// (the kernels burn's `flex` backend multiplies with).
-#[allow(unsafe_code)]
-fn gemm_row_major(m: usize, k: usize, n: usize, lhs: &[f32], rhs: &[f32], dst: &mut [f32], threads: usize) {
-    assert!(lhs.len() == m * k && rhs.len() == k * n && dst.len() == m * n, "GEMM operand sizes");
-    let parallelism = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
-    // SAFETY: the three slices are live, non-overlapping (`dst` is borrowed mutably) and hold
-    // exactly m*k, k*n and m*n elements (asserted); the strides describe their row-major
-    // layout (row stride the row length, column stride 1), so every access is in bounds.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            false,
-            lhs.as_ptr(),
-            1,
-            k as isize,
-            rhs.as_ptr(),
-            1,
-            n as isize,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            parallelism,
-        );
-    }
 }
 
 #[cfg(test)]
@@ -250,7 +216,7 @@ mod tests {
     fn the_gemm_computes_the_product_it_times() {
         let (lhs, rhs) = (vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0], vec![1.0, 0.0, 0.0, 1.0, 1.0, 1.0]);
         let mut dst = vec![0.0; 4];
-        gemm_row_major(2, 3, 2, &lhs, &rhs, &mut dst, 1);
+        crate::fused::gemm_row_major(2, 3, 2, &lhs, &rhs, &mut dst, 1);
         assert_eq!(dst, vec![4.0, 5.0, 10.0, 11.0]);
         let layers = layer_products(&InferNetConfig::new(Architecture::InferSkip), 16);
         assert!(gemm_rate(&layers, 1, 1, 1) > 0.0);

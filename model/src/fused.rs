@@ -37,6 +37,16 @@ pub trait InferOps: Backend {
     fn lstm_cell(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self>;
     /// `max_pool_2x2(relu(x))` for `x` `[b, c, H, W]` with even `H` and `W`: `[b, c, H/2, W/2]`.
     fn relu_max_pool2(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// Nearest-neighbour doubling, `[b, c, H, W]` to `[b, c, 2H, 2W]`.
+    fn nearest_double(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// The transposed convolution's patches: `x` `[b, c, H, W]` and its shifts by one column,
+    /// one row and both (zero beyond the last row and column), stacked along channels in that
+    /// order and flattened: `[b, 4c, H * W]`.
+    fn deconv_patches(x: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// The transposed convolution's four output phases `[b, 4o, H * W]` (phase-major: rows
+    /// `(0,0), (0,1), (1,0), (1,1)` of `(row, col) mod 2`, then channels) interleaved into the
+    /// image `[b, o, 2H, 2W]`; `H` and `W` are given, the flattened input does not know them.
+    fn interleave_phases(y: FloatTensor<Self>, height: usize, width: usize) -> FloatTensor<Self>;
 }
 
 /// Whether the kernels here apply: tensors on the `flex` device, with or without autodiff.
@@ -60,6 +70,25 @@ pub fn relu_max_pool2(x: Tensor<4>) -> Tensor<4> {
     Tensor::from_dispatch(<burn::backend::Dispatch as InferOps>::relu_max_pool2(x.into_dispatch()))
 }
 
+/// [`InferOps::nearest_double`] on high-level tensors: one pass (burn's expand-and-reshape
+/// copies element by element through a strided iterator). Only for [`supported`] devices.
+pub fn nearest_double(x: Tensor<4>) -> Tensor<4> {
+    Tensor::from_dispatch(<burn::backend::Dispatch as InferOps>::nearest_double(x.into_dispatch()))
+}
+
+/// [`InferOps::deconv_patches`] on high-level tensors: one pass instead of a padding, four
+/// slices and their concatenation (each a copy forward and a scatter into zeros backward).
+/// Only for [`supported`] devices.
+pub fn deconv_patches(x: Tensor<4>) -> Tensor<3> {
+    Tensor::from_dispatch(<burn::backend::Dispatch as InferOps>::deconv_patches(x.into_dispatch()))
+}
+
+/// [`InferOps::interleave_phases`] on high-level tensors: one pass instead of a six-dimensional
+/// permutation made contiguous. Only for [`supported`] devices.
+pub fn interleave_phases(y: Tensor<3>, height: usize, width: usize) -> Tensor<4> {
+    Tensor::from_dispatch(<burn::backend::Dispatch as InferOps>::interleave_phases(y.into_dispatch(), height, width))
+}
+
 /// [`InferOps::conv_same`] on high-level tensors (`x` `[b, c, h, w]`, `weight` `[o, c, k, k]`
 /// with `k` 1 or 3, `bias` `[o]`); output `[b, o, h, w]`. Only for [`supported`] devices.
 pub fn conv_same(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>) -> Tensor<4> {
@@ -73,15 +102,27 @@ pub fn conv_same(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>) -> Tensor<4> 
 
 impl InferOps for Flex {
     fn conv_same(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self> {
-        conv_forward(&x, &weight, &bias).0
+        conv_infer(&x, &weight, &bias)
     }
 
     fn lstm_cell(gates: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self> {
-        lstm_forward(&gates, &c).0
+        lstm_step(&gates, &c)
     }
 
     fn relu_max_pool2(x: FloatTensor<Self>) -> FloatTensor<Self> {
         pool_forward(&x)
+    }
+
+    fn nearest_double(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        double_forward(&x)
+    }
+
+    fn deconv_patches(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        shifts_forward(&x)
+    }
+
+    fn interleave_phases(y: FloatTensor<Self>, height: usize, width: usize) -> FloatTensor<Self> {
+        interleave_forward(&y, height, width)
     }
 }
 
@@ -171,6 +212,165 @@ impl<C: CheckpointStrategy> InferOps for Autodiff<Flex, C> {
         let (out, state) = lstm_forward(gates.primitive(), c.primitive());
         record(prep, state, out)
     }
+
+    fn nearest_double(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        let prep = Moved(Movement::Double).prepare::<C>([x.node()]).compute_bound().stateful();
+        let out = double_forward(x.primitive());
+        record(prep, dims4(x.primitive()), out)
+    }
+
+    fn deconv_patches(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        let prep = Moved(Movement::Shifts).prepare::<C>([x.node()]).compute_bound().stateful();
+        let out = shifts_forward(x.primitive());
+        record(prep, dims4(x.primitive()), out)
+    }
+
+    fn interleave_phases(y: FloatTensor<Self>, height: usize, width: usize) -> FloatTensor<Self> {
+        let prep = Moved(Movement::Interleave).prepare::<C>([y.node()]).compute_bound().stateful();
+        let out = interleave_forward(y.primitive(), height, width);
+        let [b, o, _, _] = dims4(&out);
+        record(prep, [b, o, height, width], out)
+    }
+}
+
+/// The data-movement operations, whose backward passes are their adjoints.
+#[derive(Clone, Copy, Debug)]
+enum Movement {
+    Double,
+    Shifts,
+    Interleave,
+}
+
+/// The backward pass of a [`Movement`]; its state is the shape `[b, c, H, W]` of the smaller
+/// image (the input of doubling and shifting, the output of interleaving at half size).
+#[derive(Debug)]
+struct Moved(Movement);
+
+impl Backward<Flex, 1> for Moved {
+    type State = [usize; 4];
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        if let [Some(node)] = ops.parents {
+            let dx = match self.0 {
+                Movement::Double => double_backward(&grad, ops.state),
+                Movement::Shifts => shifts_backward(&grad, ops.state),
+                Movement::Interleave => interleave_backward(&grad, ops.state),
+            };
+            grads.register::<Flex>(node.id, dx);
+        }
+    }
+}
+
+fn double_forward(x: &FlexTensor) -> FlexTensor {
+    let [b, c, h, w] = dims4(x);
+    let data = f32_data(x);
+    let mut out = vec![0.0f32; b * c * 4 * h * w];
+    out.par_chunks_mut(4 * h * w).zip(data.par_chunks(h * w)).for_each(|(o, plane)| {
+        for (i, row) in plane.chunks(w).enumerate() {
+            let (top, bottom) = o[2 * i * 2 * w..(2 * i + 2) * 2 * w].split_at_mut(2 * w);
+            for (j, v) in row.iter().enumerate() {
+                top[2 * j] = *v;
+                top[2 * j + 1] = *v;
+            }
+            bottom.copy_from_slice(top);
+        }
+    });
+    tensor(out, [b, c, 2 * h, 2 * w])
+}
+
+/// Each cell's gradient: the sum of its four copies' (row pairs added first, then column pairs).
+fn double_backward(grad: &FlexTensor, [b, c, h, w]: [usize; 4]) -> FlexTensor {
+    let g = f32_data(grad);
+    let mut dx = vec![0.0f32; b * c * h * w];
+    dx.par_chunks_mut(h * w).zip(g.par_chunks(4 * h * w)).for_each(|(d, plane)| {
+        for (i, row) in d.chunks_mut(w).enumerate() {
+            let (top, bottom) =
+                (&plane[2 * i * 2 * w..(2 * i + 1) * 2 * w], &plane[(2 * i + 1) * 2 * w..(2 * i + 2) * 2 * w]);
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (top[2 * j] + bottom[2 * j]) + (top[2 * j + 1] + bottom[2 * j + 1]);
+            }
+        }
+    });
+    tensor(dx, [b, c, h, w])
+}
+
+/// Shift `s` (0: none, 1: one column, 2: one row, 3: both) as (rows, columns).
+const SHIFTS: [(usize, usize); 4] = [(0, 0), (0, 1), (1, 0), (1, 1)];
+
+fn shifts_forward(x: &FlexTensor) -> FlexTensor {
+    let [b, c, h, w] = dims4(x);
+    let n = h * w;
+    let data = f32_data(x);
+    let mut out = vec![0.0f32; b * 4 * c * n];
+    // Plane (image, shift, channel) of the output reads plane (image, channel) of the input.
+    out.par_chunks_mut(n).enumerate().for_each(|(p, o)| {
+        let (image, s, ch) = (p / (4 * c), p / c % 4, p % c);
+        let plane = &data[(image * c + ch) * n..(image * c + ch + 1) * n];
+        let (di, dj) = SHIFTS[s];
+        for i in 0..h - di {
+            let src = &plane[(i + di) * w + dj..(i + di + 1) * w];
+            o[i * w..i * w + w - dj].copy_from_slice(src);
+        }
+    });
+    tensor(out, [b, 4 * c, n])
+}
+
+fn shifts_backward(grad: &FlexTensor, [b, c, h, w]: [usize; 4]) -> FlexTensor {
+    let n = h * w;
+    let g = f32_data(grad);
+    let mut dx = vec![0.0f32; b * c * n];
+    dx.par_chunks_mut(n).enumerate().for_each(|(p, d)| {
+        let (image, ch) = (p / c, p % c);
+        for (s, (di, dj)) in SHIFTS.into_iter().enumerate() {
+            let plane = &g[((image * 4 + s) * c + ch) * n..((image * 4 + s) * c + ch + 1) * n];
+            for i in 0..h - di {
+                let dst = &mut d[(i + di) * w + dj..(i + di + 1) * w];
+                dst.iter_mut().zip(&plane[i * w..i * w + w - dj]).for_each(|(a, v)| *a += v);
+            }
+        }
+    });
+    tensor(dx, [b, c, h, w])
+}
+
+fn interleave_forward(y: &FlexTensor, h: usize, w: usize) -> FlexTensor {
+    let s = y.layout().shape();
+    let (b, rows, n) = (s[0], s[1], s[2]);
+    assert!(rows % 4 == 0 && n == h * w, "interleave_phases: [b, 4o, {h} * {w}], got {s:?}");
+    let o = rows / 4;
+    let data = f32_data(y);
+    let mut out = vec![0.0f32; b * o * 4 * n];
+    out.par_chunks_mut(4 * n).enumerate().for_each(|(p, plane)| {
+        let (image, ch) = (p / o, p % o);
+        for (phase, (pi, pj)) in SHIFTS.into_iter().enumerate() {
+            let src = &data[((image * 4 + phase) * o + ch) * n..((image * 4 + phase) * o + ch + 1) * n];
+            for i in 0..h {
+                let row = &mut plane[(2 * i + pi) * 2 * w..(2 * i + pi + 1) * 2 * w];
+                for j in 0..w {
+                    row[2 * j + pj] = src[i * w + j];
+                }
+            }
+        }
+    });
+    tensor(out, [b, o, 2 * h, 2 * w])
+}
+
+fn interleave_backward(grad: &FlexTensor, [b, o, h, w]: [usize; 4]) -> FlexTensor {
+    let n = h * w;
+    let g = f32_data(grad);
+    let mut dy = vec![0.0f32; b * 4 * o * n];
+    dy.par_chunks_mut(n).enumerate().for_each(|(p, d)| {
+        let (image, phase, ch) = (p / (4 * o), p / o % 4, p % o);
+        let (pi, pj) = SHIFTS[phase];
+        let plane = &g[(image * o + ch) * 4 * n..(image * o + ch + 1) * 4 * n];
+        for i in 0..h {
+            let row = &plane[(2 * i + pi) * 2 * w..(2 * i + pi + 1) * 2 * w];
+            for j in 0..w {
+                d[i * w + j] = row[2 * j + pj];
+            }
+        }
+    });
+    tensor(dy, [b, 4 * o, n])
 }
 
 #[derive(Debug)]
@@ -336,7 +536,11 @@ fn lstm_forward(gates: &FlexTensor, c: &FlexTensor) -> (FlexTensor, LstmState) {
                 let at = |gate: usize| &gb[gate * m + k * CHUNK..gate * m + k * CHUNK + si.len()];
                 let (xi, xf, xo, xg) = (at(0), at(1), at(2), at(3));
                 let cp = &cb[k * CHUNK..k * CHUNK + si.len()];
-                for j in 0..si.len() {
+                // Every slice cut to one length, so the loop has no bounds checks and vectorises.
+                let len = si.len();
+                let (sf, so, tg, h, cn, tc) =
+                    (&mut sf[..len], &mut so[..len], &mut tg[..len], &mut h[..len], &mut cn[..len], &mut tc[..len]);
+                for j in 0..len {
                     si[j] = sigmoid(xi[j]);
                     sf[j] = sigmoid(xf[j]);
                     so[j] = sigmoid(xo[j]);
@@ -355,6 +559,38 @@ fn lstm_forward(gates: &FlexTensor, c: &FlexTensor) -> (FlexTensor, LstmState) {
         tanh_c: tensor(tanh_c, [batch, hidden, height, width]),
     };
     (tensor(out, [batch, 2 * hidden, height, width]), state)
+}
+
+/// [`lstm_forward`] without keeping what a backward pass would need: inference (a rollout
+/// step) writes `[h', c']` only, a third of the memory traffic.
+fn lstm_step(gates: &FlexTensor, c: &FlexTensor) -> FlexTensor {
+    let [batch, hidden, height, width] = dims4(c);
+    let m = hidden * height * width;
+    assert_eq!(dims4(gates), [batch, 4 * hidden, height, width], "lstm_cell: gates must be [b, 4h, H, W]");
+    let g = f32_data(gates);
+    let c_prev = f32_data(c);
+    let mut out = vec![0.0f32; batch * 2 * m];
+    for (b, hc) in out.chunks_mut(2 * m).enumerate() {
+        let gb = &g[b * 4 * m..(b + 1) * 4 * m];
+        let cb = &c_prev[b * m..(b + 1) * m];
+        let (h_out, c_out) = hc.split_at_mut(m);
+        (h_out.par_chunks_mut(CHUNK), c_out.par_chunks_mut(CHUNK)).into_par_iter().enumerate().for_each(
+            |(k, (h, cn))| {
+                let at = |gate: usize| &gb[gate * m + k * CHUNK..gate * m + k * CHUNK + h.len()];
+                let (xi, xf, xo, xg) = (at(0), at(1), at(2), at(3));
+                let cp = &cb[k * CHUNK..k * CHUNK + h.len()];
+                let len = h.len();
+                let cn = &mut cn[..len];
+                for j in 0..len {
+                    // The same expressions as `lstm_forward`, so both give the same bits.
+                    let c_new = sigmoid(xf[j]) * cp[j] + sigmoid(xi[j]) * tanh(xg[j]);
+                    cn[j] = c_new;
+                    h[j] = sigmoid(xo[j]) * tanh(c_new);
+                }
+            },
+        );
+    }
+    tensor(out, [batch, 2 * hidden, height, width])
 }
 
 /// Gradients of the gate pre-activations and (when wanted) of the previous cell state, from the
@@ -392,7 +628,9 @@ fn lstm_backward(state: &LstmState, grad: &FlexTensor, want_c: bool) -> (FlexTen
                 let r = k * CHUNK..k * CHUNK + di.len();
                 let (si, sf, so, tg) = (&si[r.clone()], &sf[r.clone()], &so[r.clone()], &tg[r.clone()]);
                 let (dh, dcn, cb, tc) = (&dh[r.clone()], &dcn[r.clone()], &cb[r.clone()], &tc[r]);
-                for j in 0..di.len() {
+                let len = di.len();
+                let (df, d_o, dgg, dc) = (&mut df[..len], &mut d_o[..len], &mut dgg[..len], &mut dc[..len]);
+                for j in 0..len {
                     let dc_total = dcn[j] + dh[j] * so[j] * (1.0 - tc[j] * tc[j]);
                     d_o[j] = dh[j] * tc[j] * so[j] * (1.0 - so[j]);
                     di[j] = dc_total * tg[j] * si[j] * (1.0 - si[j]);
@@ -422,40 +660,46 @@ fn dims4(t: &FlexTensor) -> [usize; 4] {
     [s[0], s[1], s[2], s[3]]
 }
 
-/// Writes the 3x3 patch matrix of one image `x` `[c, h, w]` into `patches` `[c * 9, h * w]`
-/// (row `c * 9 + ky * 3 + kx` holds the input shifted by `(ky - 1, kx - 1)`, zero outside).
+/// Writes the 3x3 patch matrix of the planes `x` `[c, h, w]` (one image, or a batch's images
+/// one after another) into `patches` `[c * 9, h * w]` (row `c * 9 + ky * 3 + kx` holds plane
+/// `c` shifted by `(ky - 1, kx - 1)`, zero outside).
 fn im2col3(x: &[f32], c: usize, h: usize, w: usize, patches: &mut [f32]) {
     let n = h * w;
-    patches.par_chunks_mut(9 * n).zip(x.par_chunks(n)).take(c).for_each(|(rows, plane)| {
-        for (tap, row) in rows.chunks_mut(n).enumerate() {
-            let (dy, dx) = (tap / 3, tap % 3);
-            for y in 0..h {
-                let out = &mut row[y * w..(y + 1) * w];
-                let sy = y + dy;
-                if sy < 1 || sy > h {
-                    out.fill(0.0);
-                    continue;
+    patches.par_chunks_mut(9 * n).zip(x.par_chunks(n)).take(c).for_each(|(rows, plane)| im2col_plane(plane, w, rows));
+}
+
+/// The nine patch rows `rows` `[9, h * w]` of one plane `[h, w]` (see [`im2col3`]).
+fn im2col_plane(plane: &[f32], w: usize, rows: &mut [f32]) {
+    let n = plane.len();
+    let h = n / w;
+    for (tap, row) in rows.chunks_mut(n).enumerate() {
+        let (dy, dx) = (tap / 3, tap % 3);
+        for y in 0..h {
+            let out = &mut row[y * w..(y + 1) * w];
+            let sy = y + dy;
+            if sy < 1 || sy > h {
+                out.fill(0.0);
+                continue;
+            }
+            let src = &plane[(sy - 1) * w..sy * w];
+            // Output column x reads input column x + dx - 1.
+            match dx {
+                0 => {
+                    out[0] = 0.0;
+                    out[1..].copy_from_slice(&src[..w - 1]);
                 }
-                let src = &plane[(sy - 1) * w..sy * w];
-                // Output column x reads input column x + dx - 1.
-                match dx {
-                    0 => {
-                        out[0] = 0.0;
-                        out[1..].copy_from_slice(&src[..w - 1]);
-                    }
-                    1 => out.copy_from_slice(src),
-                    _ => {
-                        out[..w - 1].copy_from_slice(&src[1..]);
-                        out[w - 1] = 0.0;
-                    }
+                1 => out.copy_from_slice(src),
+                _ => {
+                    out[..w - 1].copy_from_slice(&src[1..]);
+                    out[w - 1] = 0.0;
                 }
             }
         }
-    });
+    }
 }
 
 /// The adjoint of [`im2col3`]: sums a patch-matrix gradient `[c * 9, h * w]` back into the
-/// image gradient `[c, h, w]` (overwritten).
+/// planes' gradient `[c, h, w]` (overwritten).
 fn col2im3(patches: &[f32], c: usize, h: usize, w: usize, x: &mut [f32]) {
     let n = h * w;
     x.par_chunks_mut(n).zip(patches.par_chunks(9 * n)).take(c).for_each(|(plane, rows)| {
@@ -480,27 +724,149 @@ fn col2im3(patches: &[f32], c: usize, h: usize, w: usize, x: &mut [f32]) {
     });
 }
 
+/// `dst = lhs · rhs` for row-major `[m, k]`, `[k, n]`, `[m, n]`, through the `gemm` crate
+/// (the kernels burn's `flex` backend multiplies with).
+#[allow(unsafe_code)]
+pub(crate) fn gemm_row_major(m: usize, k: usize, n: usize, lhs: &[f32], rhs: &[f32], dst: &mut [f32], threads: usize) {
+    assert!(lhs.len() == m * k && rhs.len() == k * n && dst.len() == m * n, "GEMM operand sizes");
+    let parallelism = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
+    // SAFETY: the three slices are live, non-overlapping (`dst` is borrowed mutably) and hold
+    // exactly m*k, k*n and m*n elements (asserted); the strides describe their row-major
+    // layout (row stride the row length, column stride 1), so every access is in bounds.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            false,
+            lhs.as_ptr(),
+            1,
+            k as isize,
+            rhs.as_ptr(),
+            1,
+            n as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+}
+
+/// The training convolution: the output and what its backward pass needs (the patch matrices).
 fn conv_forward(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor) -> (FlexTensor, ConvState) {
+    let kept = weight.to_contiguous();
+    let (shape, x_data, weight, bias) = conv_operands(x, weight, bias);
+    let (rows, n) = (shape.rows(), shape.pixels());
+    let mut y = vec![0.0f32; shape.batch * shape.cout * n];
+    let patches = if shape.kernel == 1 {
+        conv_images(&shape, &x_data, &weight, &bias, None, &mut y);
+        x.to_contiguous().reshape([shape.batch, rows, n].into())
+    } else {
+        let mut p = vec![0.0f32; shape.batch * rows * n];
+        conv_images(&shape, &x_data, &weight, &bias, Some(&mut p), &mut y);
+        tensor(p, [shape.batch, rows, n])
+    };
+    let out = tensor(y, [shape.batch, shape.cout, shape.height, shape.width]);
+    (out, ConvState { patches, weight: kept, shape })
+}
+
+/// The inference convolution: each image's patches live only while its product runs (a
+/// thread's scratch buffer, reused), so they stay in cache and nothing is allocated per call.
+fn conv_infer(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor) -> FlexTensor {
+    let (shape, x_data, weight, bias) = conv_operands(x, weight, bias);
+    let mut y = vec![0.0f32; shape.batch * shape.cout * shape.pixels()];
+    conv_images(&shape, &x_data, &weight, &bias, None, &mut y);
+    tensor(y, [shape.batch, shape.cout, shape.height, shape.width])
+}
+
+type Operands<'a> = (ConvShape, std::borrow::Cow<'a, [f32]>, std::borrow::Cow<'a, [f32]>, std::borrow::Cow<'a, [f32]>);
+
+fn conv_operands<'a>(x: &'a FlexTensor, weight: &'a FlexTensor, bias: &'a FlexTensor) -> Operands<'a> {
     let [batch, cin, height, width] = dims4(x);
     let [cout, wcin, kh, kw] = dims4(weight);
     assert!(wcin == cin && kh == kw && (kh == 1 || kh == 3), "conv_same: 1x1 or 3x3 kernels over {cin} channels");
-    let shape = ConvShape { batch, cin, cout, height, width, kernel: kh };
-    let (rows, n) = (shape.rows(), shape.pixels());
-    let patches = if kh == 1 {
-        x.to_contiguous().reshape([batch, rows, n].into())
-    } else {
-        let x_data = f32_data(x);
-        let mut p = vec![0.0f32; batch * rows * n];
-        for (xb, pb) in x_data.chunks(cin * n).zip(p.chunks_mut(rows * n)) {
-            im2col3(xb, cin, height, width, pb);
+    (ConvShape { batch, cin, cout, height, width, kernel: kh }, f32_data(x), f32_data(weight), f32_data(bias))
+}
+
+/// Multiply-adds from which a single product is worth splitting over threads (burn's `flex`
+/// threshold, 192^3).
+const PARALLEL_GEMM_OPS: usize = 192 * 192 * 192;
+
+thread_local! {
+    /// A thread's patch matrix for [`conv_infer`]: grown to the largest image it has seen and
+    /// overwritten whole by every use (so never cleared).
+    static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// `y_b = W · P_b + bias` for every image `b` of `x` (`[b, cin, h, w]`, flat): `P_b` the image
+/// itself for a 1x1 kernel, its 3x3 patch matrix otherwise, written into `keep` (the whole
+/// batch's, for a backward pass) or into the thread's scratch buffer.
+///
+/// Why per image: a batch's patch matrices, built all at once and multiplied afterwards, are
+/// several times the cache (150 MB for 32 rollouts of the 128 x 128 network's first skip), so
+/// the product read them back from memory; built and multiplied one image at a time, in
+/// parallel over images, each stays in its core's cache. A single image is built and
+/// multiplied with both cores instead. The arithmetic (one gemm call per image, then the bias)
+/// is the same either way, and the same as burn's batched matmul and add: the same bits.
+fn conv_images(s: &ConvShape, x: &[f32], weight: &[f32], bias: &[f32], keep: Option<&mut [f32]>, y: &mut [f32]) {
+    let (rows, n) = (s.rows(), s.pixels());
+    // Products below burn's threshold for a parallel gemm run on one thread, as burn runs them.
+    let threads = if s.cout * rows * n >= PARALLEL_GEMM_OPS { crate::cpu::compute_threads() } else { 1 };
+    let image = |xb: &[f32], pb: Option<&mut [f32]>, yb: &mut [f32], threads: usize| {
+        let product = |p: &[f32], yb: &mut [f32]| {
+            gemm_row_major(s.cout, rows, n, weight, p, yb, threads);
+            for (row, b) in yb.chunks_mut(n).zip(bias) {
+                row.iter_mut().for_each(|v| *v += b);
+            }
+        };
+        match (s.kernel, pb) {
+            (1, _) => product(xb, yb),
+            (_, Some(pb)) => {
+                fill_patches(xb, s, pb, threads);
+                product(pb, yb);
+            }
+            (_, None) => {
+                // Taken out while in use, so a task that rayon runs on this thread meanwhile
+                // (a parallel fill or product waits by working) finds it empty and allocates.
+                let mut scratch = SCRATCH.with(|cell| std::mem::take(&mut *cell.borrow_mut()));
+                if scratch.len() < rows * n {
+                    scratch.resize(rows * n, 0.0);
+                }
+                fill_patches(xb, s, &mut scratch[..rows * n], threads);
+                product(&scratch[..rows * n], yb);
+                SCRATCH.with(|cell| *cell.borrow_mut() = scratch);
+            }
         }
-        tensor(p, [batch, rows, n])
     };
-    let weight = weight.to_contiguous();
-    // [1, o, rows] · [b, rows, n] + bias: contiguous operands, so gemm runs at full speed.
-    let y = Flex::float_matmul(weight.reshape([1, cout, rows].into()), patches.clone());
-    let y = Flex::float_add(y, bias.reshape([1, cout, 1].into()));
-    (y.reshape([batch, cout, height, width].into()), ConvState { patches, weight, shape })
+    if s.batch == 1 {
+        image(x, keep, y, threads);
+        return;
+    }
+    match keep {
+        Some(p) => x
+            .par_chunks(s.cin * n)
+            .zip(y.par_chunks_mut(s.cout * n))
+            .zip(p.par_chunks_mut(rows * n))
+            .for_each(|((xb, yb), pb)| image(xb, Some(pb), yb, 1)),
+        None => x.par_chunks(s.cin * n).zip(y.par_chunks_mut(s.cout * n)).for_each(|(xb, yb)| image(xb, None, yb, 1)),
+    }
+}
+
+/// The 3x3 patches of one image, its planes in parallel when `threads` > 1.
+fn fill_patches(xb: &[f32], s: &ConvShape, pb: &mut [f32], threads: usize) {
+    if threads > 1 {
+        im2col3(xb, s.cin, s.height, s.width, pb);
+    } else {
+        for (rows, plane) in pb.chunks_mut(9 * s.pixels()).zip(xb.chunks(s.pixels())) {
+            im2col_plane(plane, s.width, rows);
+        }
+    }
 }
 
 fn conv_backward(
@@ -537,9 +903,7 @@ fn conv_backward(
         }
         let dp_data = f32_data(&dp);
         let mut dx = vec![0.0f32; s.batch * s.cin * n];
-        for (dpb, dxb) in dp_data.chunks(rows * n).zip(dx.chunks_mut(s.cin * n)) {
-            col2im3(dpb, s.cin, s.height, s.width, dxb);
-        }
+        col2im3(&dp_data, s.batch * s.cin, s.height, s.width, &mut dx);
         tensor(dx, [s.batch, s.cin, s.height, s.width])
     });
     (dx, dw, db)
@@ -661,5 +1025,62 @@ mod tests {
         let grad = |t: &Tensor<4>, g| Tensor::<4>::from_inner(t.grad(g).unwrap());
         assert!(max_diff(grad(&gates, &g1), grad(&gates, &g2)) < 1e-5);
         assert!(max_diff(grad(&c, &g1), grad(&c, &g2)) < 1e-5);
+    }
+
+    #[test]
+    fn the_data_movements_and_their_gradients_equal_burns_composed_ones() {
+        let device = Device::flex().autodiff();
+        let (b, c, h, w) = (2, 3, 5, 4);
+        let x = Tensor::<4>::random([b, c, h, w], Distribution::Default, &device).require_grad();
+        let grad = |loss: Tensor<1>| Tensor::<4>::from_inner(x.grad(&loss.backward()).unwrap());
+
+        // Doubling.
+        let ours = nearest_double(x.clone());
+        let theirs = x.clone().reshape([b, c, h, 1, w, 1]).expand([b, c, h, 2, w, 2]).reshape([b, c, 2 * h, 2 * w]);
+        assert_eq!(max_diff(ours.clone(), theirs.clone()), 0.0);
+        let wt = Tensor::<4>::random(ours.dims(), Distribution::Default, &device);
+        let (g1, g2) = (grad((ours * wt.clone()).sum()), grad((theirs * wt).sum()));
+        assert!(max_diff(g1, g2) < 1e-6);
+
+        // The transposed convolution's shifted patches.
+        let ours = deconv_patches(x.clone()).reshape([b, 4 * c, h, w]);
+        let padded = x.clone().pad([(0, 1), (0, 1)], burn::tensor::ops::PadMode::Constant(0.0));
+        let shift = |di: usize, dj: usize| padded.clone().slice([0..b, 0..c, di..di + h, dj..dj + w]);
+        let theirs = Tensor::cat(vec![shift(0, 0), shift(0, 1), shift(1, 0), shift(1, 1)], 1);
+        assert_eq!(max_diff(ours.clone(), theirs.clone()), 0.0);
+        let wt = Tensor::<4>::random(ours.dims(), Distribution::Default, &device);
+        let (g1, g2) = (grad((ours * wt.clone()).sum()), grad((theirs * wt).sum()));
+        assert!(max_diff(g1, g2) < 1e-6);
+
+        // Interleaving four phases of `o` = 3 channels: x's planes, scaled per phase, as
+        // [b, 12, h * w]; built twice from x (one graph per backward pass) so the gradient
+        // reaches x.
+        let phases = || {
+            Tensor::cat(vec![x.clone(), x.clone() * 2.0, x.clone() * 3.0, x.clone() * 4.0], 1).reshape([
+                b,
+                4 * c,
+                h * w,
+            ])
+        };
+        let ours = interleave_phases(phases(), h, w);
+        let theirs = phases().reshape([b, 2, 2, c, h, w]).permute([0, 3, 4, 1, 5, 2]).reshape([b, c, 2 * h, 2 * w]);
+        assert_eq!(max_diff(ours.clone(), theirs.clone()), 0.0);
+        let wt = Tensor::<4>::random(ours.dims(), Distribution::Default, &device);
+        let (g1, g2) = (grad((ours * wt.clone()).sum()), grad((theirs * wt).sum()));
+        assert!(max_diff(g1, g2) < 1e-5);
+    }
+
+    #[test]
+    fn the_inference_lstm_step_gives_the_training_cells_bits() {
+        // Across chunk boundaries (CHUNK cells per task) and batch rows.
+        let (b, h, height, width) = (3, 2, 64, 80);
+        let values = |len: usize, scale: f32| -> Vec<f32> {
+            (0..len).map(|i| ((i * 7919 % 1000) as f32 / 500.0 - 1.0) * scale).collect()
+        };
+        let g = tensor(values(b * 4 * h * height * width, 4.0), [b, 4 * h, height, width]);
+        let c = tensor(values(b * h * height * width, 1.0), [b, h, height, width]);
+        let lean = lstm_step(&g, &c);
+        let (full, _) = lstm_forward(&g, &c);
+        assert_eq!(f32_data(&lean), f32_data(&full));
     }
 }

@@ -2,7 +2,10 @@
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
+use std::collections::BTreeMap;
+
 use nalgebra::Point2;
+use rayon::prelude::*;
 
 use infer_eval::{Heatmap, Prediction, Predictor, Query};
 use infer_sim::Pose2;
@@ -123,57 +126,103 @@ impl InferPredictor {
     /// feeds back the network's own first map; hypothesis `j` a Gaussian at the first map's
     /// `j`-th peak. Returns, per hypothesis, one map per future step.
     pub fn rollout(&self, inputs: &EpisodeInputs, future: usize) -> Vec<Vec<Heatmap>> {
-        let n = self.config.grid_size;
+        self.rollout_batch(&[inputs], future).remove(0)
+    }
+
+    /// [`InferPredictor::rollout`] of several episodes at once, every hypothesis of every
+    /// episode one row of the same batch: the same maps as one episode at a time (each row's
+    /// arithmetic does not depend on the others), from larger matrix products. The episodes
+    /// must observe as many frames as each other.
+    pub fn rollout_batch(&self, inputs: &[&EpisodeInputs], future: usize) -> Vec<Vec<Vec<Heatmap>>> {
         let channels = self.config.input_channels();
-        let residual = |s: usize, k: usize| inputs.residual.get(s).map(|r| self.tensor(r.repeat(k), 1, k));
+        let n = self.config.grid_size;
+        let observed = inputs.first().map_or(0, |i| i.observed.len());
+        assert!(inputs.iter().all(|i| i.observed.len() == observed), "a batch observes one number of frames");
         let (mut outs, state) = self.observe(inputs);
         let out = outs.pop().expect("episodes observe at least one frame");
-        let first = self.maps(out.clone()).remove(0);
-        let first_map = self.heatmap(first.clone(), inputs.output_views[0]);
-        // Peaks of a likelihood map are its positive cells; logits are made positive first.
-        let peak_map = match self.config.map_kind() {
-            MapKind::Likelihood => first_map.clone(),
-            MapKind::Logits => first_map.softmax(),
-        };
-        let mut seeds = vec![self.maps(self.feedback(out)).remove(0)];
-        for p in peak_map.peaks(self.decoding.rollouts, self.decoding.nms_radius).into_iter().skip(1) {
-            let mut g = vec![0.0; n * n];
-            self.builder.rasterizer.draw_gaussian(&mut g, p, &inputs.output_views[0]);
-            seeds.push(g);
+        let firsts = self.maps(out.clone());
+        let fed = self.maps(self.feedback(out));
+        // Row r of the rollout batch is hypothesis `slot[r].1` of episode `slot[r].0`.
+        let (mut seeds, mut slot, mut maps) = (Vec::new(), Vec::new(), Vec::with_capacity(inputs.len()));
+        for (e, (inp, (first, fed))) in inputs.iter().zip(firsts.into_iter().zip(fed)).enumerate() {
+            let view = inp.output_views[0];
+            let first_map = self.heatmap(first, view);
+            // Peaks of a likelihood map are its positive cells; logits are made positive first.
+            let peak_map = match self.config.map_kind() {
+                MapKind::Likelihood => first_map.clone(),
+                MapKind::Logits => first_map.softmax(),
+            };
+            let mut hyps = vec![vec![first_map]];
+            seeds.push(fed);
+            slot.push((e, 0));
+            for p in peak_map.peaks(self.decoding.rollouts, self.decoding.nms_radius).into_iter().skip(1) {
+                let mut g = vec![0.0; n * n];
+                self.builder.rasterizer.draw_gaussian(&mut g, p, &view);
+                slot.push((e, hyps.len()));
+                hyps.push(vec![self.heatmap(g.clone(), view)]);
+                seeds.push(g);
+            }
+            maps.push(hyps);
         }
-        let k = seeds.len();
-        let mut maps: Vec<Vec<Heatmap>> = vec![vec![first_map]];
-        maps.extend(seeds.iter().skip(1).map(|s| vec![self.heatmap(s.clone(), inputs.output_views[0])]));
-        let mut prev = self.tensor(seeds.concat(), 1, k);
-        let mut state = repeat_state(&state, k);
+        let rows = seeds.len();
+        let owners: Vec<usize> = slot.iter().map(|&(e, _)| e).collect();
+        let mut prev = self.tensor(seeds.concat(), 1, rows);
+        let mut state = select_state(&state, &owners, &self.device);
         for step in 1..future {
-            let ctx = &inputs.future_context[step - 1];
-            let context = self.tensor(ctx.repeat(k), channels - 1, k);
-            let r = residual(inputs.observed.len() - 1 + step, k);
-            let (o, s) = prior::forward(&self.net, Tensor::cat(vec![prev, context], 1), r, &state);
-            state = s;
+            let gather = |of: &dyn Fn(&EpisodeInputs) -> &[f32]| -> Vec<f32> {
+                owners.iter().flat_map(|&e| of(inputs[e]).iter().copied()).collect()
+            };
+            let context = self.tensor(gather(&|i| &i.future_context[step - 1]), channels - 1, rows);
+            let s = observed - 1 + step;
+            let residual =
+                inputs[0].residual.get(s).is_some().then(|| self.tensor(gather(&|i| &i.residual[s]), 1, rows));
+            let (o, next) = prior::forward(&self.net, Tensor::cat(vec![prev, context], 1), residual, &state);
+            state = next;
             prev = self.feedback(o.clone());
-            for (j, m) in self.maps(o).into_iter().enumerate() {
-                maps[j].push(self.heatmap(m, inputs.output_views[step]));
+            for (&(e, j), m) in slot.iter().zip(self.maps(o)) {
+                maps[e][j].push(self.heatmap(m, inputs[e].output_views[step]));
             }
         }
         maps
     }
 
-    /// Runs the observed frames from a zero state: every step's output and the state after the
-    /// last (the first future step's output is the last output).
-    fn observe(&self, inputs: &EpisodeInputs) -> (Vec<Tensor<4>>, NetState) {
+    /// Runs the observed frames of every episode (one batch row each) from a zero state: every
+    /// step's output and the state after the last (the first future step's output is the last
+    /// output).
+    fn observe(&self, inputs: &[&EpisodeInputs]) -> (Vec<Tensor<4>>, NetState) {
         let n = self.config.grid_size;
         let channels = self.config.input_channels();
-        let mut state = self.net.zero_state(1, n, n, &self.device);
-        let mut outs = Vec::with_capacity(inputs.observed.len());
-        for (i, x) in inputs.observed.iter().enumerate() {
-            let residual = inputs.residual.get(i).map(|r| self.tensor(r.clone(), 1, 1));
-            let (o, next) = prior::forward(&self.net, self.tensor(x.clone(), channels, 1), residual, &state);
+        let b = inputs.len();
+        let steps = inputs.first().map_or(0, |i| i.observed.len());
+        let mut state = self.net.zero_state(b, n, n, &self.device);
+        let mut outs = Vec::with_capacity(steps);
+        for s in 0..steps {
+            let x: Vec<f32> = inputs.iter().flat_map(|i| i.observed[s].iter().copied()).collect();
+            let residual = inputs[0]
+                .residual
+                .get(s)
+                .is_some()
+                .then(|| self.tensor(inputs.iter().flat_map(|i| i.residual[s].iter().copied()).collect(), 1, b));
+            let (o, next) = prior::forward(&self.net, self.tensor(x, channels, b), residual, &state);
             state = next;
             outs.push(o);
         }
         (outs, state)
+    }
+
+    /// The prediction of `q` from its rolled-out maps (per hypothesis, one per future step).
+    fn prediction(&self, q: &Query, maps: Vec<Vec<Heatmap>>) -> Prediction {
+        let trajectories = maps
+            .iter()
+            .map(|hyp| hyp.iter().enumerate().map(|(step, m)| q.to_scoring(step, self.decoding.position(m))).collect())
+            .collect();
+        // The suite decodes heatmaps under `paper` the official way (cell-centre argmax after
+        // upsampling); logits maps are decoded here, below the cell size, so only positions go.
+        let heatmaps = match self.config.map_kind() {
+            MapKind::Likelihood => maps.into_iter().next(),
+            MapKind::Logits => None,
+        };
+        Prediction { trajectories, heatmaps }
     }
 
     /// The map of every observed step of `q`, each predicting the next frame from the true
@@ -181,7 +230,7 @@ impl InferPredictor {
     /// beside the rollout's errors they tell a network that cannot predict one frame ahead
     /// from one that drifts on its own feedback.
     pub fn one_step_maps(&self, q: &Query) -> Vec<Heatmap> {
-        let (outs, _) = self.observe(&self.builder.inputs(q));
+        let (outs, _) = self.observe(&[&self.builder.inputs(q)]);
         outs.into_iter().enumerate().map(|(s, o)| self.heatmap(self.maps(o).remove(0), q.prediction_view(s))).collect()
     }
 
@@ -200,25 +249,34 @@ pub fn peak_feedback(
     maps: &[Vec<f32>],
 ) -> Vec<f32> {
     let identity = Pose2::new(0.0, 0.0, 0.0);
-    let mut out = Vec::with_capacity(maps.len() * rasterizer.spec.cells());
-    for m in maps {
-        let map = Heatmap { spec: model.grid(), view: identity, data: m.clone() };
-        let p = decoding.position(&map);
-        let (col, row) = model.grid().local_to_cell_coords(p);
-        out.extend(prior::gaussian_at_cell(rasterizer, col, row));
-    }
-    out
+    // In parallel over the batch's maps: a rollout step of 32 rows decodes 32 maps.
+    let gaussians: Vec<Vec<f32>> = maps
+        .par_iter()
+        .map(|m| {
+            let map = Heatmap { spec: model.grid(), view: identity, data: m.clone() };
+            let p = decoding.position(&map);
+            let (col, row) = model.grid().local_to_cell_coords(p);
+            prior::gaussian_at_cell(rasterizer, col, row)
+        })
+        .collect();
+    gaussians.concat()
 }
 
-fn repeat_state(state: &NetState, k: usize) -> NetState {
-    let rep = |s: &crate::network::LstmState| crate::network::LstmState {
-        h: s.h.clone().repeat_dim(0, k),
-        c: s.c.clone().repeat_dim(0, k),
+/// The state of batch row `rows[r]` of `state` in each row `r` (an episode's state given to
+/// each of its hypotheses).
+fn select_state(state: &NetState, rows: &[usize], device: &Device) -> NetState {
+    let index = Tensor::<1, burn::tensor::Int>::from_data(
+        TensorData::new(rows.iter().map(|&r| r as i64).collect::<Vec<_>>(), [rows.len()]),
+        device,
+    );
+    let pick = |s: &crate::network::LstmState| crate::network::LstmState {
+        h: s.h.clone().select(0, index.clone()),
+        c: s.c.clone().select(0, index.clone()),
     };
     NetState {
-        mid: state.mid.as_ref().map(rep),
-        skip1: state.skip1.as_ref().map(rep),
-        skip2: state.skip2.as_ref().map(rep),
+        mid: state.mid.as_ref().map(pick),
+        skip1: state.skip1.as_ref().map(pick),
+        skip2: state.skip2.as_ref().map(pick),
     }
 }
 
@@ -228,18 +286,45 @@ impl Predictor for InferPredictor {
     }
 
     fn predict(&self, q: &Query) -> infer_eval::Result<Prediction> {
-        let inputs = self.builder.inputs(q);
-        let maps = self.rollout(&inputs, q.future_len());
-        let trajectories = maps
-            .iter()
-            .map(|hyp| hyp.iter().enumerate().map(|(step, m)| q.to_scoring(step, self.decoding.position(m))).collect())
-            .collect();
-        // The suite decodes heatmaps under `paper` the official way (cell-centre argmax after
-        // upsampling); logits maps are decoded here, below the cell size, so only positions go.
-        let heatmaps = match self.config.map_kind() {
-            MapKind::Likelihood => maps.into_iter().next(),
-            MapKind::Logits => None,
-        };
-        Ok(Prediction { trajectories, heatmaps })
+        let maps = self.rollout(&self.builder.inputs(q), q.future_len());
+        Ok(self.prediction(q, maps))
+    }
+
+    /// The queries in batches of equal observed and future lengths, rasterised in parallel.
+    fn predict_batch(&self, queries: &[Query]) -> Vec<infer_eval::Result<Prediction>> {
+        let inputs: Vec<EpisodeInputs> = queries.par_iter().map(|q| self.builder.inputs(q)).collect();
+        let mut groups: BTreeMap<(usize, usize), Vec<usize>> = BTreeMap::new();
+        for (i, q) in queries.iter().enumerate() {
+            groups.entry((q.observed_len(), q.future_len())).or_default().push(i);
+        }
+        // One sub-batch per core, rolled out side by side: most of a step's element-wise
+        // passes (burn's additions, activations, concatenations) run on one thread, so a
+        // single batch would leave the other core idle through them.
+        let threads = crate::cpu::compute_threads().max(1);
+        let mut rolled: Vec<(usize, Vec<Vec<Heatmap>>)> = Vec::with_capacity(queries.len());
+        for ((_, future), members) in groups {
+            let part = members.len().div_ceil(threads);
+            let parts: Vec<Vec<(usize, Vec<Vec<Heatmap>>)>> = members
+                .par_chunks(part)
+                .map(|chunk| {
+                    let batch: Vec<&EpisodeInputs> = chunk.iter().map(|&i| &inputs[i]).collect();
+                    chunk.iter().copied().zip(self.rollout_batch(&batch, future)).collect()
+                })
+                .collect();
+            rolled.extend(parts.into_iter().flatten());
+        }
+        drop(inputs);
+        rolled.sort_by_key(|(i, _)| *i);
+        rolled.into_par_iter().map(|(i, maps)| Ok(self.prediction(&queries[i], maps))).collect()
+    }
+
+    /// About 32 rows of 128 x 128 cells (their patch matrices take some 300 MB), fewer for larger
+    /// grids; the hypotheses of an episode are rows of its own.
+    fn batch_size(&self) -> usize {
+        let cells = self.config.grid_size * self.config.grid_size;
+        (BATCH_CELLS / (cells * self.decoding.rollouts.max(1))).max(1)
     }
 }
+
+/// Grid cells of one rollout batch (see [`InferPredictor::batch_size`]).
+const BATCH_CELLS: usize = 32 * 128 * 128;

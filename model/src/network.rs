@@ -97,9 +97,14 @@ pub fn deconv_as_matmul(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
     let [b, c, h, w] = x.dims();
     let weight = d.weight.val(); // [in, out, 3, 3]
     let [_, o, _, _] = weight.dims();
-    let padded = x.pad([(0, 1), (0, 1)], burn::tensor::ops::PadMode::Constant(0.0));
-    let shift = |di: usize, dj: usize| padded.clone().slice([0..b, 0..c, di..di + h, dj..dj + w]);
-    let patches = Tensor::cat(vec![shift(0, 0), shift(0, 1), shift(1, 0), shift(1, 1)], 1).reshape([b, 4 * c, h * w]);
+    let fused = crate::fused::supported(&x.device());
+    let patches = if fused {
+        crate::fused::deconv_patches(x)
+    } else {
+        let padded = x.pad([(0, 1), (0, 1)], burn::tensor::ops::PadMode::Constant(0.0));
+        let shift = |di: usize, dj: usize| padded.clone().slice([0..b, 0..c, di..di + h, dj..dj + w]);
+        Tensor::cat(vec![shift(0, 0), shift(0, 1), shift(1, 0), shift(1, 1)], 1).reshape([b, 4 * c, h * w])
+    };
     let tap =
         |ky: usize, kx: usize| weight.clone().slice([0..c, 0..o, ky..ky + 1, kx..kx + 1]).reshape([c, o]).transpose();
     let zero = || Tensor::<2>::zeros([o, c], &weight.device());
@@ -111,8 +116,12 @@ pub fn deconv_as_matmul(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
         Tensor::cat(vec![tap(2, 2), tap(2, 0), tap(0, 2), tap(0, 0)], 1),
     ];
     let matrix = Tensor::cat(rows, 0).reshape([1, 4 * o, 4 * c]);
-    let y =
-        matrix.matmul(patches).reshape([b, 2, 2, o, h, w]).permute([0, 3, 4, 1, 5, 2]).reshape([b, o, 2 * h, 2 * w]);
+    let phases = matrix.matmul(patches);
+    let y = if fused {
+        crate::fused::interleave_phases(phases, h, w)
+    } else {
+        phases.reshape([b, 2, 2, o, h, w]).permute([0, 3, 4, 1, 5, 2]).reshape([b, o, 2 * h, 2 * w])
+    };
     match &d.bias {
         Some(bias) => y + bias.val().reshape([1, o, 1, 1]),
         None => y,
@@ -124,6 +133,9 @@ pub fn deconv_as_matmul(d: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
 /// # Shapes
 /// - `x`: `[batch, channels, height, width]`; output `[batch, channels, 2 * height, 2 * width]`
 pub fn nearest_double(x: Tensor<4>) -> Tensor<4> {
+    if crate::fused::supported(&x.device()) {
+        return crate::fused::nearest_double(x);
+    }
     let [b, c, h, w] = x.dims();
     x.reshape([b, c, h, 1, w, 1]).expand([b, c, h, 2, w, 2]).reshape([b, c, 2 * h, 2 * w])
 }
