@@ -502,6 +502,96 @@ fn tanh(x: f32) -> f32 {
 /// hand-off, small enough to split one image's planes across both cores).
 const CHUNK: usize = 8192;
 
+/// One chunk of the cell's inputs: the gate pre-activations and the previous cell state.
+struct CellIn<'a> {
+    i: &'a [f32],
+    f: &'a [f32],
+    o: &'a [f32],
+    g: &'a [f32],
+    c: &'a [f32],
+}
+
+/// The training cell on one chunk: `[σi, σf, σo, tanh g, h', c', tanh c']`. Every slice is cut
+/// to one length, so the loop has no bounds checks and vectorises.
+#[inline(always)]
+fn cell_train(x: CellIn<'_>, out: [&mut [f32]; 7]) {
+    let len = x.i.len();
+    let [si, sf, so, tg, h, cn, tc] = out.map(|o| &mut o[..len]);
+    let (xf, xo, xg, cp) = (&x.f[..len], &x.o[..len], &x.g[..len], &x.c[..len]);
+    for j in 0..len {
+        si[j] = sigmoid(x.i[j]);
+        sf[j] = sigmoid(xf[j]);
+        so[j] = sigmoid(xo[j]);
+        tg[j] = tanh(xg[j]);
+        let c_new = sf[j] * cp[j] + si[j] * tg[j];
+        let t = tanh(c_new);
+        cn[j] = c_new;
+        tc[j] = t;
+        h[j] = so[j] * t;
+    }
+}
+
+/// The inference cell on one chunk: `h'` and `c'` only, by the same expressions as
+/// [`cell_train`], so both give the same bits.
+#[inline(always)]
+fn cell_step(x: CellIn<'_>, h: &mut [f32], cn: &mut [f32]) {
+    let len = h.len();
+    let (xi, xf, xo, xg, cp, cn) = (&x.i[..len], &x.f[..len], &x.o[..len], &x.g[..len], &x.c[..len], &mut cn[..len]);
+    for j in 0..len {
+        let c_new = sigmoid(xf[j]) * cp[j] + sigmoid(xi[j]) * tanh(xg[j]);
+        cn[j] = c_new;
+        h[j] = sigmoid(xo[j]) * tanh(c_new);
+    }
+}
+
+/// The cell's backward pass on one chunk, from `[σi, σf, σo, tanh g, dh', dc', c, tanh c']` to
+/// `[di, df, do, dg, dc]`.
+#[inline(always)]
+fn cell_backward(x: [&[f32]; 8], out: [&mut [f32]; 5]) {
+    let len = out[0].len();
+    let [si, sf, so, tg, dh, dcn, cb, tc] = x.map(|v| &v[..len]);
+    let [di, df, d_o, dgg, dc] = out.map(|o| &mut o[..len]);
+    for j in 0..len {
+        let dc_total = dcn[j] + dh[j] * so[j] * (1.0 - tc[j] * tc[j]);
+        d_o[j] = dh[j] * tc[j] * so[j] * (1.0 - so[j]);
+        di[j] = dc_total * tg[j] * si[j] * (1.0 - si[j]);
+        dgg[j] = dc_total * si[j] * (1.0 - tg[j] * tg[j]);
+        df[j] = dc_total * cb[j] * sf[j] * (1.0 - sf[j]);
+        dc[j] = dc_total * sf[j];
+    }
+}
+
+/// `$name` runs `$kernel` compiled for AVX-512 where the CPU has it (16 lanes where the
+/// baseline x86-64 target has SSE2's 4; the cell's exponentials were a tenth of a scoring run),
+/// as it is elsewhere. The arithmetic is the same IEEE operations either way (no fused
+/// multiply-adds: Rust never contracts), so the bits are the same (tested). A closure handed
+/// to a `#[target_feature]` function is not compiled with its features, hence one wrapper each.
+macro_rules! wide {
+    ($name:ident = $kernel:ident($($arg:ident: $ty:ty),*)) => {
+        fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                #[target_feature(enable = "avx512f")]
+                fn avx512($($arg: $ty),*) {
+                    $kernel($($arg),*)
+                }
+                // SAFETY: the one requirement of calling a function compiled for AVX-512F is
+                // a CPU that has it, detected just above.
+                #[allow(unsafe_code)]
+                unsafe {
+                    avx512($($arg),*)
+                };
+                return;
+            }
+            $kernel($($arg),*)
+        }
+    };
+}
+
+wide!(train_chunk = cell_train(x: CellIn<'_>, out: [&mut [f32]; 7]));
+wide!(step_chunk = cell_step(x: CellIn<'_>, h: &mut [f32], cn: &mut [f32]));
+wide!(backward_chunk = cell_backward(x: [&[f32]; 8], out: [&mut [f32]; 5]));
+
 /// Activations, `c'`, `h'` and `tanh(c')`, in parallel over chunks of each image's planes.
 fn lstm_forward(gates: &FlexTensor, c: &FlexTensor) -> (FlexTensor, LstmState) {
     let [batch, hidden, height, width] = dims4(c);
@@ -536,21 +626,7 @@ fn lstm_forward(gates: &FlexTensor, c: &FlexTensor) -> (FlexTensor, LstmState) {
                 let at = |gate: usize| &gb[gate * m + k * CHUNK..gate * m + k * CHUNK + si.len()];
                 let (xi, xf, xo, xg) = (at(0), at(1), at(2), at(3));
                 let cp = &cb[k * CHUNK..k * CHUNK + si.len()];
-                // Every slice cut to one length, so the loop has no bounds checks and vectorises.
-                let len = si.len();
-                let (sf, so, tg, h, cn, tc) =
-                    (&mut sf[..len], &mut so[..len], &mut tg[..len], &mut h[..len], &mut cn[..len], &mut tc[..len]);
-                for j in 0..len {
-                    si[j] = sigmoid(xi[j]);
-                    sf[j] = sigmoid(xf[j]);
-                    so[j] = sigmoid(xo[j]);
-                    tg[j] = tanh(xg[j]);
-                    let c_new = sf[j] * cp[j] + si[j] * tg[j];
-                    let t = tanh(c_new);
-                    cn[j] = c_new;
-                    tc[j] = t;
-                    h[j] = so[j] * t;
-                }
+                train_chunk(CellIn { i: xi, f: xf, o: xo, g: xg, c: cp }, [si, sf, so, tg, h, cn, tc]);
             });
     }
     let state = LstmState {
@@ -579,14 +655,7 @@ fn lstm_step(gates: &FlexTensor, c: &FlexTensor) -> FlexTensor {
                 let at = |gate: usize| &gb[gate * m + k * CHUNK..gate * m + k * CHUNK + h.len()];
                 let (xi, xf, xo, xg) = (at(0), at(1), at(2), at(3));
                 let cp = &cb[k * CHUNK..k * CHUNK + h.len()];
-                let len = h.len();
-                let cn = &mut cn[..len];
-                for j in 0..len {
-                    // The same expressions as `lstm_forward`, so both give the same bits.
-                    let c_new = sigmoid(xf[j]) * cp[j] + sigmoid(xi[j]) * tanh(xg[j]);
-                    cn[j] = c_new;
-                    h[j] = sigmoid(xo[j]) * tanh(c_new);
-                }
+                step_chunk(CellIn { i: xi, f: xf, o: xo, g: xg, c: cp }, h, cn);
             },
         );
     }
@@ -628,16 +697,7 @@ fn lstm_backward(state: &LstmState, grad: &FlexTensor, want_c: bool) -> (FlexTen
                 let r = k * CHUNK..k * CHUNK + di.len();
                 let (si, sf, so, tg) = (&si[r.clone()], &sf[r.clone()], &so[r.clone()], &tg[r.clone()]);
                 let (dh, dcn, cb, tc) = (&dh[r.clone()], &dcn[r.clone()], &cb[r.clone()], &tc[r]);
-                let len = di.len();
-                let (df, d_o, dgg, dc) = (&mut df[..len], &mut d_o[..len], &mut dgg[..len], &mut dc[..len]);
-                for j in 0..len {
-                    let dc_total = dcn[j] + dh[j] * so[j] * (1.0 - tc[j] * tc[j]);
-                    d_o[j] = dh[j] * tc[j] * so[j] * (1.0 - so[j]);
-                    di[j] = dc_total * tg[j] * si[j] * (1.0 - si[j]);
-                    dgg[j] = dc_total * si[j] * (1.0 - tg[j] * tg[j]);
-                    df[j] = dc_total * cb[j] * sf[j] * (1.0 - sf[j]);
-                    dc[j] = dc_total * sf[j];
-                }
+                backward_chunk([si, sf, so, tg, dh, dcn, cb, tc], [di, df, d_o, dgg, dc]);
             });
     }
     let d_c = want_c.then(|| tensor(d_c, [batch, hidden, height, width]));
@@ -1068,6 +1128,32 @@ mod tests {
         let wt = Tensor::<4>::random(ours.dims(), Distribution::Default, &device);
         let (g1, g2) = (grad((ours * wt.clone()).sum()), grad((theirs * wt).sum()));
         assert!(max_diff(g1, g2) < 1e-5);
+    }
+
+    #[test]
+    fn the_wide_cell_kernels_give_the_baseline_kernels_bits() {
+        // Large and small pre-activations (saturated gates too), an odd length (a vector tail).
+        let len = 1001;
+        let v = |seed: usize, scale: f32| -> Vec<f32> {
+            (0..len).map(|i| (((i * 7919 + seed * 104_729) % 2000) as f32 / 1000.0 - 1.0) * scale).collect()
+        };
+        let (i, f, o, g, c) = (v(1, 30.0), v(2, 5.0), v(3, 90.0), v(4, 3.0), v(5, 2.0));
+        let input = || CellIn { i: &i, f: &f, o: &o, g: &g, c: &c };
+        let mut plain: [Vec<f32>; 7] = std::array::from_fn(|_| vec![0.0; len]);
+        let mut wide: [Vec<f32>; 7] = std::array::from_fn(|_| vec![0.0; len]);
+        cell_train(input(), plain.each_mut().map(|x| x.as_mut_slice()));
+        train_chunk(input(), wide.each_mut().map(|x| x.as_mut_slice()));
+        assert_eq!(plain, wide);
+        let (mut h, mut cn) = (vec![0.0; len], vec![0.0; len]);
+        step_chunk(input(), &mut h, &mut cn);
+        assert_eq!((&h, &cn), (&plain[4], &plain[5]), "the step's h' and c' are the training cell's");
+        let (dh, dc) = (v(6, 1.0), v(7, 1.0));
+        let x = [&plain[0][..], &plain[1], &plain[2], &plain[3], &dh, &dc, &c, &plain[6]];
+        let mut a: [Vec<f32>; 5] = std::array::from_fn(|_| vec![0.0; len]);
+        let mut b: [Vec<f32>; 5] = std::array::from_fn(|_| vec![0.0; len]);
+        cell_backward(x, a.each_mut().map(|x| x.as_mut_slice()));
+        backward_chunk(x, b.each_mut().map(|x| x.as_mut_slice()));
+        assert_eq!(a, b);
     }
 
     #[test]
