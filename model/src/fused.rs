@@ -1,7 +1,9 @@
 //! Hand-written CPU kernels for the network's hot operations on burn's `flex` backend, each
 //! with its own backward pass (a burn backend extension): the 3x3 and 1x1 convolutions, the
-//! ConvLSTM state update and the encoder's ReLU + 2x2 max-pooling. Other backends (`cuda`,
-//! `wgpu`) keep burn's own operations ([`supported`] decides).
+//! ConvLSTM state update, the encoder's ReLU + 2x2 max-pooling, and the decoders' data
+//! movements (nearest-neighbour doubling, the transposed convolution's shifted patches and
+//! phase interleaving). Other backends (`cuda`, `wgpu`) keep burn's own operations
+//! ([`supported`] decides).
 //!
 //! Why: composed from burn's tensor operations, a 3x3 convolution as im2col + matmul spent most
 //! of a training step outside the multiplications. The nine shifted slices and their `cat` are

@@ -1,9 +1,9 @@
 //! An INFER network as a [`Predictor`]: autoregressive rollout and heatmap decoding.
 
-use burn::module::Module;
-use burn::tensor::{Device, Tensor, TensorData};
 use std::collections::BTreeMap;
 
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
 use nalgebra::Point2;
 use rayon::prelude::*;
 
