@@ -153,8 +153,8 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
             let mut scoring = Scoring::new(protocol);
             scoring.suite.bootstrap = args.bootstrap;
             let bar = crate::evaluation::args::tracks_bar(tracks, b.name());
-            let (report, _) = scoring.score(&loaded, b.predictor().as_ref(), &|| bar.inc(1))?;
-            bar.finish_and_clear();
+            let (report, _) = scoring.score(&loaded, b.predictor().as_ref(), &|| bar.inc())?;
+            bar.finish();
             let stem = format!("{}_{}", report.predictor, report.protocol.name());
             write_atomic(&args.out.join(format!("{stem}.json")), &report.to_json())?;
             write_atomic(&args.out.join(format!("{stem}.md")), &report.to_markdown())?;

@@ -13,6 +13,7 @@ pub mod generation;
 pub mod inspect;
 pub mod lock;
 pub mod options;
+pub mod progress;
 pub mod report;
 pub mod sweep;
 pub mod tracking;

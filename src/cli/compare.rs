@@ -43,8 +43,8 @@ pub fn run(args: CompareArgs) -> anyhow::Result<i32> {
     let b = predictor_from_spec(&args.b, &mut eb).with_context(|| format!("model B ({})", args.b))?;
     let scoring = args.eval.scoring();
     let bar = tracks_bar(2 * scoring.tracks(&loaded)?, "A and B");
-    let mut cmp = scoring.compare(&loaded, a.as_ref(), b.as_ref(), &|| bar.inc(1))?;
-    bar.finish_and_clear();
+    let mut cmp = scoring.compare(&loaded, a.as_ref(), b.as_ref(), &|| bar.inc())?;
+    bar.finish();
     // Name the models as the user did (two checkpoints of one architecture would both read
     // "infer-skip" otherwise).
     (cmp.a, cmp.b) = (label(&args.a, &cmp.a), label(&args.b, &cmp.b));

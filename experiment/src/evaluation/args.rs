@@ -4,7 +4,6 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 
 use infer_eval::{AdeReport, EpisodeFilter, Predictor, Protocol, SplitKind, SuiteConfig};
 use infer_model::Architecture;
@@ -12,6 +11,7 @@ use infer_sim::StaticChannel;
 
 use super::{EvalRequest, LoadedScenes, ModelSpec, NetworkOptions, Observation, PredictorName, Scoring, TestData};
 use crate::options::{DataArgs, DeviceArg, at_least_one, named, predictor_names};
+use crate::progress::ItemProgress;
 
 /// An evaluation job as the command line states it: `infer eval`'s flags are its fields, and
 /// `compare`, `check`, `track` and `diagnose` read the same set. [`EvalArgs::request`] is its
@@ -257,18 +257,12 @@ pub fn score(
     let scoring = args.scoring();
     let (episodes, _) = scoring.episodes(loaded)?;
     let bar = tracks_bar(episodes.len(), &predictor.name());
-    let scored = scoring.score(loaded, predictor, &|| bar.inc(1));
-    bar.finish_and_clear();
+    let scored = scoring.score(loaded, predictor, &|| bar.inc());
+    bar.finish();
     scored
 }
 
-/// A progress bar over tracks.
-pub fn tracks_bar(n: usize, label: &str) -> ProgressBar {
-    let bar = ProgressBar::new(n as u64).with_message(label.to_string());
-    bar.set_style(
-        ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} tracks {per_sec} eta {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar
+/// A progress bar over tracks (a line a minute without a terminal).
+pub fn tracks_bar(n: usize, label: &str) -> ItemProgress {
+    ItemProgress::new(n, label, "tracks")
 }

@@ -643,7 +643,7 @@ fn train_one(args: TrainRequest) -> anyhow::Result<()> {
 /// How fast a training goes in this process, for the time it has left.
 struct Pace {
     started: std::time::Instant,
-    last_line: std::time::Instant,
+    lines: crate::progress::MinuteLines,
     /// Batches done since `started`.
     done: usize,
     /// Batches per epoch (from the latest batch).
@@ -652,8 +652,7 @@ struct Pace {
 
 impl Pace {
     fn start() -> Self {
-        let now = std::time::Instant::now();
-        Pace { started: now, last_line: now, done: 0, per_epoch: 0 }
+        Pace { started: std::time::Instant::now(), lines: crate::progress::MinuteLines::start(), done: 0, per_epoch: 0 }
     }
 
     fn batch(&mut self, per_epoch: usize) {
@@ -663,18 +662,14 @@ impl Pace {
 
     /// Whether a minute has passed since the last progress line.
     fn line_due(&mut self) -> bool {
-        let due = self.last_line.elapsed().as_secs() >= 60;
-        if due {
-            self.last_line = std::time::Instant::now();
-        }
-        due
+        self.lines.due()
     }
 
     /// `, about 12 min left` at batch `batch` of epoch `epoch` (0-based; `batch` done) of
     /// `epochs`, or nothing when nothing is left or no batch has been timed yet.
     fn left_text(&self, epoch: usize, batch: usize, epochs: usize) -> String {
         seconds_left(self.started.elapsed().as_secs_f64(), self.done, epoch, batch, self.per_epoch, epochs)
-            .map_or(String::new(), |s| format!(", about {} left", duration_words(s)))
+            .map_or(String::new(), |s| format!(", about {} left", crate::progress::duration_words(s)))
     }
 }
 
@@ -691,19 +686,6 @@ fn seconds_left(
 ) -> Option<f64> {
     let left = (epochs.saturating_sub(epoch) * per_epoch).saturating_sub(batch);
     (done > 0 && left > 0).then(|| elapsed_s / done as f64 * left as f64)
-}
-
-/// `45 s`, `12 min`, `2 h 05 min`.
-fn duration_words(seconds: f64) -> String {
-    let s = seconds.round() as u64;
-    match s {
-        0..90 => format!("{s} s"),
-        90..5400 => format!("{} min", (s + 30) / 60),
-        _ => {
-            let m = (s + 30) / 60;
-            format!("{} h {:02} min", m / 60, m % 60)
-        }
-    }
 }
 
 /// `DIR` or `DIR:WEIGHT` of `--mix` (a trailing `:number` is the weight).
@@ -855,9 +837,5 @@ mod tests {
         // The last batch, or nothing timed yet: nothing to say.
         assert_eq!(seconds_left(100.0, 150, 2, 50, 50, 3), None);
         assert_eq!(seconds_left(0.0, 0, 0, 0, 50, 3), None);
-        assert_eq!(
-            [45.0, 280.0, 5399.0, 7530.0].map(duration_words),
-            ["45 s", "5 min", "90 min", "2 h 06 min"].map(String::from)
-        );
     }
 }
