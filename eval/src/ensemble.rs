@@ -9,7 +9,6 @@
 //! [`Predictor`] can be a member.
 
 use nalgebra::Point2;
-use rayon::prelude::*;
 
 use infer_sim::Scene;
 
@@ -51,29 +50,13 @@ impl Predictor for Averaged {
     }
 
     fn predict(&self, q: &Query) -> Result<Prediction> {
-        let mirrored = self.mirror.then(|| q.mirrored_scenes());
-        let mut predictions = Vec::with_capacity(self.members.len() * if self.mirror { 2 } else { 1 });
-        for m in &self.members {
-            let p = m.predict(q)?;
-            p.validate(q, &m.name())?;
-            predictions.push(p);
-            if let Some((scene, observed)) = &mirrored {
-                let mq = q.with_scenes(scene, observed.as_ref().unwrap_or(scene));
-                let p = m.predict(&mq)?;
-                p.validate(&mq, &m.name())?;
-                predictions.push(unmirror(p, q));
-            }
-        }
-        Ok(average(predictions))
+        one(self.predict_batch(std::slice::from_ref(q)), &self.name)
     }
 
-    /// Each member predicts every query and its mirror image in one batch; the average is the
-    /// same, in the same order, as [`Averaged::predict`]'s.
+    /// Each member predicts every query and its mirror image in one batch (a member that does
+    /// not batch predicts them one at a time), then each query's predictions are averaged,
+    /// member by member, the query's before its mirror image's.
     fn predict_batch(&self, queries: &[Query]) -> Vec<Result<Prediction>> {
-        if self.batch_size() <= 1 {
-            return queries.par_iter().map(|q| self.predict(q)).collect();
-        }
-        // One mirror image per scene (and per degraded observation of it), shared by its queries.
         // Which query first saw each scene (and degraded observation of it), and the mirror
         // images made for it; the other queries of that scene share them.
         let mut firsts: Vec<usize> = Vec::new();
@@ -129,6 +112,11 @@ impl Predictor for Averaged {
         let members = self.members.iter().map(|m| m.batch_size()).max().unwrap_or(1);
         (members / if self.mirror { 2 } else { 1 }).max(1)
     }
+}
+
+/// The prediction of a batch of one.
+fn one(mut batch: Vec<Result<Prediction>>, predictor: &str) -> Result<Prediction> {
+    batch.pop().unwrap_or_else(|| Err(missing(predictor)))
 }
 
 /// The error for a member that returned fewer predictions than it was asked for.
@@ -239,11 +227,7 @@ impl Predictor for Blended {
     }
 
     fn predict(&self, q: &Query) -> Result<Prediction> {
-        let m = self.model.predict(q)?;
-        m.validate(q, &self.model.name())?;
-        let b = self.baseline.predict(q)?;
-        b.validate(q, &self.baseline.name())?;
-        Ok(blend(m, &b, &self.weights_per_s, q.frame_rate()))
+        one(self.predict_batch(std::slice::from_ref(q)), &self.name())
     }
 
     fn predict_batch(&self, queries: &[Query]) -> Vec<Result<Prediction>> {

@@ -243,9 +243,9 @@ pub(crate) fn predicted<T: Send>(
                 chunk.len()
             )));
         }
-        for (q, pred) in chunk.iter().zip(preds) {
-            out.push(checked(q, pred)?);
-        }
+        // Scoring decodes maps (upsampled under `paper`): in parallel, as the unbatched path.
+        let scored: Vec<T> = chunk.par_iter().zip(preds).map(|(q, pred)| checked(q, pred)).collect::<Result<_>>()?;
+        out.extend(scored);
     }
     Ok(out)
 }
