@@ -211,12 +211,17 @@ impl<'a> Query<'a> {
     /// The static layers available for future step `k`, drawn in its scoring frame: the future
     /// frame's own layers under `paper`, the last observed frame's under `strict`.
     pub fn future_static_grid(&self, k: usize, rasterizer: &Rasterizer) -> Grid {
+        self.future_static_grid_from(k, &self.scoring_pose(k), rasterizer)
+    }
+
+    /// [`Query::future_static_grid`] seen from any `view` (a view centred on the target, say).
+    pub fn future_static_grid_from(&self, k: usize, view: &Pose2, rasterizer: &Rasterizer) -> Grid {
         let frame = match self.protocol {
             Protocol::Paper => self.episode.future_frame(k),
             Protocol::Strict => self.episode.last_observed(),
         };
         let mut g = Grid::zeros(rasterizer.spec);
-        rasterizer.draw_static(&mut g, self.scene, frame, Some(self.episode.voi), &self.scoring_pose(k));
+        rasterizer.draw_static(&mut g, self.scene, frame, Some(self.episode.voi), view);
         g
     }
 }

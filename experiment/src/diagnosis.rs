@@ -64,12 +64,12 @@ pub fn one_step_errors(
         let scene = &scenes[ep.scene];
         let q = Query::new(scene, ep, protocol);
         let errors = net
-            .one_step_maps(&q)
+            .one_step_positions(&q)
             .iter()
             .enumerate()
-            .map(|(s, map)| {
+            .map(|(s, p)| {
                 let truth = scene.frames[ep.first_frame + s + 1].agent(ep.voi).context("the VoI is in its frames")?;
-                Ok((net.decoding.position(map) - truth.position).norm())
+                Ok((p - truth.position).norm())
             })
             .collect::<anyhow::Result<Vec<f64>>>()?;
         series.push(errors);

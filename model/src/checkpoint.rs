@@ -117,9 +117,20 @@ pub fn save(
     Ok(())
 }
 
+/// Optional model settings added after the first sealed checkpoints, by their JSON names
+/// (unique within the model config).
+const LATER_SETTINGS: [&str; 2] = ["offset_head", "view"];
+
 /// SHA-256 of the weights file's bytes and the JSON of the network and grids they were saved with.
 fn seal(config: &TrainingConfig, weights: &[u8]) -> String {
-    let model = serde_json::to_vec(&config.model).expect("a model config serialises");
+    let mut model = serde_json::to_string(&config.model).expect("a model config serialises");
+    // Settings added after checkpoints were first sealed are left out while unset, so that the
+    // seals of the checkpoints made before them still hold (burn's configs write None as null;
+    // the compact form writes each, after the other optional settings of its struct, so).
+    for later in LATER_SETTINGS {
+        model = model.replacen(&format!(r#","{later}":null"#), "", 1);
+    }
+    let model = model.into_bytes();
     infer_sim::synth::shard::sha256_hex(&[weights, &model].concat())
 }
 

@@ -40,6 +40,39 @@ pub enum Feedback {
     Peak,
 }
 
+/// Where the network's grids are centred (every input, label and output of a track in it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum View {
+    /// The paper: each frame in its ego's view under `paper` (the last observed ego's under
+    /// `strict`), ego at the middle of the left edge facing +column.
+    #[default]
+    Ego,
+    /// Beyond the paper: one view for the whole track, at the target's last observed position
+    /// and heading, set back by a quarter of the grid so that three quarters lie ahead of it
+    /// (as MultiPath and Trajectron++ rasterise): a fast target stays on the grid, and what the
+    /// network sees does not depend on where the ego is or goes.
+    Target,
+}
+
+impl infer_sim::Named for View {
+    const ALL: &'static [Self] = &[View::Ego, View::Target];
+
+    fn name(self) -> &'static str {
+        match self {
+            View::Ego => "ego",
+            View::Target => "target",
+        }
+    }
+
+    fn about(self) -> &'static str {
+        match self {
+            View::Ego => "each frame in its ego's view (the paper)",
+            View::Target => "one view at the target's last observed pose, three quarters of the grid ahead of it",
+        }
+    }
+}
+
 impl infer_sim::Named for MapKind {
     const ALL: &'static [Self] = &[MapKind::Likelihood, MapKind::Logits];
 
@@ -107,6 +140,8 @@ pub struct ModelConfig {
     /// soft-argmax, trained by its distance to the truth: [`Loss::SoftArgmax`])
     /// instead of the refined peak (None: the peak).
     pub soft_argmax: Option<bool>,
+    /// Where the grids are centred (None: [`View::Ego`], the paper).
+    pub view: Option<View>,
 }
 
 impl ModelConfig {
@@ -130,6 +165,11 @@ impl ModelConfig {
     /// Whether positions are the softmax's expected position (logits maps only).
     pub fn decodes_mean(&self) -> bool {
         self.map_kind() == MapKind::Logits && self.soft_argmax == Some(true)
+    }
+
+    /// Where the grids are centred.
+    pub fn view_kind(&self) -> View {
+        self.view.unwrap_or_default()
     }
 
     /// What the rollout feeds back.
@@ -167,6 +207,15 @@ impl ModelConfig {
         }
         if self.soft_argmax == Some(true) && self.map_kind() != MapKind::Logits {
             return Err("soft_argmax decodes logits maps only (map: logits)".into());
+        }
+        if self.view_kind() == View::Target && self.map_kind() != MapKind::Logits {
+            // The suite decodes likelihood maps itself, in the scoring frames.
+            return Err("view target needs a logits map (map: logits), decoded by the network".into());
+        }
+        if self.net.has_offset_head() && !(self.prior.is_some() && self.decodes_mean()) {
+            return Err("the offset head needs the prior channels (its anchor is their constant-velocity position) \
+                        and a soft-argmax map (map: logits, soft_argmax: true)"
+                .into());
         }
         if self.channels.0.first() != Some(&infer_sim::Channel::Target) {
             return Err("the channel list must start with the target".into());

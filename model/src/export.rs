@@ -66,7 +66,7 @@ pub fn export_episodes(
         let scene = &scenes[ep.scene];
         let q = Query::new(scene, ep, protocol);
         let inputs = builder.inputs(&q);
-        let targets = EpisodeTargets::build(scene, ep, protocol, &builder.rasterizer);
+        let targets = EpisodeTargets::build(scene, ep, protocol, &builder.rasterizer, builder.view);
         let key = format!("ep{i:05}");
         let mut push = |name: &str, frames: &[Vec<f32>], channels: Option<usize>| {
             let mut shape = vec![frames.len()];

@@ -19,7 +19,7 @@ pub mod network;
 pub mod prior;
 pub mod training;
 
-pub use config::{Feedback, MapKind, ModelConfig};
+pub use config::{Feedback, MapKind, ModelConfig, View};
 pub use error::{ModelError, Result};
 pub use inference::{Decoding, InferPredictor};
 pub use network::{Architecture, ConvLstm, InferNet, InferNetConfig, LstmState, NetState, Upsampling};

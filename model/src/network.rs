@@ -12,9 +12,9 @@
 
 use burn::config::Config;
 use burn::module::{Module, ModuleMapper, Param, ParamId};
-use burn::nn::PaddingConfig2d;
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::activation::{relu, sigmoid, tanh};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
@@ -271,12 +271,53 @@ pub struct InferNetConfig {
     pub zero_classifier: Option<bool>,
     /// How the decoder upsamples (None: [`Upsampling::Transposed`], the official).
     pub upsampling: Option<Upsampling>,
+    /// Beyond the paper: an [`OffsetHead`] regressing each step's position as an offset from
+    /// the constant-velocity extrapolation, in the target's frame (None: no head; the position
+    /// is decoded from the map).
+    pub offset_head: Option<bool>,
 }
 
 impl InferNetConfig {
     /// The decoder's upsampling.
     pub fn upsampling_kind(&self) -> Upsampling {
         self.upsampling.unwrap_or(Upsampling::Transposed)
+    }
+
+    /// Whether the network has an [`OffsetHead`].
+    pub fn has_offset_head(&self) -> bool {
+        self.offset_head == Some(true)
+    }
+}
+
+/// Inputs of the [`OffsetHead`]: the map's expected position relative to the anchor, in the
+/// target's frame (2), the target's observed motion and the step's horizon
+/// ([`crate::prior::Motion`]), and the last decoder features pooled under the map's softmax and
+/// under the anchor's Gaussian ([`HEAD_CHANNELS`] each).
+pub const OFFSET_INPUTS: usize = 2 + MOTION_INPUTS + 2 * HEAD_CHANNELS;
+
+/// Inputs of the [`OffsetHead`] that describe the target's motion and the step's horizon
+/// ([`crate::prior::Motion::scaled`]).
+pub const MOTION_INPUTS: usize = 4;
+
+/// Hidden units of the [`OffsetHead`].
+const OFFSET_HIDDEN: usize = 32;
+
+/// Beyond the paper: a small regression head beside the heatmap. From [`OFFSET_INPUTS`] it
+/// gives the step's position as an offset `(forward, left)` in metres from an anchor (the
+/// constant-velocity extrapolation, [`crate::prior`]), in the frame of the target's heading.
+/// Its output layer starts at zero, so the untrained head *is* constant velocity, and unlike a
+/// zero classifier on a symmetric blob (whose expected position has almost no gradient) its
+/// first update already moves the position: sub-cell precision without a finer grid.
+#[derive(Module, Debug)]
+pub struct OffsetHead {
+    hidden: Linear,
+    out: Linear,
+}
+
+impl OffsetHead {
+    /// The offsets `[batch, 2]` of inputs `z` (`[batch, OFFSET_INPUTS]`).
+    pub fn forward(&self, z: Tensor<2>) -> Tensor<2> {
+        self.out.forward(relu(self.hidden.forward(z)))
     }
 }
 
@@ -300,6 +341,7 @@ pub struct InferNet {
     resize1: Option<Conv2d>,
     classifier: Conv2d,
     skip_relu: bool,
+    offset: Option<OffsetHead>,
 }
 
 /// Recurrent state of an [`InferNet`] (empty parts for the parts a network does not have).
@@ -340,17 +382,21 @@ struct Init<'a> {
 }
 
 impl Init<'_> {
-    fn normal(&mut self, shape: [usize; 4], out_channels: usize) -> Param<Tensor<4>> {
-        let std = (2.0 / (shape[2] * shape[3] * out_channels) as f64).sqrt();
-        let n = shape.iter().product::<usize>();
-        let values: Vec<f32> = (0..n)
+    /// `n` draws of a zero-mean normal of standard deviation `std`.
+    fn gaussian(&mut self, n: usize, std: f64) -> Vec<f32> {
+        (0..n)
             .map(|_| {
                 // Box-Muller: exact and independent of any backend's generator.
                 let u1: f64 = self.rng.random::<f64>().max(f64::MIN_POSITIVE);
                 let u2: f64 = self.rng.random();
                 (std * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
             })
-            .collect();
+            .collect()
+    }
+
+    fn normal(&mut self, shape: [usize; 4], out_channels: usize) -> Param<Tensor<4>> {
+        let std = (2.0 / (shape[2] * shape[3] * out_channels) as f64).sqrt();
+        let values = self.gaussian(shape.iter().product::<usize>(), std);
         Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), self.device))
     }
 
@@ -378,6 +424,19 @@ impl Init<'_> {
         d.weight = self.normal([cin, cout, 3, 3], cout);
         d.bias = self.zeros(cout);
         d
+    }
+
+    /// He-normal weights (`sqrt(2 / inputs)`), zero bias; all zero with `zero`.
+    fn linear(&mut self, inputs: usize, outputs: usize, zero: bool) -> Linear {
+        let mut l = LinearConfig::new(inputs, outputs).init(self.device);
+        let values = if zero {
+            vec![0.0; inputs * outputs]
+        } else {
+            self.gaussian(inputs * outputs, (2.0 / inputs as f64).sqrt())
+        };
+        l.weight = Param::from_tensor(Tensor::from_data(TensorData::new(values, [inputs, outputs]), self.device));
+        l.bias = self.zeros(outputs);
+        l
     }
 
     fn lstm(&mut self, input: usize, hidden: usize) -> ConvLstm {
@@ -420,6 +479,11 @@ impl InferNetConfig {
                 c
             },
             skip_relu: self.official_skip_relu,
+            // Drawn last, so a network's other weights do not depend on whether it has one.
+            offset: self.has_offset_head().then(|| OffsetHead {
+                hidden: init.linear(OFFSET_INPUTS, OFFSET_HIDDEN, false),
+                out: init.linear(OFFSET_HIDDEN, 2, true),
+            }),
         };
         net.map(&mut SequentialIds(0))
     }
@@ -459,6 +523,13 @@ impl InferNet {
     /// - `x`: `[batch, in_channels, height, width]`, height and width divisible by 8
     /// - output: `[batch, 1, height, width]`
     pub fn forward(&self, x: Tensor<4>, state: &NetState) -> (Tensor<4>, NetState) {
+        let (map, _, next) = self.forward_features(x, state);
+        (map, next)
+    }
+
+    /// [`InferNet::forward`], also returning the last decoder stage's features, the
+    /// classifier's input (`[batch, HEAD_CHANNELS, height, width]`).
+    pub fn forward_features(&self, x: Tensor<4>, state: &NetState) -> (Tensor<4>, Tensor<4>, NetState) {
         let a1 = self.relu_pool(conv(&self.conv1, x));
         let a2 = self.relu_pool(conv(&self.conv2, a1.clone()));
         let a3 = self.relu_pool(conv(&self.conv3, a2.clone()));
@@ -474,7 +545,13 @@ impl InferNet {
         let d = relu(up(&self.deconv3, &self.resize3, mid)) + s2;
         let d = relu(up(&self.deconv2, &self.resize2, d)) + s1;
         let d = relu(up(&self.deconv1, &self.resize1, d));
-        (conv(&self.classifier, d), NetState { mid: mid_state, skip1: skip1_state, skip2: skip2_state })
+        let map = conv(&self.classifier, d.clone());
+        (map, d, NetState { mid: mid_state, skip1: skip1_state, skip2: skip2_state })
+    }
+
+    /// The [`OffsetHead`], if the network has one.
+    pub fn offset_head(&self) -> Option<&OffsetHead> {
+        self.offset.as_ref()
     }
 
     /// `pool(relu(x))`: one fused pass on the `flex` backend.

@@ -25,14 +25,15 @@
 //! lets a correction put mass anywhere, a few tens of logits away).
 
 use burn::config::Config;
-use burn::tensor::Tensor;
+use burn::tensor::activation::softmax;
+use burn::tensor::{Tensor, TensorData};
 use nalgebra::Point2;
 
 use infer_eval::Query;
 use infer_eval::baselines::{ConstantTurnRate, observed_velocity};
 use infer_sim::{Pose2, Rasterizer};
 
-use crate::network::{InferNet, NetState};
+use crate::network::{HEAD_CHANNELS, InferNet, MOTION_INPUTS, NetState};
 
 /// The extra channels and the output residual.
 #[derive(Config, Debug, PartialEq)]
@@ -80,7 +81,7 @@ impl PriorConfig {
     /// The extra channels of every step of `q` (`observed + future - 1` of them; step `s`
     /// predicts episode frame `s + 1`), each `extra_channels() x rows x cols`, drawn in the
     /// view that step's output is in, and each step's output residual (empty without one).
-    pub fn channels(&self, q: &Query, rasterizer: &Rasterizer) -> PriorMaps {
+    pub fn channels(&self, q: &Query, rasterizer: &Rasterizer, views: &[Pose2]) -> PriorMaps {
         let states = q.observed_states();
         let fps = q.frame_rate();
         let (observed, future) = (q.observed_len(), q.future_len());
@@ -88,15 +89,18 @@ impl PriorConfig {
         let cells = rasterizer.spec.cells();
         let history_frames = infer_sim::frames_in(self.history_s, fps);
         let mut residual = Vec::new();
+        let mut anchors = Vec::new();
         let extra = (0..observed + future - 1)
             .map(|s| {
                 // The latest state the step may use, how far ahead it predicts, and its view.
                 let (m, ahead) = if s < last { (s, 1) } else { (last, s - last + 1) };
-                let view = q.prediction_view(s);
+                let view = views[s];
                 let mut out = vec![0.0f32; self.extra_channels() * cells];
                 let v = observed_velocity(&states[..=m], fps, self.window_s);
                 let at = states[m].position + v * (ahead as f64 / fps);
                 rasterizer.draw_gaussian(&mut out[..cells], at, &view);
+                let motion = Motion::observed(&states[..=m], fps, self.window_s, ahead as f64 / fps);
+                anchors.push(anchor(rasterizer, &view, at, v, states[m].heading, motion));
                 if self.residual_gain > 0.0 {
                     residual.push(log_prior(rasterizer, view.to_local(at), self.residual_gain));
                 }
@@ -117,8 +121,76 @@ impl PriorConfig {
                 out
             })
             .collect();
-        PriorMaps { extra, residual }
+        PriorMaps { extra, residual, anchors }
     }
+}
+
+/// Speed below which the target's heading comes from its footprint rather than from its
+/// observed velocity, m/s: the direction of a velocity estimate from 0.5 s of noisy positions
+/// of a nearly stopped car is noise.
+pub(crate) const HEADING_FROM_VELOCITY: f64 = 1.0;
+
+/// Floats in a step's anchor row ([`PriorMaps::anchors`]).
+pub const ANCHOR_LEN: usize = 4 + MOTION_INPUTS;
+
+/// What the offset head is told of the target's observed motion and of the step, each scaled
+/// to be of order one: constant velocity errs in proportion to the acceleration and turn rate
+/// it ignores and to how far ahead it extrapolates, which the map alone does not show the head.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Motion {
+    /// How far ahead the step extrapolates, seconds.
+    pub ahead_s: f64,
+    /// Observed speed, m/s.
+    pub speed: f64,
+    /// Change of the observed speed over the velocity window, m/s^2.
+    pub acceleration: f64,
+    /// Change of the observed course over the window, rad/s (0 below walking pace, where the
+    /// course is noise).
+    pub turn_rate: f64,
+}
+
+impl Motion {
+    /// From `states` (observed, the latest last) at `fps`, velocities over `window_s`.
+    pub fn observed(states: &[infer_sim::AgentState], fps: f64, window_s: f64, ahead_s: f64) -> Self {
+        let lag = infer_sim::frames_in(window_s, fps).max(1);
+        let v1 = observed_velocity(states, fps, window_s);
+        let v0 = observed_velocity(&states[..states.len().saturating_sub(lag).max(1)], fps, window_s);
+        let dt = lag as f64 / fps;
+        let (s1, s0) = (v1.norm(), v0.norm());
+        let acceleration = if states.len() > lag + 1 { (s1 - s0) / dt } else { 0.0 };
+        let turn_rate = if states.len() > lag + 1 && s1.min(s0) >= HEADING_FROM_VELOCITY {
+            infer_sim::wrap_angle(v1.y.atan2(v1.x) - v0.y.atan2(v0.x)) / dt
+        } else {
+            0.0
+        };
+        Self { ahead_s, speed: s1, acceleration, turn_rate }
+    }
+
+    /// The head's inputs: seconds ahead / 4, speed / 10 m/s, acceleration / 3 m/s^2, turn rate / 0.3 rad/s.
+    pub fn scaled(&self) -> [f32; MOTION_INPUTS] {
+        [self.ahead_s / 4.0, self.speed / 10.0, self.acceleration / 3.0, self.turn_rate / 0.3].map(|v| v as f32)
+    }
+}
+
+/// A step's anchor for the [`crate::network::OffsetHead`]: the constant-velocity position `at`
+/// (world) and the target's heading, as `[x, y, dx, dy]` in the grid's corner metres (cell
+/// coordinates times the resolution, the frame the soft-argmax averages in), then the scaled
+/// [`Motion`].
+fn anchor(
+    rasterizer: &Rasterizer,
+    view: &Pose2,
+    at: Point2<f64>,
+    v: nalgebra::Vector2<f64>,
+    heading: f64,
+    motion: Motion,
+) -> [f32; ANCHOR_LEN] {
+    let spec = rasterizer.spec;
+    let (u, w) = spec.local_to_cell_coords(view.to_local(at));
+    let world_heading = if v.norm() >= HEADING_FROM_VELOCITY { v.y.atan2(v.x) } else { heading };
+    let h = view.heading_to_local(world_heading);
+    // Local (forward, left) to corner metres flips the second axis (rows grow to the right).
+    let [a, b, c, d] = motion.scaled();
+    [(u * spec.resolution) as f32, (w * spec.resolution) as f32, h.cos() as f32, -h.sin() as f32, a, b, c, d]
 }
 
 /// Per step of an episode: the prior's input channels and its output residual.
@@ -128,6 +200,47 @@ pub struct PriorMaps {
     pub extra: Vec<Vec<f32>>,
     /// `rows x cols` per step, added to the output logits; empty without a residual.
     pub residual: Vec<Vec<f32>>,
+    /// Per step, the constant-velocity anchor of the offset head (see [`Anchors`]).
+    pub anchors: Vec<[f32; ANCHOR_LEN]>,
+}
+
+/// A batch's anchors for one step of a network with an [`crate::network::OffsetHead`].
+#[derive(Clone, Debug)]
+pub struct Anchors {
+    /// Constant-velocity positions, `[batch, 2]`, grid corner metres.
+    pub at: Tensor<2>,
+    /// Unit headings of the targets, `[batch, 2]`, in the same axes.
+    pub dir: Tensor<2>,
+    /// The scaled [`Motion`], `[batch, MOTION_INPUTS]`.
+    pub motion: Tensor<2>,
+    /// Cell centres in corner metres, `[cells, 2]`: what the map's softmax averages.
+    pub centres: Tensor<2>,
+    /// Index of the prior's constant-velocity channel in the input (after the grid channels).
+    pub cv_channel: usize,
+}
+
+impl Anchors {
+    /// From anchor rows ([`PriorMaps::anchors`]).
+    pub fn new(rows: &[[f32; ANCHOR_LEN]], centres: Tensor<2>, cv_channel: usize) -> Self {
+        let device = centres.device();
+        let take = |from: usize, n: usize| {
+            let v: Vec<f32> = rows.iter().flat_map(|r| r[from..from + n].to_vec()).collect();
+            Tensor::<2>::from_data(TensorData::new(v, [rows.len(), n]), &device)
+        };
+        Self { at: take(0, 2), dir: take(2, 2), motion: take(4, MOTION_INPUTS), centres, cv_channel }
+    }
+
+    /// The row of a batch slot with no track (masked out of the loss): any unit heading will do.
+    pub const EMPTY: [f32; ANCHOR_LEN] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+}
+
+/// Centres of the cells of an `n x n` grid as `(col, row)` in metres from the grid's corner,
+/// row-major, `[n * n, 2]`: what a map's spatial softmax averages into its expected position.
+pub fn cell_centres(n: usize, resolution: f64) -> Vec<f32> {
+    (0..n * n)
+        .flat_map(|i| [((i % n) as f64 + 0.5) * resolution, ((i / n) as f64 + 0.5) * resolution])
+        .map(|v| v as f32)
+        .collect()
 }
 
 /// The log-prior's floor, in logits: beyond about 6 sigmas of the prior the map is flat, so a
@@ -151,16 +264,62 @@ fn log_prior(rasterizer: &Rasterizer, centre: Point2<f64>, gain: f64) -> Vec<f32
 }
 
 /// One step of `net`: its map, plus the prior's log-prior `residual` when there is one
-/// (`[batch, 1, height, width]`, see [`PriorConfig::channels`]).
+/// (`[batch, 1, height, width]`, see [`PriorConfig::channels`]), and with an offset head and
+/// `anchors` the positions it regresses (`[batch, 2]`, corner metres).
 ///
 /// # Shapes
-/// - `x`: `[batch, model.input_channels(), height, width]`; output `[batch, 1, height, width]`
-pub fn forward(net: &InferNet, x: Tensor<4>, residual: Option<Tensor<4>>, state: &NetState) -> (Tensor<4>, NetState) {
-    let (out, next) = net.forward(x, state);
-    match residual {
-        Some(r) => (out + r, next),
-        None => (out, next),
-    }
+/// - `x`: `[batch, model.input_channels(), height, width]`; map `[batch, 1, height, width]`
+pub fn forward(
+    net: &InferNet,
+    x: Tensor<4>,
+    residual: Option<Tensor<4>>,
+    anchors: Option<&Anchors>,
+    state: &NetState,
+) -> (Tensor<4>, Option<Tensor<2>>, NetState) {
+    let (head, anchors) = match (net.offset_head(), anchors) {
+        (Some(h), Some(a)) => (h, a),
+        _ => {
+            let (out, next) = net.forward(x, state);
+            let out = match residual {
+                Some(r) => out + r,
+                None => out,
+            };
+            return (out, None, next);
+        }
+    };
+    let (out, features, next) = net.forward_features(x.clone(), state);
+    let out = match residual {
+        Some(r) => out + r,
+        None => out,
+    };
+    let [b, _, h, w] = out.dims();
+    let (cells, c) = (h * w, HEAD_CHANNELS);
+    let q = softmax(out.clone().reshape([b, cells]), 1);
+    let mean = q.clone().matmul(anchors.centres.clone());
+    let features = features.reshape([b, c, cells]);
+    let pooled_q = features.clone().matmul(q.reshape([b, cells, 1])).reshape([b, c]);
+    let k = anchors.cv_channel;
+    let g = x.slice([0..b, k..k + 1]).reshape([b, cells]);
+    // Off the grid the anchor's Gaussian is empty and so is what it pools.
+    let g = g.clone() / (g.sum_dim(1) + 1e-6);
+    let pooled_cv = features.matmul(g.reshape([b, cells, 1])).reshape([b, c]);
+    let dir = anchors.dir.clone();
+    // The target's left in corner metres: (forward, left) -> (x, -y) turns left by (dy, -dx).
+    let left = Tensor::cat(vec![dir.clone().slice([0..b, 1..2]), dir.clone().slice([0..b, 0..1]).neg()], 1);
+    let rel = mean - anchors.at.clone();
+    // In tens of metres, so that the head's inputs are of order one.
+    let along = (rel.clone() * dir.clone()).sum_dim(1) * 0.1;
+    let across = (rel * left.clone()).sum_dim(1) * 0.1;
+    let offset = head.forward(Tensor::cat(vec![along, across, anchors.motion.clone(), pooled_q, pooled_cv], 1));
+    let position = anchors.at.clone() + dir * offset.clone().slice([0..b, 0..1]) + left * offset.slice([0..b, 1..2]);
+    (out, Some(position), next)
+}
+
+/// A target Gaussian at each position of `positions` (`[x, y]` pairs in corner metres), one
+/// map after another: the offset head's [`crate::config::Feedback::Peak`].
+pub fn gaussians_at(rasterizer: &Rasterizer, positions: &[f32]) -> Vec<f32> {
+    let res = rasterizer.spec.resolution;
+    positions.chunks(2).flat_map(|p| gaussian_at_cell(rasterizer, p[0] as f64 / res, p[1] as f64 / res)).collect()
 }
 
 /// A target Gaussian at continuous cell coordinates `(col, row)` of `rasterizer`'s grid: the
@@ -211,6 +370,10 @@ mod tests {
         (scene, ep)
     }
 
+    fn ego_views(q: &Query) -> Vec<Pose2> {
+        (0..q.observed_len() + q.future_len() - 1).map(|s| q.prediction_view(s)).collect()
+    }
+
     fn peak(map: &[f32], spec: &GridSpec) -> Point2<f64> {
         let i = (0..map.len()).max_by(|a, b| map[*a].total_cmp(&map[*b])).unwrap();
         spec.cell_centre(i / spec.cols, i % spec.cols)
@@ -224,7 +387,7 @@ mod tests {
         let cfg = PriorConfig::new();
         for protocol in [Protocol::Paper, Protocol::Strict] {
             let q = Query::new(&scene, &ep, protocol);
-            let maps = cfg.channels(&q, &r);
+            let maps = cfg.channels(&q, &r, &ego_views(&q));
             let ch = &maps.extra;
             assert_eq!(maps.residual.len(), 29);
             assert_eq!(ch.len(), 29);
@@ -248,7 +411,7 @@ mod tests {
         let spec = GridSpec::square(256, 0.25);
         let r = Rasterizer::new(spec);
         let q = Query::new(&scene, &ep, Protocol::Paper);
-        let ch = PriorConfig::new().with_history_s(0.0).with_residual_gain(0.0).channels(&q, &r);
+        let ch = PriorConfig::new().with_history_s(0.0).with_residual_gain(0.0).channels(&q, &r, &ego_views(&q));
         assert!(ch.residual.is_empty());
         let ch = ch.extra;
         assert_eq!(ch[0].len(), spec.cells(), "no history channel");
@@ -260,6 +423,32 @@ mod tests {
         // Step 0 has one state: no velocity, the car stays.
         let want0 = scene.frames[1].ego.to_local(states[0].position);
         assert!((peak(&ch[0], &spec) - want0).norm() <= 0.25);
+    }
+
+    #[test]
+    fn the_offset_heads_anchor_is_the_cv_position_heading_and_motion_in_corner_metres() {
+        let (scene, ep) = scene();
+        let spec = GridSpec::square(64, 1.0);
+        let r = Rasterizer::new(spec);
+        let q = Query::new(&scene, &ep, Protocol::Paper);
+        let maps = PriorConfig::new().channels(&q, &r, &ego_views(&q));
+        assert_eq!(maps.anchors.len(), 29);
+        // The last observed step (19) predicts the first future frame in its scoring view.
+        let cv = ConstantVelocity::default().predict(&q).unwrap().trajectories.remove(0);
+        let a = maps.anchors[19];
+        let (u, v) = spec.local_to_cell_coords(cv[0]);
+        assert!((a[0] as f64 - u).abs() < 1e-4 && (a[1] as f64 - v).abs() < 1e-4, "{a:?} vs {}", cv[0]);
+        assert_eq!((a[2], a[3]), (1.0, -0.0), "the car heads along the ego's forward axis");
+        // x = 20 + 4t + t^2: speed 4 + 2t, acceleration 2 m/s^2 (a 0.5 s difference of 0.5 s
+        // chords, exact for a parabola), no turn; one step (0.1 s) ahead, then 10 at the end.
+        let m = Motion::observed(&q.observed_states(), 10.0, 0.5, 0.1);
+        assert!((m.speed - (4.0 + 2.0 * 1.65)).abs() < 1e-9, "{m:?}");
+        assert!((m.acceleration - 2.0).abs() < 1e-9 && m.turn_rate == 0.0, "{m:?}");
+        assert_eq!(&a[4..], &m.scaled()[..]);
+        assert!((maps.anchors[28][4] - 0.25).abs() < 1e-6, "1 s ahead at the last step: 1 / 4");
+        // One observed state: no velocity, so no motion either.
+        let still = Motion::observed(&q.observed_states()[..1], 10.0, 0.5, 0.1);
+        assert_eq!((still.speed, still.acceleration, still.turn_rate), (0.0, 0.0, 0.0));
     }
 
     #[test]

@@ -36,7 +36,7 @@ use crate::data::{EpisodeInputs, EpisodeTargets, InputBuilder};
 use crate::error::{ModelError, Result};
 use crate::inference::{Decoding, InferPredictor, min_max, peak_feedback};
 use crate::network::{InferNet, NetState};
-use crate::prior;
+use crate::prior::{self, Anchors};
 
 /// Burn's Adam epsilon, which runs saved before [`TrainingConfig::adam_epsilon`] used.
 const BURN_ADAM_EPSILON: f64 = 1e-5;
@@ -142,17 +142,8 @@ fn stacked<'a>(tracks: &'a [Track], len: usize, pick: impl Fn(&'a Track) -> Opti
     v
 }
 
-/// Centres of the cells of an `n x n` grid as `(col, row)` in metres from the grid's corner,
-/// row-major: what a map's spatial softmax averages into its expected position.
-fn cell_centres(n: usize, resolution: f64) -> Vec<f32> {
-    (0..n * n)
-        .flat_map(|i| [((i % n) as f64 + 0.5) * resolution, ((i / n) as f64 + 0.5) * resolution])
-        .map(|v| v as f32)
-        .collect()
-}
-
 /// The mean of each normalised label (`[batch, n * n]`, rows summing to 1 or all zero) in the
-/// coordinates of [`cell_centres`]: the truth the soft-argmax is trained towards (the label's
+/// coordinates of [`prior::cell_centres`]: the truth the soft-argmax is trained towards (the label's
 /// centre, up to its truncation at the grid's edge).
 fn label_means(labels: &[f32], n: usize, resolution: f64) -> Vec<f32> {
     labels
@@ -183,6 +174,8 @@ struct Shard<'a> {
     net: InferNet,
     state: NetState,
     prev: Option<Tensor<4>>,
+    /// The offset head's positions of the previous step (`[batch, 2]`, corner metres).
+    prev_positions: Option<Tensor<2>>,
     /// The summed loss of the current TBPTT window.
     window: Option<Tensor<1>>,
     centres: Option<Tensor<2>>,
@@ -347,7 +340,8 @@ impl Trainer {
                 }
             }
         }
-        let targets = EpisodeTargets::build(&scene, ep, self.config.protocol, &self.builder.rasterizer);
+        let targets =
+            EpisodeTargets::build(&scene, ep, self.config.protocol, &self.builder.rasterizer, self.builder.view);
         Track { steps: targets.labels.len(), observed: ep.observed, inputs, targets }
     }
 
@@ -392,9 +386,19 @@ impl Trainer {
                 let net = if k == 0 { self.net.clone() } else { self.net.clone().fork(&device) };
                 let state = net.zero_state(hi - lo, n, n, &device);
                 // The cell centres the soft-argmax averages, once per batch rather than per step.
-                let centres = matches!(loss_kind, Loss::SoftArgmax { .. })
-                    .then(|| Tensor::<2>::from_data(TensorData::new(cell_centres(n, resolution), [n * n, 2]), &device));
-                Shard { tracks: &tracks[lo..hi], device, net, state, prev: None, window: None, centres }
+                let centres = matches!(loss_kind, Loss::SoftArgmax { .. }).then(|| {
+                    Tensor::<2>::from_data(TensorData::new(prior::cell_centres(n, resolution), [n * n, 2]), &device)
+                });
+                Shard {
+                    tracks: &tracks[lo..hi],
+                    device,
+                    net,
+                    state,
+                    prev: None,
+                    prev_positions: None,
+                    window: None,
+                    centres,
+                }
             })
             .collect();
         let mut window_frames = 0usize;
@@ -419,8 +423,14 @@ impl Trainer {
                 } else {
                     let k = s - observed; // index into future inputs
                     let ctx = stacked(tracks, (channels - 1) * cells, |t| t.inputs.future_context.get(k));
-                    let target = match &shard.prev {
-                        Some(prev) if fed_back => {
+                    let target = match (&shard.prev, &shard.prev_positions) {
+                        (Some(_), Some(positions))
+                            if fed_back && self.config.model.feedback_kind() == Feedback::Peak =>
+                        {
+                            let positions = positions.clone().into_data().try_to_vec::<f32>().expect("f32 positions");
+                            tensor(prior::gaussians_at(&self.builder.rasterizer, &positions), 1)
+                        }
+                        (Some(prev), _) if fed_back => {
                             let prev = prev.clone().detach();
                             match self.config.model.feedback_kind() {
                                 Feedback::MinMax => min_max(prev),
@@ -438,12 +448,21 @@ impl Trainer {
                 };
                 let residual = (!tracks[0].inputs.residual.is_empty())
                     .then(|| tensor(stacked(tracks, cells, |t| t.inputs.residual.get(s)), 1));
-                let (out, next) = prior::forward(&shard.net, x, residual, &shard.state);
+                let anchors = match (&shard.centres, self.config.model.net.has_offset_head()) {
+                    (Some(centres), true) => {
+                        let rows: Vec<[f32; prior::ANCHOR_LEN]> =
+                            tracks.iter().map(|t| t.inputs.anchors.get(s).copied().unwrap_or(Anchors::EMPTY)).collect();
+                        Some(Anchors::new(&rows, centres.clone(), self.config.model.channels.len()))
+                    }
+                    _ => None,
+                };
+                let (out, position, next) = prior::forward(&shard.net, x, residual, anchors.as_ref(), &shard.state);
                 shard.state = next;
                 if s < warmup {
                     // Warm-up: the state sees the frame, no loss and no graph kept.
                     shard.state = shard.state.detached();
                     shard.prev = Some(out.detach());
+                    shard.prev_positions = position.map(Tensor::detach);
                     continue;
                 }
                 // Labels and obstacle masks have one entry per step each.
@@ -488,7 +507,25 @@ impl Trainer {
                                 let mean = q.matmul(centres);
                                 // sqrt(|d|^2 + eps): the distance, with a finite gradient at zero.
                                 let dist = ((mean - truth).powf_scalar(2.0).sum_dim(1) + 1e-6).sqrt().reshape([b]);
-                                dist + kl * ce_weight
+                                match &position {
+                                    // The head's distance to the true position (on the grid or
+                                    // off it), beside the map's, which keeps the map a heatmap;
+                                    // only on the predicted steps (the last observed one is the
+                                    // first), as the observed ones are one frame ahead, where
+                                    // constant velocity is all but exact and nothing is scored.
+                                    Some(position) if s + 1 >= observed => {
+                                        let exact: Vec<f32> = tracks
+                                            .iter()
+                                            .flat_map(|t| t.targets.positions.get(s).copied().unwrap_or([0.0; 2]))
+                                            .collect();
+                                        let exact = Tensor::<2>::from_data(TensorData::new(exact, [b, 2]), device);
+                                        let head = ((position.clone() - exact).powf_scalar(2.0).sum_dim(1) + 1e-6)
+                                            .sqrt()
+                                            .reshape([b]);
+                                        head + dist + kl * ce_weight
+                                    }
+                                    _ => dist + kl * ce_weight,
+                                }
                             }
                             _ => kl,
                         };
@@ -502,6 +539,7 @@ impl Trainer {
                     None => step_loss,
                 });
                 shard.prev = Some(out);
+                shard.prev_positions = position;
             }
             if s < warmup {
                 continue;
@@ -533,6 +571,7 @@ impl Trainer {
                     shard.net = if k == 0 { self.net.clone() } else { self.net.clone().fork(&shard.device) };
                     shard.state = shard.state.detached();
                     shard.prev = shard.prev.take().map(|p| p.detach());
+                    shard.prev_positions = shard.prev_positions.take().map(Tensor::detach);
                 }
                 window_frames = 0;
             }
@@ -755,7 +794,7 @@ mod tests {
         let (col, row) = spec.local_to_cell_coords(at);
         assert!((mean[0] as f64 - col * 2.0).abs() < 0.02 && (mean[1] as f64 - row * 2.0).abs() < 0.02, "{mean:?}");
         assert_eq!(label_means(&vec![0.0; 2 * 256], 16, 2.0), vec![0.0; 4], "ended tracks: zero");
-        assert_eq!(&cell_centres(16, 2.0)[..4], &[1.0, 1.0, 3.0, 1.0], "(col, row) of cells 0 and 1");
+        assert_eq!(&prior::cell_centres(16, 2.0)[..4], &[1.0, 1.0, 3.0, 1.0], "(col, row) of cells 0 and 1");
     }
 
     #[test]

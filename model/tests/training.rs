@@ -338,6 +338,83 @@ fn a_soft_argmax_network_starts_at_constant_velocity_and_learns() {
 }
 
 #[test]
+fn an_offset_head_starts_at_constant_velocity_off_the_grid_too_and_learns() {
+    use infer_eval::baselines::ConstantVelocity;
+    use infer_eval::{Predictor, Query};
+    use infer_model::training::Loss;
+    // The cars accelerate, so constant velocity errs and the head has something to learn.
+    let (mut scenes, eps) = scenes();
+    for frame in scenes.iter_mut().flat_map(|s| s.frames.iter_mut()) {
+        let t = frame.time;
+        frame.agents[0].position.x += 1.5 * t * t;
+    }
+    let data = TrainingData { scenes: &scenes, train: eps.clone(), val: eps[..2].to_vec() };
+    // No log-prior and the official classifier init: the map alone is not constant velocity,
+    // so matching it below is the head's doing.
+    let cfg = |epochs| {
+        let mut c = prior_config(epochs).with_loss(Some(Loss::SoftArgmax { ce_weight: 0.1 }));
+        c.model.soft_argmax = Some(true);
+        c.model.prior.as_mut().unwrap().residual_gain = 0.0;
+        c.model.net.zero_classifier = None;
+        c.model.net.offset_head = Some(true);
+        c
+    };
+    let predictor = |t: &Trainer| {
+        let decoding = infer_model::Decoding { rollouts: 1, ..infer_model::Decoding::for_model(&t.config.model) };
+        infer_model::InferPredictor::new(t.net.valid(), t.config.model.clone(), decoding, Device::flex())
+    };
+    // In either view: positions regressed in a view centred on the target go back to the
+    // scoring frames as those in the ego's view do.
+    for view in [infer_model::View::Ego, infer_model::View::Target] {
+        let mut c = cfg(1);
+        c.model.view = Some(view);
+        let p = predictor(&Trainer::new(c, None, &Device::flex()).unwrap());
+        for protocol in [Protocol::Paper, Protocol::Strict] {
+            for ep in &eps {
+                let q = Query::new(&scenes[ep.scene], ep, protocol);
+                let (net, cv) = (p.predict(&q).unwrap(), ConstantVelocity::default().predict(&q).unwrap());
+                for (a, b) in net.trajectories[0].iter().zip(&cv.trajectories[0]) {
+                    assert!((a - b).norm() < 1e-3, "{view:?}, {protocol:?}: {a} vs {b}");
+                }
+            }
+        }
+    }
+    // Under strict on a grid of 10 m the cars leave it: the head still follows them.
+    let mut small = cfg(1);
+    small.model.grid_size = 8;
+    small.model.resolution = 1.25;
+    let t8 = Trainer::new(small, None, &Device::flex()).unwrap();
+    let (p8, ep) = (predictor(&t8), &eps[3]);
+    let q = Query::new(&scenes[ep.scene], ep, Protocol::Strict);
+    let (net, cv) = (p8.predict(&q).unwrap(), ConstantVelocity::default().predict(&q).unwrap());
+    let last = cv.trajectories[0].last().unwrap();
+    assert!(last.x > 10.0, "the car is off the grid by the last step: {last}");
+    assert!((net.trajectories[0].last().unwrap() - last).norm() < 1e-3);
+    // Training moves the head off constant velocity and lowers the loss.
+    let dir = tempfile::tempdir().unwrap();
+    let (t, losses) = epoch_losses(cfg(4), &data, dir.path());
+    assert!(losses.iter().all(|l| l.is_finite() && *l >= 0.0) && losses[3] < losses[0], "{losses:?}");
+    let q = Query::new(&scenes[eps[0].scene], &eps[0], Protocol::Paper);
+    let trained = predictor(&t).predict(&q).unwrap();
+    let cv = ConstantVelocity::default().predict(&q).unwrap();
+    let moved =
+        trained.trajectories[0].iter().zip(&cv.trajectories[0]).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+    assert!(moved > 1e-2, "the head moved {moved} m off constant velocity");
+    // The head is saved with the network and loads with it.
+    let (saved, net) = checkpoint::load_net(&dir.path().join("last"), &Device::flex()).unwrap();
+    assert!(saved.model.net.has_offset_head());
+    let decoding = infer_model::Decoding { rollouts: 1, ..infer_model::Decoding::for_model(&saved.model) };
+    let loaded = infer_model::InferPredictor::new(net, saved.model, decoding, Device::flex());
+    assert_eq!(loaded.predict(&q).unwrap(), trained);
+    // A head without the prior channels it anchors on is refused.
+    let mut bare = cfg(1);
+    bare.model.prior = None;
+    bare.model.net.in_channels = 5;
+    let err = Trainer::new(bare, None, &Device::flex()).err().unwrap().to_string();
+    assert!(err.contains("offset head needs the prior channels"), "{err}");
+}
+
+#[test]
 fn a_loss_that_does_not_fit_the_map_kind_is_refused() {
     use infer_model::training::Loss;
     let cfg = prior_config(1).with_loss(Some(Loss::Mse { label_scale: 1.0 }));

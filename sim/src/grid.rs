@@ -58,6 +58,11 @@ impl GridSpec {
         Ok(Self::square(size, resolution))
     }
 
+    /// How far the grid reaches ahead of its view, metres (its columns times the cell size).
+    pub fn forward_extent_m(&self) -> f64 {
+        self.cols as f64 * self.resolution
+    }
+
     /// Number of cells.
     pub fn cells(&self) -> usize {
         self.rows * self.cols

@@ -177,7 +177,7 @@ mod tests {
     #[test]
     fn the_documented_recipe_names_parse() {
         use clap::Parser;
-        for recipe in ["mean-position", "mean-position-64", "cv-prior", "paper-network", "paper"] {
+        for recipe in ["mean-position", "mean-position-64", "offset-head-64", "cv-prior", "paper-network", "paper"] {
             let parsed = super::Cli::try_parse_from(["infer", "train", "--out", "x", "--recipe", recipe]);
             assert!(parsed.is_ok(), "--recipe {recipe}: {}", parsed.err().unwrap());
         }

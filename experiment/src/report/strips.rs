@@ -36,10 +36,12 @@ pub fn rollout_strips(
     for (n, ep) in episodes.iter().enumerate() {
         let scene = &scenes[ep.scene];
         let q = Query::new(scene, ep, protocol);
-        let maps = net.rollout(&net.inputs(&q), q.future_len()).remove(0);
+        let rolled = net.rollout_batch(&[&net.inputs(&q)], q.future_len()).remove(0);
+        let decoded = net.positions(&rolled).remove(0);
+        let maps = rolled.maps.into_iter().next().expect("the plain rollout is hypothesis 0");
         let cv_traj = cv.predict(&q)?.trajectories.remove(0);
         let file = path_of(n);
-        strip(&net.config, &net.decoding, &q, scene, ep, &maps, &cv_traj, &file)?;
+        strip(&net.config, &q, scene, ep, &maps, &decoded, &cv_traj, &file)?;
         files.push(file);
     }
     Ok(files)
@@ -52,11 +54,11 @@ const CROP_M: f64 = 40.0;
 #[allow(clippy::too_many_arguments)]
 fn strip(
     model: &infer_model::ModelConfig,
-    decoding: &Decoding,
     q: &Query,
     scene: &infer_sim::Scene,
     ep: &infer_eval::Episode,
     maps: &[infer_eval::Heatmap],
+    decoded: &[nalgebra::Point2<f64>],
     cv: &[nalgebra::Point2<f64>],
     path: &std::path::Path,
 ) -> anyhow::Result<()> {
@@ -79,8 +81,9 @@ fn strip(
             MapKind::Likelihood => map.clone(),
         };
         let truth = scene.frames[ep.future_frame(k)].agent(ep.voi).context("the VoI is in its future frames")?.position;
-        let to_cell = |local: nalgebra::Point2<f64>| spec.local_to_cell_coords(local);
-        let (tu, tv) = to_cell(q.to_scoring(k, truth));
+        // Everything in the map's own view (the scoring frame, or the target's view).
+        let to_cell = |world: nalgebra::Point2<f64>| spec.local_to_cell_coords(map.view.to_local(world));
+        let (tu, tv) = to_cell(truth);
         let (c0, r0) = (tu.round() as i64 - crop / 2, tv.round() as i64 - crop / 2);
         let (lo, hi) = shown.data.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(l, u), v| (l.min(*v), u.max(*v)));
         let scale = PANEL as f64 / crop as f64;
@@ -109,8 +112,8 @@ fn strip(
                 header as i32 + ((v - r0 as f64) * scale) as i32,
             )
         };
-        let decoded = decoding.position(map);
-        marks.push((p, k, to_px((tu, tv)), to_px(to_cell(cv[k])), to_px(to_cell(map.view.to_local(decoded)))));
+        let cv_world = q.scoring_pose(k).to_world(cv[k]);
+        marks.push((p, k, to_px((tu, tv)), to_px(to_cell(cv_world)), to_px(to_cell(decoded[k]))));
     }
     {
         let root = BitMapBackend::with_buffer(img.as_mut(), (w, h)).into_drawing_area();

@@ -27,6 +27,10 @@ pub enum Recipe {
     /// The same at 64 x 64 cells of 2 m, four times faster (`models/infer-skip-mean-position-kitti-64`,
     /// the network CI gates and the demo shows).
     MeanPosition64,
+    /// Beyond the paper: `mean-position-64` with an offset head beside the heatmap
+    /// ([`infer_model::network::OffsetHead`]): each position regressed from the
+    /// constant-velocity extrapolation, in the target's frame.
+    OffsetHead64,
     /// The paper's network (its five channels, transposed-convolution decoder) trained the way
     /// that works here (`models/infer-skip-paper-network-kitti-64`).
     PaperNetwork,
@@ -58,6 +62,8 @@ pub struct RecipeDefaults {
     pub feedback: Feedback,
     /// Start the classifier at zero.
     pub zero_classifier: bool,
+    /// An offset head beside the heatmap.
+    pub offset_head: bool,
     /// Weight of the constant-velocity log-prior on the output logits.
     pub prior_gain: f64,
     /// How the decoder upsamples.
@@ -88,13 +94,20 @@ pub struct RecipeDefaults {
 }
 
 impl infer_sim::Named for Recipe {
-    const ALL: &'static [Self] =
-        &[Recipe::MeanPosition, Recipe::MeanPosition64, Recipe::PaperNetwork, Recipe::CvPrior, Recipe::Paper];
+    const ALL: &'static [Self] = &[
+        Recipe::MeanPosition,
+        Recipe::MeanPosition64,
+        Recipe::OffsetHead64,
+        Recipe::PaperNetwork,
+        Recipe::CvPrior,
+        Recipe::Paper,
+    ];
 
     fn name(self) -> &'static str {
         match self {
             Recipe::MeanPosition => "mean-position",
             Recipe::MeanPosition64 => "mean-position-64",
+            Recipe::OffsetHead64 => "offset-head-64",
             Recipe::PaperNetwork => "paper-network",
             Recipe::CvPrior => "cv-prior",
             Recipe::Paper => "paper",
@@ -107,6 +120,9 @@ impl infer_sim::Named for Recipe {
                 "the default: seven 128 x 128 INFER-Skip networks averaged with their mirror images and blended with cv (--seeds 1: one)"
             }
             Recipe::MeanPosition64 => "one mean-position network at 64 x 64 cells of 2 m, 3 epochs of about 10 minutes",
+            Recipe::OffsetHead64 => {
+                "mean-position-64 with a head regressing each position as an offset from constant velocity"
+            }
             Recipe::PaperNetwork => "the paper's network and five channels, trained as mean-position, 9 epochs",
             Recipe::CvPrior => "prior channels and the constant-velocity log-prior on the output (it ties cv)",
             Recipe::Paper => "the official training as its saved arguments show it (MSE on likelihood maps, 60 epochs)",
@@ -153,6 +169,7 @@ impl Recipe {
                 warmup_steps: 0,
                 ..Recipe::CvPrior.defaults()
             },
+            Recipe::OffsetHead64 => RecipeDefaults { offset_head: true, ..Recipe::MeanPosition64.defaults() },
             Recipe::PaperNetwork => RecipeDefaults {
                 prior: false,
                 turn_channel: false,
@@ -172,6 +189,7 @@ impl Recipe {
                 mean_position: false,
                 feedback: Feedback::Peak,
                 zero_classifier: true,
+                offset_head: false,
                 prior_gain: 1.0,
                 upsampling: Upsampling::Transposed,
                 lr: 3e-4,
@@ -196,6 +214,7 @@ impl Recipe {
                 mean_position: false,
                 feedback: Feedback::MinMax,
                 zero_classifier: false,
+                offset_head: false,
                 prior_gain: 1.0,
                 upsampling: Upsampling::Transposed,
                 lr: 1e-4,
@@ -271,6 +290,10 @@ pub enum ModelFlag {
     ZeroClassifier,
     /// `--upsampling`.
     Upsampling,
+    /// `--offset-head`.
+    OffsetHead,
+    /// `--view`.
+    View,
 }
 
 impl ModelFlag {
@@ -290,6 +313,8 @@ impl ModelFlag {
             ModelFlag::Feedback => "--feedback",
             ModelFlag::ZeroClassifier => "--zero-classifier",
             ModelFlag::Upsampling => "--upsampling",
+            ModelFlag::OffsetHead => "--offset-head",
+            ModelFlag::View => "--view",
         }
     }
 
@@ -311,6 +336,8 @@ impl ModelFlag {
             ModelFlag::Feedback => a.feedback_kind() == b.feedback_kind(),
             ModelFlag::ZeroClassifier => a.net.zero_classifier == b.net.zero_classifier,
             ModelFlag::Upsampling => a.net.upsampling == b.net.upsampling,
+            ModelFlag::OffsetHead => a.net.has_offset_head() == b.net.has_offset_head(),
+            ModelFlag::View => a.view_kind() == b.view_kind(),
         }
     }
 }

@@ -14,7 +14,7 @@ use infer_model::config::ChannelSet;
 use infer_model::training::{DataRecord, Event, MixRecord};
 use infer_model::{
     AugmentConfig, Feedback, InferNetConfig, MapKind, ModelConfig, PriorConfig, Trainer, TrainingConfig, TrainingData,
-    Upsampling,
+    Upsampling, View,
 };
 use infer_sim::{Channel, Named};
 
@@ -169,6 +169,15 @@ pub struct TrainRequest {
     /// Recipe: how the decoder upsamples.
     #[arg(long, value_parser = named::<Upsampling>())]
     pub upsampling: Option<Upsampling>,
+    /// Recipe: a head beside the heatmap that regresses each position as an offset from the
+    /// constant-velocity extrapolation, in the target's frame (`true`/`false`; needs the prior
+    /// channels and `--position mean`).
+    #[arg(long, value_name = "BOOL")]
+    pub offset_head: Option<bool>,
+    /// Where the grids are centred: on the ego, frame by frame (the paper), or once on the
+    /// target's last observed pose with three quarters of the grid ahead of it (needs `--map logits`).
+    #[arg(long, value_parser = named::<View>())]
+    pub view: Option<View>,
     /// Adam's epsilon (PyTorch's and the official code's; burn's own default is 1e-5).
     #[arg(long, default_value_t = 1e-8)]
     pub adam_epsilon: f64,
@@ -720,7 +729,10 @@ impl TrainRequest {
         let net = InferNetConfig::new(args.architecture.unwrap_or(infer_model::Architecture::InferSkip))
             .with_in_channels(channels.len() + extra)
             .with_zero_classifier(Some(args.zero_classifier.unwrap_or(recipe.zero_classifier)))
-            .with_upsampling(Some(args.upsampling.unwrap_or(recipe.upsampling)));
+            .with_upsampling(Some(args.upsampling.unwrap_or(recipe.upsampling)))
+            // Unset rather than false without a head: the configs (and seals) of the networks
+            // made before heads existed stay as they were.
+            .with_offset_head(args.offset_head.unwrap_or(recipe.offset_head).then_some(true));
         let model = ModelConfig::new(net)
             .with_grid_size(args.grid_size.unwrap_or(recipe.grid_size))
             .with_resolution(args.resolution.unwrap_or(recipe.resolution))
@@ -729,7 +741,9 @@ impl TrainRequest {
             .with_prior(prior)
             .with_map(Some(args.map.unwrap_or(recipe.map)))
             .with_feedback(Some(args.feedback.unwrap_or(recipe.feedback)))
-            .with_soft_argmax(Some(args.position.map_or(recipe.mean_position, |p| p == Position::Mean)));
+            .with_soft_argmax(Some(args.position.map_or(recipe.mean_position, |p| p == Position::Mean)))
+            // Unset for the ego view, as for the offset head.
+            .with_view(args.view.filter(|v| *v != View::Ego));
         // Fine-tuning continues the checkpoint's network on its own grids (the recipe's model
         // defaults do not apply); model flags given explicitly must agree with it.
         let (model, init_loss) = match &args.init {
@@ -749,6 +763,8 @@ impl TrainRequest {
                     (ModelFlag::Feedback, args.feedback.is_some()),
                     (ModelFlag::ZeroClassifier, args.zero_classifier.is_some()),
                     (ModelFlag::Upsampling, args.upsampling.is_some()),
+                    (ModelFlag::OffsetHead, args.offset_head.is_some()),
+                    (ModelFlag::View, args.view.is_some()),
                 ]
                 .into_iter()
                 .filter_map(|(f, given)| given.then_some(f))
