@@ -55,7 +55,7 @@ fn target_view(q: &Query, extent_m: f64) -> Pose2 {
     let states = q.observed_states();
     let last = states.last().expect("episodes observe at least one frame");
     let v = infer_eval::baselines::observed_velocity(&states, q.frame_rate(), 0.5);
-    let heading = if v.norm() >= crate::prior::HEADING_FROM_VELOCITY { v.y.atan2(v.x) } else { last.heading };
+    let heading = crate::prior::course(v, last.heading);
     let back = 0.25 * extent_m;
     Pose2::new(last.position.x - back * heading.cos(), last.position.y - back * heading.sin(), heading)
 }

@@ -128,7 +128,13 @@ impl PriorConfig {
 /// Speed below which the target's heading comes from its footprint rather than from its
 /// observed velocity, m/s: the direction of a velocity estimate from 0.5 s of noisy positions
 /// of a nearly stopped car is noise.
-pub(crate) const HEADING_FROM_VELOCITY: f64 = 1.0;
+const HEADING_FROM_VELOCITY: f64 = 1.0;
+
+/// The target's heading (world): the course of its observed velocity `v` at walking pace or
+/// more, its footprint's `heading` below.
+pub(crate) fn course(v: nalgebra::Vector2<f64>, heading: f64) -> f64 {
+    if v.norm() >= HEADING_FROM_VELOCITY { v.y.atan2(v.x) } else { heading }
+}
 
 /// Floats in a step's anchor row ([`PriorMaps::anchors`]).
 pub const ANCHOR_LEN: usize = 4 + MOTION_INPUTS;
@@ -186,8 +192,7 @@ fn anchor(
 ) -> [f32; ANCHOR_LEN] {
     let spec = rasterizer.spec;
     let (u, w) = spec.local_to_cell_coords(view.to_local(at));
-    let world_heading = if v.norm() >= HEADING_FROM_VELOCITY { v.y.atan2(v.x) } else { heading };
-    let h = view.heading_to_local(world_heading);
+    let h = view.heading_to_local(course(v, heading));
     // Local (forward, left) to corner metres flips the second axis (rows grow to the right).
     let [a, b, c, d] = motion.scaled();
     [(u * spec.resolution) as f32, (w * spec.resolution) as f32, h.cos() as f32, -h.sin() as f32, a, b, c, d]
@@ -276,21 +281,13 @@ pub fn forward(
     anchors: Option<&Anchors>,
     state: &NetState,
 ) -> (Tensor<4>, Option<Tensor<2>>, NetState) {
-    let (head, anchors) = match (net.offset_head(), anchors) {
-        (Some(h), Some(a)) => (h, a),
-        _ => {
-            let (out, next) = net.forward(x, state);
-            let out = match residual {
-                Some(r) => out + r,
-                None => out,
-            };
-            return (out, None, next);
-        }
-    };
     let (out, features, next) = net.forward_features(x.clone(), state);
     let out = match residual {
         Some(r) => out + r,
         None => out,
+    };
+    let (Some(head), Some(anchors)) = (net.offset_head(), anchors) else {
+        return (out, None, next);
     };
     let [b, _, h, w] = out.dims();
     let (cells, c) = (h * w, HEAD_CHANNELS);
