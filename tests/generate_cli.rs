@@ -370,17 +370,23 @@ fn a_bad_scenario_is_an_error_naming_the_file_and_the_key() {
 
 #[test]
 fn every_shipped_scenario_is_valid() {
+    // The shipped ones and the pretraining mixes' folders below them.
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let mut folders = vec![dir.clone()];
     let mut n = 0;
-    for e in std::fs::read_dir(&dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.extension().is_some_and(|x| x == "toml") {
-            let s = infer_sim::synth::Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
-            assert_eq!(p.file_stem().unwrap().to_str().unwrap(), s.name, "file name = scenario name");
-            n += 1;
+    while let Some(folder) = folders.pop() {
+        for e in std::fs::read_dir(&folder).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                folders.push(p);
+            } else if p.extension().is_some_and(|x| x == "toml") {
+                let s = infer_sim::synth::Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
+                assert_eq!(p.file_stem().unwrap().to_str().unwrap(), s.name, "file name = scenario name");
+                n += 1;
+            }
         }
     }
-    assert!(n >= 8, "{n} scenarios");
+    assert!(n >= 8 + 10 + 8, "{n} scenarios");
 }
 
 #[test]
@@ -388,12 +394,27 @@ fn infer_train_reads_a_synthetic_dataset_and_resume_refuses_other_data() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("syn");
     generate("town-grid-rht", &data, &["--shards", "1"]);
+    // The same traffic at 5 and 10 Hz, mixed into training at both rates (a mix gives only
+    // training windows, so the one-rate rule of folds and scores does not apply to it).
+    let two_rates = dir.path().join("two-rates.toml");
+    let text = std::fs::read_to_string(scenario("town-grid-rht")).unwrap();
+    let text =
+        text.replace("frame_rates_hz = [10]", "frame_rates_hz = [5, 10]").replace("\nshards = 2", "\nshards = 1");
+    std::fs::write(&two_rates, text.replace("name = \"town-grid-rht\"", "name = \"two-rates\"")).unwrap();
+    let mixed = dir.path().join("mixed");
+    let o = infer(&["generate", two_rates.to_str().unwrap(), "--out", mixed.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
     let run = dir.path().join("run");
     let (data_s, run_s) = (data.to_str().unwrap(), run.to_str().unwrap());
+    let o = infer(&["train", "--data", mixed.to_str().unwrap(), "--out", run_s, "--epochs", "1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("make one dataset per rate"), "{}", stderr(&o));
     let o = infer(&[
         "train",
         "--data",
         data_s,
+        "--mix",
+        mixed.to_str().unwrap(),
         "--out",
         run_s,
         "--epochs",
@@ -417,6 +438,7 @@ fn infer_train_reads_a_synthetic_dataset_and_resume_refuses_other_data() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stdout(&o).contains("done: 1 epoch,"), "{}", stdout(&o));
+    assert!(stderr(&o).contains("  + ") && stderr(&o).contains("two-rates"), "{}", stderr(&o));
     let cfg = std::fs::read_to_string(run.join("best/config.json")).unwrap();
     assert!(cfg.contains("synthetic town-grid-rht"), "the data is recorded beside the weights: {cfg}");
     let o = infer(&["train", "--out", run_s, "--resume"]);

@@ -61,6 +61,21 @@ pub struct BenchmarkConfig {
     pub bootstrap: usize,
     /// Seed of the bootstrap.
     pub bootstrap_seed: u64,
+    /// Share (0-1] of each fold's training vehicles the networks and the fitted baselines
+    /// train on (`infer train --train-fraction`: nested subsets seeded by the fold seed).
+    #[serde(default = "one")]
+    pub train_fraction: f64,
+    /// The checkpoint every network is fine-tuned from, `{seed}` standing for its training
+    /// seed (`None`: trained from scratch).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<String>,
+    /// Epochs of every network where not the recipe's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub epochs: Option<usize>,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// One network the benchmark trains: a split kind, an outer fold and a seed.
@@ -101,6 +116,11 @@ impl BenchmarkConfig {
         (test_fold + 1) % self.folds
     }
 
+    /// The checkpoint the network of `seed` is fine-tuned from, if any.
+    pub fn init_of(&self, seed: u64) -> Option<PathBuf> {
+        self.init.as_ref().map(|t| PathBuf::from(t.replace("{seed}", &seed.to_string())))
+    }
+
     /// Every network to train, in `out/<split>/fold-<k>/seed-<s>`, fold by fold (so a partial
     /// run has whole folds first).
     pub fn runs(&self, out: &Path) -> Vec<FoldRun> {
@@ -133,7 +153,7 @@ impl BenchmarkConfig {
             test_fold: Some(test_fold),
             split,
             fold_seed: self.fold_seed,
-            train_fraction: 1.0,
+            train_fraction: self.train_fraction,
             train_filter: self.train_filter,
             window_stride_s: self.window_stride_s,
             train_tracks: 0,
@@ -747,7 +767,81 @@ fn difference_row(
     })
 }
 
+/// How a pairing with another benchmark's networks names its reference: `network of FILE`.
+const PAIRED: &str = "network of ";
+
+/// One horizon of network `m` against network `r` of another benchmark (see
+/// [`BenchmarkResults::pair_networks`]).
+fn network_pair_row(
+    cfg: &BenchmarkConfig,
+    h: usize,
+    m: &ModelScores,
+    r: &ModelScores,
+    rng: &mut ChaCha8Rng,
+) -> Option<DifferenceRow> {
+    let mut row = difference_row(cfg, h, m, r, &[], rng)?;
+    let per_seed: Vec<f64> = m.per_seed.iter().zip(&r.per_seed).map(|(a, b)| a[h] - b[h]).collect();
+    row.over_seeds = (per_seed.len() > 1 && m.per_seed.len() == r.per_seed.len()).then(|| seed_interval(&per_seed));
+    Some(row)
+}
+
 impl BenchmarkResults {
+    /// Reads results written by [`BenchmarkResults::write`].
+    pub fn read(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{}: not the results of `infer benchmark`", path.display()))
+    }
+
+    /// Sets this benchmark's networks against `other`'s (named `name` in the tables) in every
+    /// section and hard subset both have: per horizon, the per-track difference of the seeds'
+    /// means with the interval that resamples sequences, and the Student-t interval over the
+    /// seeds' pooled differences, seed `i` against seed `i` (the same training seed, e.g. a
+    /// fine-tune from pretrained seed `i` against seed `i` trained from scratch). Both must
+    /// have scored the same tracks with the same seeds on the same folds.
+    pub fn pair_networks(&mut self, other: &BenchmarkResults, name: &str) -> anyhow::Result<()> {
+        let (a, b) = (&self.config, &other.config);
+        anyhow::ensure!(
+            (a.folds, a.fold_seed, a.filter, &a.horizons_s, a.seeds, a.first_seed)
+                == (b.folds, b.fold_seed, b.filter, &b.horizons_s, b.seeds, b.first_seed)
+                && self.dataset == other.dataset,
+            "{name}: another benchmark design (dataset, folds, fold seed, filter, horizons or seeds differ), so its tracks cannot be paired"
+        );
+        let cfg = self.config.clone();
+        let against = format!("{PAIRED}{name}");
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.bootstrap_seed ^ 0x5eed);
+        let mut paired = 0;
+        let theirs = |subset: Option<HardSubset>, split: SplitKind, protocol: Protocol| {
+            let sections: Vec<&Section> = match subset {
+                None => other.sections.iter().collect(),
+                Some(x) => other.subsets.iter().filter(|s| s.subset == x).map(|s| &s.section).collect(),
+            };
+            sections.into_iter().find(|s| s.split == split && s.protocol == protocol)
+        };
+        let ours = self
+            .sections
+            .iter_mut()
+            .map(|s| (None, s))
+            .chain(self.subsets.iter_mut().map(|x| (Some(x.subset), &mut x.section)));
+        for (subset, section) in ours {
+            let Some(o) = theirs(subset, section.split, section.protocol) else { continue };
+            let network = |s: &Section| s.models.iter().find(|m| m.kind == ModelKind::Network).cloned();
+            let (Some(m), Some(r)) = (network(section), network(o)) else { continue };
+            anyhow::ensure!(
+                section.network_folds == o.network_folds,
+                "{name}: its networks were scored on folds {:?} of the {} split, these on {:?}",
+                o.network_folds,
+                split_name(section.split),
+                section.network_folds
+            );
+            let rows = (0..cfg.horizons_s.len()).filter_map(|h| network_pair_row(&cfg, h, &m, &r, &mut rng)).collect();
+            section.differences.retain(|d| d.against != against);
+            section.differences.push(Difference { model: m.name.clone(), against: against.clone(), rows });
+            paired += 1;
+        }
+        anyhow::ensure!(paired > 0, "{name}: no section of it and of these results both has scored networks");
+        Ok(())
+    }
+
     /// Writes the results as JSON (a temporary file renamed into place).
     pub fn write(&self, path: &Path) -> anyhow::Result<()> {
         let tmp = path.with_extension("json.tmp");
@@ -828,9 +922,13 @@ impl Section {
         (self.split != SplitKind::Sequences, self.protocol != Protocol::Paper)
     }
 
-    /// Its differences against the references named in `against` (all where `None`).
+    /// Its differences against the references named in `against` (all where `None`), and
+    /// always the pairings with another benchmark's networks.
     fn differences_against(&self, against: Option<&[&str]>) -> Vec<&Difference> {
-        self.differences.iter().filter(|d| against.is_none_or(|a| a.contains(&d.against.as_str()))).collect()
+        self.differences
+            .iter()
+            .filter(|d| against.is_none_or(|a| a.contains(&d.against.as_str())) || d.against.starts_with(PAIRED))
+            .collect()
     }
 }
 
@@ -939,7 +1037,10 @@ impl BenchmarkResults {
             let strongest = section
                 .differences
                 .iter()
-                .filter(|d| d.model == name && d.against != "frozen")
+                // Baselines only: a pairing with another benchmark's network is no baseline.
+                .filter(|d| {
+                    d.model == name && d.against != "frozen" && section.models.iter().any(|m| m.name == d.against)
+                })
                 .filter_map(|d| d.rows.get(h).map(|r| (d, r)))
                 .max_by(|a, b| a.1.difference.mean.total_cmp(&b.1.difference.mean));
             if let Some((d, r)) = strongest
@@ -1088,6 +1189,9 @@ mod tests {
             horizons_s: vec![1.0, 2.0],
             bootstrap: 200,
             bootstrap_seed: 0,
+            train_fraction: 1.0,
+            init: None,
+            epochs: None,
         }
     }
 
@@ -1216,6 +1320,44 @@ mod tests {
         assert_eq!(row(e(-0.3, -0.1), Some(e(-0.5, 0.1))).verdict(), "no difference shown");
         assert_eq!(row(e(0.1, 0.3), Some(e(0.05, 0.5))).verdict(), "worse");
         assert_eq!(row(e(0.1, 0.3), None).few(), ", 3 sequences only");
+    }
+
+    #[test]
+    fn another_benchmarks_networks_pair_by_track_and_seed() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../experiments/results/benchmark.json");
+        let base = BenchmarkResults::read(Path::new(path)).unwrap();
+        let headline = base.headline();
+        // The same networks, every track and seed 0.5 m worse.
+        let mut worse = base.clone();
+        for s in worse.sections.iter_mut().chain(worse.subsets.iter_mut().map(|x| &mut x.section)) {
+            for m in s.models.iter_mut().filter(|m| m.kind == ModelKind::Network) {
+                m.per_track.iter_mut().flat_map(|t| t.ade_m.iter_mut().flatten()).for_each(|a| *a += 0.5);
+                m.per_seed.iter_mut().flatten().for_each(|a| *a += 0.5);
+            }
+        }
+        let mut r = base.clone();
+        r.pair_networks(&worse, "worse.json").unwrap();
+        r.pair_networks(&worse, "worse.json").unwrap();
+        for s in r.sections.iter().chain(r.subsets.iter().map(|x| &x.section)) {
+            let paired: Vec<&Difference> =
+                s.differences.iter().filter(|d| d.against == "network of worse.json").collect();
+            assert_eq!(paired.len(), 1, "one pairing per section, however often it is made");
+            for row in &paired[0].rows {
+                assert!((row.difference.mean + 0.5).abs() < 1e-9 && (row.difference.ci_high + 0.5).abs() < 1e-9);
+                assert!((row.over_seeds.unwrap().mean + 0.5).abs() < 1e-9);
+                assert_eq!(row.verdict(), "better");
+            }
+        }
+        assert_eq!(r.headline(), headline, "a pairing is no baseline of the headline");
+        assert!(
+            r.to_markdown()
+                .contains("| network - network of worse.json | -0.50 [-0.50, -0.50], seeds [-0.50, -0.50]: better")
+        );
+        // Another design cannot be paired.
+        let mut other = worse.clone();
+        other.config.folds = 3;
+        let e = base.clone().pair_networks(&other, "three.json").unwrap_err().to_string();
+        assert!(e.contains("three.json") && e.contains("another benchmark design"), "{e}");
     }
 
     #[test]

@@ -205,7 +205,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<i32> {
 
     // What was found, and where everything is.
     let mut summary = format!("\nSummary ({} in all)\n", fmt_secs(steps.started.elapsed().as_secs_f64()));
-    let benchmark = benchmark.map(|p| read_benchmark(&p)).transpose()?;
+    let benchmark = benchmark.map(|p| BenchmarkResults::read(&p)).transpose()?;
     match benchmark.as_ref().and_then(BenchmarkResults::headline) {
         Some(h) => summary += &format!("  benchmark (committed, nested cross-validation): {}\n", h.sentence()),
         None => summary += "  benchmark: no committed benchmark results with networks (--experiments)\n",
@@ -309,11 +309,6 @@ fn run_sweep(file: &Path, out: &Path) -> anyhow::Result<crate::SweepResults> {
         println!("  best on {} ({}) at {} s: {}, {}", s.test_set, s.setting, s.horizon_s, s.best(), s.answer());
     }
     Ok(outcome.results)
-}
-
-fn read_benchmark(path: &Path) -> anyhow::Result<BenchmarkResults> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not the results of `infer benchmark`", path.display()))
 }
 
 /// The sweeps' `results.json` files of the experiments the report shows, sorted by name, and

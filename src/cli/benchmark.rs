@@ -71,6 +71,23 @@ pub struct BenchmarkArgs {
     /// Bootstrap resamples of every interval.
     #[arg(long, default_value_t = 1000, value_parser = super::at_least_one)]
     bootstrap: usize,
+    /// Train every network (and fit the fitted baselines) on this share (0-1] of its folds'
+    /// training vehicles: nested subsets seeded by --fold-seed, as `infer train
+    /// --train-fraction` (one point of a learning curve).
+    #[arg(long, default_value_t = 1.0)]
+    train_fraction: f64,
+    /// Fine-tune every network from this checkpoint, `{seed}` standing for its training seed
+    /// (e.g. `models/pretrained-seed{seed}`: seed N of each fold starts from pretrained seed N).
+    #[arg(long, value_name = "CHECKPOINT")]
+    init: Option<String>,
+    /// Epochs of every network (default: the recipe's).
+    #[arg(long, value_parser = super::at_least_one)]
+    epochs: Option<usize>,
+    /// Another benchmark's results (JSON) on the same folds and tracks: its networks are set
+    /// against these, paired by track and by seed (e.g. fine-tuned from pretraining against
+    /// trained on KITTI alone), in the tables as `network - network of FILE`.
+    #[arg(long, value_name = "FILE")]
+    against: Option<PathBuf>,
 }
 
 pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
@@ -94,13 +111,36 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
         horizons_s: vec![1.0, 2.0, 3.0, 4.0],
         bootstrap: args.bootstrap,
         bootstrap_seed: 0,
+        train_fraction: args.train_fraction,
+        init: args.init.clone(),
+        epochs: args.epochs,
     };
     anyhow::ensure!(args.folds >= 3, "--folds must be at least 3 (a test fold, a validation fold, training)");
+    anyhow::ensure!(
+        args.train_fraction > 0.0 && args.train_fraction <= 1.0,
+        "--train-fraction {} is not a share in (0, 1]",
+        args.train_fraction
+    );
+    for seed in (0..args.seeds as u64).map(|i| args.seed + i) {
+        if let Some(init) = cfg.init_of(seed) {
+            anyhow::ensure!(
+                init.join("config.json").exists(),
+                "--init: {} (seed {seed}) is not a checkpoint folder (no config.json)",
+                init.display()
+            );
+        }
+    }
+    // Read before hours of training, so that a wrong file fails now.
+    let against = args
+        .against
+        .as_ref()
+        .map(|p| benchmark::BenchmarkResults::read(p).map(|r| (p.display().to_string(), r)))
+        .transpose()?;
     let runs = cfg.runs(&args.out);
     // Scoring alone only reads the networks: it may run beside a training benchmark.
     let _lock = (!args.no_train).then(|| FolderLock::acquire(&args.out, "infer benchmark")).transpose()?;
     if !args.no_train {
-        train_all(&args, &runs)?;
+        train_all(&args, &cfg, &runs)?;
     }
     let (scenes, dataset) = args.data.load()?;
     let bar = indicatif::ProgressBar::new_spinner();
@@ -110,6 +150,10 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
             bar.tick();
         })?;
     bar.finish_and_clear();
+    let mut results = results;
+    if let Some((name, other)) = &against {
+        results.pair_networks(other, name)?;
+    }
     results.write(&args.results)?;
     let md = args.results.with_extension("md");
     let table = results.to_markdown();
@@ -120,7 +164,7 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
 }
 
 /// Trains every unfinished network, `--jobs` at once (each resumes where it stopped).
-fn train_all(args: &BenchmarkArgs, runs: &[FoldRun]) -> anyhow::Result<()> {
+fn train_all(args: &BenchmarkArgs, cfg: &BenchmarkConfig, runs: &[FoldRun]) -> anyhow::Result<()> {
     let todo: Vec<&FoldRun> = runs.iter().filter(|r| !r.finished()).collect();
     eprintln!(
         "benchmark: {} of {} networks to train ({} at once)",
@@ -132,7 +176,7 @@ fn train_all(args: &BenchmarkArgs, runs: &[FoldRun]) -> anyhow::Result<()> {
         let run = todo[i];
         let label = format!("{}/fold-{}/seed-{}", benchmark::split_name(run.split), run.test_fold, run.seed);
         eprintln!("benchmark: training {label} in {}", run.dir.display());
-        let request = TrainRequest::fold_run(args.recipe, run, &args.data, &label, args.jobs > 1)?;
+        let request = TrainRequest::fold_run(args.recipe, cfg, run, &args.data, &label, args.jobs > 1)?;
         training::train(request).with_context(|| format!("training {label}"))
     })
 }

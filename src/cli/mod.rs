@@ -62,7 +62,7 @@ enum Command {
     /// split kind and outer fold, networks trained and validated inside the other folds, the
     /// outer fold scored once, pooled over every track with sequence-clustered intervals.
     #[command(
-        after_help = "Examples:\n  infer benchmark --recipe mean-position-64 --seeds 3 --out out/benchmark\n  infer benchmark --out out/benchmark --no-train --results out/benchmark/benchmark.json"
+        after_help = "Examples:\n  infer benchmark --recipe mean-position-64 --seeds 3 --out out/benchmark\n  infer benchmark --out out/benchmark --no-train --results out/benchmark/benchmark.json\n  infer benchmark --train-fraction 0.25 --out out/b-kitti-25 --results out/kitti-25.json\n  infer benchmark --train-fraction 0.25 --init 'runs/pretrained/seed-{seed}/best' --out out/b-pre-25 --results out/pre-25.json --against out/kitti-25.json"
     )]
     Benchmark(benchmark::BenchmarkArgs),
     /// Make one model of several trained networks (e.g. training seeds): their positions

@@ -48,12 +48,7 @@ pub fn write(results: &[PathBuf], out: &Path, benchmark: Option<&Path>, font: Op
     }
     let benchmark = match benchmark {
         None => String::new(),
-        Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            let b: crate::benchmark::BenchmarkResults = serde_json::from_str(&text)
-                .with_context(|| format!("{}: not the results of `infer benchmark`", path.display()))?;
-            b.to_html()
-        }
+        Some(path) => crate::benchmark::BenchmarkResults::read(path)?.to_html(),
     };
     let html = page(results, &benchmark, &sections, &experiments);
     let index = out.join("index.html");

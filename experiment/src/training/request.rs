@@ -323,11 +323,13 @@ impl TrainRequest {
         TrainRequest { out: out.to_path_buf(), ..crate::options::defaults(&["out"]) }
     }
 
-    /// One network of `infer benchmark`: `run`'s split, folds and seed, the recipe's settings
-    /// otherwise, resuming it when it has started; `label` names it in its epoch lines when it
-    /// trains beside others (`quiet`: no progress bar).
+    /// One network of `infer benchmark`: `run`'s split, folds and seed, the benchmark's share
+    /// of the training vehicles, starting checkpoint and epochs where it sets them, the
+    /// recipe's settings otherwise, resuming it when it has started; `label` names it in its
+    /// epoch lines when it trains beside others (`quiet`: no progress bar).
     pub fn fold_run(
         recipe: Recipe,
+        cfg: &crate::benchmark::BenchmarkConfig,
         run: &crate::benchmark::FoldRun,
         data: &DataArgs,
         label: &str,
@@ -339,8 +341,14 @@ impl TrainRequest {
             seeds: Some(1),
             seed: run.seed,
             split: run.split,
+            folds: cfg.folds,
+            fold_seed: cfg.fold_seed,
+            filter: cfg.filter,
             test_fold: run.test_fold,
             val_fold: run.val_fold,
+            train_fraction: cfg.train_fraction,
+            init: cfg.init_of(run.seed),
+            epochs: cfg.epochs,
             resume: checkpoint::last(&run.dir).exists(),
             label: quiet.then(|| label.to_string()),
             jobs: 1,
@@ -530,7 +538,11 @@ fn train_one(args: TrainRequest) -> anyhow::Result<()> {
     let mut mixes = Vec::new();
     let mut labels = Vec::new();
     for (path, weight) in &planned {
-        let (mix_scenes, label) = DataArgs::named(path, &args.data).load().with_context(|| format!("--mix {path}"))?;
+        // A mixed set only gives training windows (no folds, nothing scored), so a set of
+        // several rates trains at each of them, as augmentation: the one-rate rule of `load`
+        // guards folds and scores, which a mix has none of.
+        let (mix_scenes, label) =
+            DataArgs::named(path, &args.data).source().load_all_rates().with_context(|| format!("--mix {path}"))?;
         if let Some(m) = rec.mix.iter().find(|m| &m.path == path).filter(|_| args.resume) {
             anyhow::ensure!(
                 m.dataset == label,

@@ -9,7 +9,7 @@ use std::process::Command;
 
 use crate::error::{Result, SimError, io_err};
 use crate::scene::Handedness;
-use crate::synth::scenario::{NetworkKind, Scenario};
+use crate::synth::scenario::{JunctionControl, NetworkKind, Scenario};
 use crate::synth::sumo::SumoInstall;
 
 /// Writes the scenario's network into `dir` and returns the `.net.xml` path.
@@ -27,6 +27,11 @@ pub fn build_network(install: &SumoInstall, scenario: &Scenario, dir: &Path) -> 
     ];
     if scenario.handedness == Handedness::Left {
         common.push("--lefthand".into());
+    }
+    // Given only where it differs from the tools' own default, so that the networks of files
+    // without the key are the ones they always were.
+    if n.junctions != JunctionControl::Priority {
+        common.extend(["--default.junctions.type".into(), n.junctions.sumo_name().into()]);
     }
     match n.kind {
         NetworkKind::Grid | NetworkKind::Spider => {
@@ -215,6 +220,12 @@ pub fn build_demand(
     let d = &scenario.demand;
     let total = d.mix.car + d.mix.van + d.mix.truck;
     let speed = format!("normc({:.3},{:.3},0.2,2.0)", d.speed_factor_mean, d.speed_factor_std);
+    // Only where the scenario sets them, so that files without the keys give the types they
+    // always did.
+    let dynamics = [("accel", d.accel_mps2), ("decel", d.decel_mps2)]
+        .iter()
+        .filter_map(|(k, v)| v.map(|v| format!(r#" {k}="{v}""#)))
+        .collect::<String>();
     let mut vtypes = String::from("<additional>\n  <vTypeDistribution id=\"mix\">\n");
     for (id, vclass, len, wid, max_kmh, p) in [
         ("car", "passenger", 4.5, 1.8, 180.0, d.mix.car),
@@ -224,7 +235,7 @@ pub fn build_demand(
         if p > 0.0 {
             let _ = writeln!(
                 vtypes,
-                r#"    <vType id="{id}" vClass="{vclass}" length="{len}" width="{wid}" maxSpeed="{:.2}" speedFactor="{speed}" sigma="{}" probability="{:.6}"/>"#,
+                r#"    <vType id="{id}" vClass="{vclass}" length="{len}" width="{wid}" maxSpeed="{:.2}" speedFactor="{speed}" sigma="{}"{dynamics} probability="{:.6}"/>"#,
                 max_kmh / 3.6,
                 d.imperfection,
                 p / total
@@ -368,6 +379,52 @@ shards = 1
             }
         }
         out
+    }
+
+    #[test]
+    fn signalled_junctions_make_traffic_stop_where_priority_ones_let_it_flow() {
+        let install = SumoInstall::locate().expect("SUMO installed by the set-up command");
+        let stopped = |junctions: JunctionControl| {
+            let dir = tempfile::tempdir().unwrap();
+            let mut s = scenario("grid", "right");
+            s.network.junctions = junctions;
+            let log = run_traffic(&install, &s, 11, dir.path(), &mut |_| {}).unwrap();
+            let net = std::fs::read_to_string(dir.path().join("net.net.xml")).unwrap();
+            let states: Vec<f64> =
+                log.steps.iter().step_by(10).flatten().filter(|v| v.edge.is_some()).map(|v| v.speed).collect();
+            let share = states.iter().filter(|&&v| v < 0.1).count() as f64 / states.len() as f64;
+            (net.contains("<tlLogic"), share)
+        };
+        let (lights_p, flowing) = stopped(JunctionControl::Priority);
+        let (lights_t, signalled) = stopped(JunctionControl::TrafficLight);
+        assert!(!lights_p && lights_t, "signals only where asked for");
+        // Measured: 2.7% standing with priority junctions, 41.5% with signals.
+        assert!(signalled > flowing + 0.05, "standing share: priority {flowing:.3}, traffic lights {signalled:.3}");
+    }
+
+    #[test]
+    fn a_gentler_deceleration_makes_the_hardest_braking_gentler() {
+        let install = SumoInstall::locate().expect("SUMO installed by the set-up command");
+        // The 5th percentile of the speed change over 1 s, m/s^2, on signalled junctions.
+        let hardest = |decel: Option<f64>| {
+            let dir = tempfile::tempdir().unwrap();
+            let mut s = scenario("grid", "right");
+            s.network.junctions = JunctionControl::TrafficLight;
+            s.demand.decel_mps2 = decel;
+            let log = run_traffic(&install, &s, 11, dir.path(), &mut |_| {}).unwrap();
+            let speed = |k: usize, id: u32| log.steps[k].iter().find(|v| v.vehicle == id).map(|v| v.speed);
+            let mut a: Vec<f64> = (0..log.steps.len() - 20)
+                .step_by(10)
+                .flat_map(|k| log.steps[k].iter().map(move |v| (k, v.vehicle, v.speed)))
+                .filter_map(|(k, id, v0)| Some(speed(k + 20, id)? - v0))
+                .collect();
+            a.sort_by(f64::total_cmp);
+            a[a.len() / 20]
+        };
+        let (sumo, gentle) = (hardest(None), hardest(Some(1.5)));
+        // Measured: -4.49 with SUMO's car (4.5), -3.00 with 1.5 (Krauss may brake beyond it
+        // where a signal turns, and the driver's imperfection adds to it).
+        assert!(gentle > sumo + 1.0, "5th percentile of acceleration: SUMO's decel {sumo:.2}, 1.5 m/s^2 {gentle:.2}");
     }
 
     #[test]

@@ -87,6 +87,9 @@ pub struct NetworkSpec {
     /// Lane width, metres.
     #[serde(default = "default_lane_width")]
     pub lane_width_m: f64,
+    /// How junctions without a type of their own are controlled.
+    #[serde(default)]
+    pub junctions: JunctionControl,
     /// `[network.grid]` (kind = "grid").
     pub grid: Option<GridNet>,
     /// `[network.spider]` (kind = "spider").
@@ -97,6 +100,30 @@ pub struct NetworkSpec {
     pub highway: Option<HighwayNet>,
     /// `[network.roundabout]` (kind = "roundabout").
     pub roundabout: Option<RoundaboutNet>,
+}
+
+/// `network.junctions`: SUMO's default junction type, which decides where traffic stops.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JunctionControl {
+    /// Main roads have way; side roads yield (SUMO's default).
+    #[default]
+    Priority,
+    /// Fixed-time signals at every junction: braking to a stop, queues and starts from rest.
+    TrafficLight,
+    /// Every arm stops before entering.
+    AllwayStop,
+}
+
+impl JunctionControl {
+    /// SUMO's name of the junction type (`--default.junctions.type`).
+    pub fn sumo_name(self) -> &'static str {
+        match self {
+            JunctionControl::Priority => "priority",
+            JunctionControl::TrafficLight => "traffic_light",
+            JunctionControl::AllwayStop => "allway_stop",
+        }
+    }
 }
 
 fn default_lane_width() -> f64 {
@@ -229,6 +256,14 @@ pub struct DemandSpec {
     /// How much more often trips start and end at the network's fringe.
     #[serde(default = "default_fringe")]
     pub fringe_factor: f64,
+    /// Largest acceleration of every vehicle type, m/s^2 (unset: SUMO's default per type,
+    /// 2.6 for cars).
+    #[serde(default)]
+    pub accel_mps2: Option<f64>,
+    /// Largest comfortable deceleration of every vehicle type, m/s^2 (unset: SUMO's default
+    /// per type, 4.5 for cars; KITTI's drivers brake at under 1.1 m/s^2 nine times in ten).
+    #[serde(default)]
+    pub decel_mps2: Option<f64>,
 }
 
 fn one() -> f64 {
@@ -297,6 +332,14 @@ pub struct OutputSpec {
     /// Agents farther than this from the ego are left out of a frame, metres.
     #[serde(default = "default_radius")]
     pub radius_m: f64,
+    /// Choose egos that drive and prefer those with moving vehicles of interest around
+    /// (`false`: any ego with vehicles of interest, queued or parked ones included).
+    #[serde(default = "default_prefer_moving")]
+    pub prefer_moving: bool,
+}
+
+fn default_prefer_moving() -> bool {
+    true
 }
 
 fn default_radius() -> f64 {
@@ -554,6 +597,12 @@ impl Scenario {
         c.range("demand.imperfection", d.imperfection, 0.0, 1.0);
         c.range("demand.min_trip_m", d.min_trip_m, 0.0, 100000.0);
         c.range("demand.fringe_factor", d.fringe_factor, 1.0, 1000.0);
+        if let Some(a) = d.accel_mps2 {
+            c.range("demand.accel_mps2", a, 0.3, 6.0);
+        }
+        if let Some(b) = d.decel_mps2 {
+            c.range("demand.decel_mps2", b, 0.5, 9.0);
+        }
         let s = &self.simulation;
         c.range("simulation.warmup_s", s.warmup_s, 0.0, 36000.0);
         c.range("simulation.duration_s", s.duration_s, 1.0, 36000.0);

@@ -31,8 +31,14 @@ pub struct SceneCut {
 /// Seconds a vehicle must stay in view to be a vehicle of interest (2 s observed + 4 s future).
 const VOI_SECONDS: f64 = 6.0;
 
+/// Metres a vehicle must cover while in view (the ego: over the scene) to count as moving: 2 m/s
+/// held for [`VOI_SECONDS`], or the same distance in a stop-and-go scene. A queued or parked
+/// vehicle teaches a predictor nothing that copying its position would not.
+const MOVING_METRES: f64 = 2.0 * VOI_SECONDS;
+
 /// Picks one cut per scene slot: windows evenly spread over the log, each with an ego drawn
-/// among the vehicles present throughout, preferring egos with vehicles of interest around.
+/// among the vehicles present throughout, preferring egos with vehicles of interest around and,
+/// where `output.prefer_moving` is set, an ego that drives and vehicles of interest that move.
 pub fn choose_cuts(log: &TrafficLog, scenario: &Scenario, rng: &mut impl Rng) -> Vec<SceneCut> {
     let o = &scenario.output;
     let n = o.scenes_per_shard as usize;
@@ -49,39 +55,72 @@ pub fn choose_cuts(log: &TrafficLog, scenario: &Scenario, rng: &mut impl Rng) ->
             .filter(|id| probes.iter().all(|p| p.binary_search_by_key(id, |v| v.vehicle).is_ok()))
             .collect();
         candidates.shuffle(rng);
-        let mut best: Option<SceneCut> = None;
+        // Ranked by (ego drives, moving vehicles of interest, vehicles of interest) when moving
+        // is preferred, by the vehicles of interest alone otherwise (the rule of the sets made
+        // before `prefer_moving`, kept so that their files still give the same bytes).
+        let mut best: Option<(SceneCut, (bool, usize, usize))> = None;
         for &ego in candidates.iter().take(25) {
-            let vois = voi_count(&probes, ego, length.min(VOI_SECONDS));
-            if best.is_none_or(|b| vois > b.vois) {
-                best = Some(SceneCut { ego, start_s, vois });
+            let v = voi_count(&probes, ego, length.min(VOI_SECONDS));
+            let rank = if o.prefer_moving {
+                (ego_travel(&probes, ego) >= MOVING_METRES, v.moving, v.all)
+            } else {
+                (true, v.all, v.all)
+            };
+            if best.is_none_or(|(_, b)| rank > b) {
+                best = Some((SceneCut { ego, start_s, vois: v.all }, rank));
             }
-            if vois > 0 {
+            if rank.0 && rank.1 > 0 {
                 break;
             }
         }
-        cuts.extend(best);
+        cuts.extend(best.map(|(cut, _)| cut));
     }
     cuts
 }
 
+/// Vehicles of interest around one candidate ego.
+struct Vois {
+    /// Vehicles inside the ego's paper grid for the required run of probes.
+    all: usize,
+    /// Those of them that covered [`MOVING_METRES`] while inside it.
+    moving: usize,
+}
+
 /// Vehicles inside the ego's paper grid for at least `seconds` consecutive 1 s probes.
-fn voi_count(probes: &[Vec<VehicleSample>], ego: u32, seconds: f64) -> usize {
+fn voi_count(probes: &[Vec<VehicleSample>], ego: u32, seconds: f64) -> Vois {
+    #[derive(Default)]
+    struct Run {
+        now: usize,
+        best: usize,
+        travelled: f64,
+        last: Option<Point2<f64>>,
+    }
     let grid = GridSpec::PAPER;
-    let mut run: std::collections::BTreeMap<u32, (usize, usize)> = Default::default();
+    let mut runs: std::collections::BTreeMap<u32, Run> = Default::default();
     for p in probes {
         let Ok(e) = p.binary_search_by_key(&ego, |v| v.vehicle) else { continue };
         let pose = Pose2 { position: p[e].position, heading: p[e].heading };
         for v in p.iter().filter(|v| v.vehicle != ego) {
-            let entry = run.entry(v.vehicle).or_default();
+            let run = runs.entry(v.vehicle).or_default();
             if grid.cell_of(pose.to_local(v.position)).is_some() {
-                entry.0 += 1;
-                entry.1 = entry.1.max(entry.0);
+                run.now += 1;
+                run.best = run.best.max(run.now);
+                run.travelled += run.last.map_or(0.0, |l| (v.position - l).norm());
+                run.last = Some(v.position);
             } else {
-                entry.0 = 0;
+                run.now = 0;
+                run.last = None;
             }
         }
     }
-    run.values().filter(|(_, best)| *best as f64 >= seconds).count()
+    let vois = runs.values().filter(|r| r.best as f64 >= seconds);
+    Vois { all: vois.clone().count(), moving: vois.filter(|r| r.travelled >= MOVING_METRES).count() }
+}
+
+/// Path length of `ego` over the probes, metres.
+fn ego_travel(probes: &[Vec<VehicleSample>], ego: u32) -> f64 {
+    let at = |p: &[VehicleSample]| p.binary_search_by_key(&ego, |v| v.vehicle).ok().map(|i| p[i].position);
+    probes.windows(2).filter_map(|w| Some((at(&w[1])? - at(&w[0])?).norm())).sum()
 }
 
 /// Everything that stays the same across the scenes of one simulation.
@@ -305,6 +344,44 @@ mod tests {
         let f = &scene.frames[10];
         assert_eq!(f.agents.len(), 1);
         assert!((f.ego.to_local(f.agents[0].position).x - 20.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn preferring_moving_egos_skips_a_parked_ego_with_vehicles_around() {
+        // Two parked cars 20 m apart beside a road (the rear one sees the front one and the
+        // traffic for the whole scene), and two cars driving 20 m apart on the road.
+        let at = |v: u32, t: f64| match v {
+            0 => Point2::new(-60.0, 30.0),
+            1 => Point2::new(-90.0 + 8.0 * t, -1.6),
+            2 => Point2::new(-40.0, 30.0),
+            _ => Point2::new(-70.0 + 8.0 * t, -1.6),
+        };
+        let mut log = log();
+        log.steps = (0..=240)
+            .map(|k| {
+                (0..4)
+                    .map(|v| VehicleSample {
+                        vehicle: v,
+                        class: AgentClass::Car,
+                        position: at(v, k as f64 * 0.05),
+                        heading: 0.0,
+                        speed: if v % 2 == 0 { 0.0 } else { 8.0 },
+                        length: 4.5,
+                        width: 1.8,
+                        edge: Some(0),
+                    })
+                    .collect()
+            })
+            .collect();
+        let egos = |prefer: bool| -> Vec<u32> {
+            let s = scenario(&format!("prefer_moving = {prefer}\n"));
+            (0..16).map(|seed| choose_cuts(&log, &s, &mut ChaCha8Rng::seed_from_u64(seed))[0].ego).collect()
+        };
+        // Only car 1 drives with a moving vehicle of interest (car 3) in its grid.
+        assert!(egos(true).iter().all(|&e| e == 1), "{:?}", egos(true));
+        // The older rule takes whichever ego with vehicles of interest comes first: sometimes
+        // the parked car 0.
+        assert!(egos(false).contains(&0), "{:?}", egos(false));
     }
 
     #[test]

@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# Does synthetic pretraining pay (issue "Clearly ahead of constant velocity")? The offset-head
+# recipe pretrained on the urban mix, then fine-tuned on a share of KITTI's training vehicles
+# by the benchmark's nested cross-validation, against the same recipe trained on KITTI alone at
+# the same share, paired by track and by seed:
+#   1. the urban mix (scenarios/pretraining-urban/, 285k training vehicle-frames, 12.5x KITTI),
+#      made by experiments/pretraining-mix.sh if it is not there;
+#   2. one epoch on the whole mix per seed 0-2 (experiments/pretraining-urban/seed-N), validated
+#      on fold 1 of the right-hand signalled arterial (fold 0 of it held out; no KITTI seen);
+#   3. per share F of SHARES (default "0.1 0.25 1"), on the sequence split (every window of a
+#      held-out sequence held out): `infer benchmark --train-fraction F` from scratch into
+#      out/pretraining-urban/kitti-F, then the same with `--init
+#      experiments/pretraining-urban/seed-{seed}/best` into out/pretraining-urban/pretrained-F,
+#      set against the first (`--against`). Both arms train the same epochs: 3 at 100% (the
+#      recipe's), 6 below, so the small shares still take a few hundred steps.
+# Results: experiments/results/pretraining-urban-{kitti,pretrained}-F.{json,md}; the
+# pretrained file's tables hold `network - network of ...kitti-F.json`, the answer.
+# Every step resumes where it stopped (a killed pretraining from its last checkpoint, a
+# benchmark from its finished and started networks), so the script may be run again until it
+# is through. Cost on the 2-core machine: a pretraining epoch (4,618 windows) about 50 minutes
+# per seed alone, two seeds at a time; a share's two benchmarks 15 networks each (at 100% about
+# 10 minutes a network alone).
+# Usage: bash experiments/pretraining-urban.sh   (SHARES=..., JOBS=..., INFER=... to change)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+INFER=${INFER:-./target/release/infer}
+JOBS=${JOBS:-2}
+SHARES=${SHARES:-0.1 0.25 1}
+MIX=data/pretraining-urban
+PRE=experiments/pretraining-urban
+OUT=${OUT:-out/pretraining-urban}
+[ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
+[ -e "$MIX/spider-rht-signals-10hz-oracle/manifest.json" ] ||
+  MIX=pretraining-urban INFER_BUILT=1 INFER="$INFER" JOBS="$JOBS" bash experiments/pretraining-mix.sh
+mixes=()
+for d in "$MIX"/*/; do
+  d=${d%/}
+  [ "$(basename "$d")" = arterial-rht-signals-10hz-oracle ] || mixes+=(--mix "$d")
+done
+pretrain() {
+  local seed=$1 run=$PRE/seed-$1 resume=()
+  if [ -e "$run/best/config.json" ] && [ -e "$run/done" ]; then return 0; fi
+  [ -e "$run/last/config.json" ] && resume=(--resume)
+  "$INFER" train --recipe offset-head-64 --seed "$seed" --epochs 1 --checkpoint-every 50 \
+    --data "$MIX/arterial-rht-signals-10hz-oracle" "${mixes[@]}" --out "$run" "${resume[@]}" \
+    > "$OUT/pretrain-seed-$seed.log" 2>&1 && touch "$run/done"
+}
+mkdir -p "$OUT" "$PRE" experiments/results
+pids=()
+for seed in 0 1 2; do
+  pretrain "$seed" & pids+=($!)
+  # JOBS pretrainings at once.
+  if [ "${#pids[@]}" -ge "$JOBS" ]; then wait "${pids[0]}"; pids=("${pids[@]:1}"); fi
+done
+for p in "${pids[@]}"; do wait "$p"; done
+for seed in 0 1 2; do [ -e "$PRE/seed-$seed/done" ] || { echo "pretraining seed $seed failed: $OUT/pretrain-seed-$seed.log" >&2; exit 1; }; done
+for share in $SHARES; do
+  epochs=6
+  [ "$share" = 1 ] && epochs=3
+  common=(--recipe offset-head-64 --seeds 3 --splits sequences --jobs "$JOBS" --train-fraction "$share" --epochs "$epochs")
+  kitti=experiments/results/pretraining-urban-kitti-$share.json
+  "$INFER" benchmark "${common[@]}" --out "$OUT/kitti-$share" --results "$kitti"
+  "$INFER" benchmark "${common[@]}" --init "$PRE/seed-{seed}/best" --out "$OUT/pretrained-$share" \
+    --results "experiments/results/pretraining-urban-pretrained-$share.json" --against "$kitti"
+done
