@@ -9,12 +9,14 @@
 #      on fold 1 of the right-hand signalled arterial (fold 0 of it held out; no KITTI seen);
 #   3. per share F of SHARES (default "0.1 0.25 1"), on the sequence split (every window of a
 #      held-out sequence held out): `infer benchmark --train-fraction F` from scratch into
-#      out/pretraining-urban/kitti-F, then the same with `--init
-#      experiments/pretraining-urban/seed-{seed}/best` into out/pretraining-urban/pretrained-F,
+#      experiments/pretraining-urban/kitti-F, then the same with `--init
+#      experiments/pretraining-urban/seed-{seed}/best` into experiments/pretraining-urban/pretrained-F,
 #      set against the first (`--against`). Both arms train the same epochs: 3 at 100% (the
 #      recipe's), 6 below, so the small shares still take a few hundred steps.
-# Results: experiments/results/pretraining-urban-{kitti,pretrained}-F.{json,md}; the
-# pretrained file's tables hold `network - network of ...kitti-F.json`, the answer.
+# Results: experiments/pretraining-urban/results/{kitti,pretrained}-F.{json,md}; the
+# pretrained file's tables hold `network - network of ...kitti-F.json`, the answer. Every run
+# folder is committed as it finishes (an unfinished one whole, `git add -f`), so the next
+# machine resumes it.
 # Every step resumes where it stopped (a killed pretraining from its last checkpoint, a
 # benchmark from its finished and started networks), so the script may be run again until it
 # is through. Cost on the 2-core machine: a pretraining epoch (4,618 windows) about 50 minutes
@@ -28,7 +30,7 @@ JOBS=${JOBS:-2}
 SHARES=${SHARES:-0.1 0.25 1}
 MIX=data/pretraining-urban
 PRE=experiments/pretraining-urban
-OUT=${OUT:-out/pretraining-urban}
+LOGS=${LOGS:-out/pretraining-urban}
 [ -n "${INFER_BUILT:-}" ] || cargo build --release --quiet
 [ -e "$MIX/spider-rht-signals-10hz-oracle/manifest.json" ] ||
   MIX=pretraining-urban INFER_BUILT=1 INFER="$INFER" JOBS="$JOBS" bash experiments/pretraining-mix.sh
@@ -43,9 +45,9 @@ pretrain() {
   [ -e "$run/last/config.json" ] && resume=(--resume)
   "$INFER" train --recipe offset-head-64 --seed "$seed" --epochs 1 --checkpoint-every 50 \
     --data "$MIX/arterial-rht-signals-10hz-oracle" "${mixes[@]}" --out "$run" "${resume[@]}" \
-    > "$OUT/pretrain-seed-$seed.log" 2>&1 && touch "$run/done"
+    > "$LOGS/pretrain-seed-$seed.log" 2>&1 && touch "$run/done"
 }
-mkdir -p "$OUT" "$PRE" experiments/results
+mkdir -p "$LOGS" "$PRE/results"
 pids=()
 for seed in 0 1 2; do
   pretrain "$seed" & pids+=($!)
@@ -53,13 +55,13 @@ for seed in 0 1 2; do
   if [ "${#pids[@]}" -ge "$JOBS" ]; then wait "${pids[0]}"; pids=("${pids[@]:1}"); fi
 done
 for p in "${pids[@]}"; do wait "$p"; done
-for seed in 0 1 2; do [ -e "$PRE/seed-$seed/done" ] || { echo "pretraining seed $seed failed: $OUT/pretrain-seed-$seed.log" >&2; exit 1; }; done
+for seed in 0 1 2; do [ -e "$PRE/seed-$seed/done" ] || { echo "pretraining seed $seed failed: $LOGS/pretrain-seed-$seed.log" >&2; exit 1; }; done
 for share in $SHARES; do
   epochs=6
   [ "$share" = 1 ] && epochs=3
   common=(--recipe offset-head-64 --seeds 3 --splits sequences --jobs "$JOBS" --train-fraction "$share" --epochs "$epochs")
-  kitti=experiments/results/pretraining-urban-kitti-$share.json
-  "$INFER" benchmark "${common[@]}" --out "$OUT/kitti-$share" --results "$kitti"
-  "$INFER" benchmark "${common[@]}" --init "$PRE/seed-{seed}/best" --out "$OUT/pretrained-$share" \
-    --results "experiments/results/pretraining-urban-pretrained-$share.json" --against "$kitti"
+  kitti=$PRE/results/kitti-$share.json
+  "$INFER" benchmark "${common[@]}" --out "$PRE/kitti-$share" --results "$kitti"
+  "$INFER" benchmark "${common[@]}" --init "$PRE/seed-{seed}/best" --out "$PRE/pretrained-$share" \
+    --results "$PRE/results/pretrained-$share.json" --against "$kitti"
 done
