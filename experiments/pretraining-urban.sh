@@ -19,9 +19,9 @@
 # machine resumes it.
 # Every step resumes where it stopped (a killed pretraining from its last checkpoint, a
 # benchmark from its finished and started networks), so the script may be run again until it
-# is through. Cost on the 2-core machine: a pretraining epoch (4,618 windows) about 50 minutes
-# per seed alone, two seeds at a time; a share's two benchmarks 15 networks each (at 100% about
-# 10 minutes a network alone).
+# is through. Cost on the 2-core machine: a pretraining epoch (4,618 windows, 1,155 batches)
+# about 50 minutes per seed with two seeds at a time; a share's two benchmarks 15 networks each
+# (at 100% about 10 minutes a network, two at a time).
 # Usage: bash experiments/pretraining-urban.sh   (SHARES=..., JOBS=..., INFER=... to change)
 set -euo pipefail
 cd "$(dirname "$0")/.."
