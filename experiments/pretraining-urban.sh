@@ -40,11 +40,12 @@ for d in "$MIX"/*/; do
   [ "$(basename "$d")" = arterial-rht-signals-10hz-oracle ] || mixes+=(--mix "$d")
 done
 pretrain() {
-  local seed=$1 run=$PRE/seed-$1 resume=()
+  local seed=$1 run=$PRE/seed-$1 more=("${mixes[@]}")
   if [ -e "$run/best/config.json" ] && [ -e "$run/done" ]; then return 0; fi
-  [ -e "$run/last/config.json" ] && resume=(--resume)
+  # A resumed run takes its mixed sets from its config.json (naming them again is refused).
+  [ -e "$run/last/config.json" ] && more=(--resume)
   "$INFER" train --recipe offset-head-64 --seed "$seed" --epochs 1 --checkpoint-every 50 \
-    --data "$MIX/arterial-rht-signals-10hz-oracle" "${mixes[@]}" --out "$run" "${resume[@]}" \
+    --data "$MIX/arterial-rht-signals-10hz-oracle" "${more[@]}" --out "$run" \
     > "$LOGS/pretrain-seed-$seed.log" 2>&1 && touch "$run/done"
 }
 mkdir -p "$LOGS" "$PRE/results"
