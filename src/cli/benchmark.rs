@@ -144,13 +144,12 @@ pub fn run(args: BenchmarkArgs) -> anyhow::Result<i32> {
     }
     let (scenes, dataset) = args.data.load()?;
     let bar = indicatif::ProgressBar::new_spinner();
-    let results =
+    let mut results =
         benchmark::score(&cfg, args.recipe.name(), &scenes, &dataset, &runs, &NetworkOptions::default(), &|m| {
             bar.set_message(m.to_string());
             bar.tick();
         })?;
     bar.finish_and_clear();
-    let mut results = results;
     if let Some((name, other)) = &against {
         results.pair_networks(other, name)?;
     }
